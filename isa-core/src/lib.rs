@@ -1,0 +1,41 @@
+#![doc = include_str!("../README.md")]
+//!
+//! # Layers
+//!
+//! The crate is built bottom-up; each layer uses only the ones above it in this list.
+//!
+//! 1. [`rng`]: a seeded PCG32 generator. Host and target produce identical streams.
+//! 2. [`env`]: the multi-agent task interface ([`env::MultiAgentEnv`]), action masks and step
+//!    outcomes; [`grid`] implements the paper's three grid tasks on it.
+//! 3. [`mi`]: equal-width binning of state changes, plug-in entropies, mutual information and
+//!    the normalised scores of ISA's Equation (1), over a fixed-capacity joint histogram.
+//! 4. [`scope`]: dimension bitmasks ([`scope::DimSet`]) and the influence scopes D(a), D_i,
+//!    D^c and D^(i-c) built from the scores and a threshold.
+//! 5. [`goal`]: individual goals, the segment distance, the credit-assignment reward of
+//!    Equation (4) and the exploration bonus of Equation (5).
+//! 6. [`counter`] and [`goal_buffer`]: hashed visit counters and the set of success states.
+//!
+//! Every structure lives in fixed-size storage: a const generic capacity for the small hot
+//! ones, a caller's slice for the large ones. No function allocates, no function panics on
+//! bad input (errors are small `Copy` values implementing [`core::error::Error`]), and no
+//! function reads a clock or an ambient RNG: seeds are arguments.
+//!
+//! # Toolchain
+//!
+//! The workspace pins Rust 1.95.0 (`rust-toolchain.toml`).
+#![cfg_attr(not(any(test, feature = "std")), no_std)]
+#![deny(unsafe_code)]
+#![deny(missing_docs)]
+#![deny(missing_debug_implementations)]
+
+pub mod counter;
+pub mod env;
+pub mod error;
+pub mod goal;
+pub mod goal_buffer;
+pub mod grid;
+pub mod mi;
+pub mod rng;
+pub mod scope;
+
+pub use error::LenMismatch;
