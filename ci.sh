@@ -1,0 +1,50 @@
+#!/usr/bin/env bash
+# The project's whole test suite: what CI runs and what a developer runs before pushing.
+# Installs what it needs (the embedded targets of the pinned toolchain) and says what is
+# missing otherwise. Usage: ./ci.sh
+set -euo pipefail
+cd "$(dirname "$0")"
+
+step() { printf '\n==> %s\n' "$*"; }
+
+step "toolchain"
+if ! command -v rustup >/dev/null; then
+    echo "error: rustup is needed (the toolchain is pinned to 1.95.0 in rust-toolchain.toml)" >&2
+    exit 1
+fi
+# Never 'rustup update': the current stable has no embedded targets (see README).
+rustup target add thumbv7em-none-eabihf thumbv6m-none-eabi
+rustup component add rustfmt clippy
+rustc --version
+
+step "format"
+cargo fmt --all -- --check
+
+step "clippy"
+cargo clippy --workspace --all-targets -- -D warnings
+
+step "tests (host)"
+cargo test --workspace
+
+step "isa-core feature sets"
+cargo test -p isa-core --features defmt --lib
+cargo build -p isa-core --no-default-features
+cargo build -p isa-core --features std
+
+step "isa-core on bare metal"
+for target in thumbv7em-none-eabihf thumbv6m-none-eabi; do
+    cargo build -p isa-core --no-default-features --target "$target"
+    cargo build -p isa-core --no-default-features --features defmt --target "$target"
+done
+
+step "no-allocator link (isa-core in a firmware image without a global allocator)"
+(cd tests/firmware && cargo build --release)
+
+step "docs"
+RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps
+
+step "smoke: the README's main command"
+cargo run --release -q -p host-trainer --bin isa -- scope --task navigation >/dev/null
+
+echo
+echo "ci.sh: all checks passed"

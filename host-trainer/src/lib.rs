@@ -1,0 +1,12 @@
+//! The host side of ISA: the `isa` command's building blocks.
+//!
+//! - [`task`]: the built-in tasks, their presets and readable names;
+//! - [`scope`]: the influence-scope phase (data collection on the host, every computation in
+//!   isa-core) and its report;
+//! - [`heatmap`]: the score heat maps (the paper's Fig. 4a/4b);
+//! - [`replay`]: stepping a task from JSON lines.
+
+pub mod heatmap;
+pub mod replay;
+pub mod scope;
+pub mod task;

@@ -1,0 +1,414 @@
+//! `isa scope`: the influence-scope phase of ISA (Algorithm 1, lines 2-15) on a task.
+//!
+//! For each agent i in turn, episodes are run in which every other agent keeps one action
+//! drawn at the episode's first state (the *context*) while agent i acts uniformly at random;
+//! the rows are scored by [`isa_core::mi::score_rollout`] and the sets are built by
+//! [`isa_core::scope::Scopes`]. Everything ISA computes is done by isa-core; this module only
+//! runs the task, stores rows in `Vec`s and formats the report.
+
+use std::collections::HashMap;
+use std::io::Write;
+
+use anyhow::{bail, Context, Result};
+use isa_core::env::MultiAgentEnv;
+use isa_core::mi::{self, ActionScore, JointHistogram, Rollout, ScoreConfig, NO_ACTION};
+use isa_core::rng::Rng;
+use isa_core::scope::{DimSet, Scopes};
+use serde::Serialize;
+
+use crate::task::{action_name, dim_name, make_task, TaskName};
+
+/// Distinct contexts (fixed a_{-i} tuples) one agent's data may hold.
+pub const MAX_CONTEXTS: usize = 512;
+/// Distinct bins of one state dimension's change.
+pub const MAX_BINS: usize = 32;
+/// Actions per agent.
+pub const MAX_ACTIONS: usize = 32;
+/// Agents of a team.
+pub const MAX_AGENTS: usize = 64;
+
+/// The histogram type used for every score.
+pub type Histogram = JointHistogram<MAX_CONTEXTS, MAX_BINS, MAX_ACTIONS>;
+/// The scope sets type.
+pub type TeamScopes = Scopes<MAX_AGENTS, MAX_ACTIONS>;
+
+/// Which score is thresholded to build the sets.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Scoring {
+    /// Normalised conditional MI, I(X;Y|C) / mean(H(X|C), H(Y|C)): the paper's Equation (1).
+    Conditioned,
+    /// NMI over all contexts pooled (the reference code's behaviour, Fig. 4a).
+    Pooled,
+    /// Raw conditional MI I(X;Y|C) in nats.
+    Mi,
+}
+
+impl Scoring {
+    /// The default threshold for this score.
+    pub fn default_delta(self) -> f32 {
+        match self {
+            Scoring::Conditioned | Scoring::Pooled => 0.3,
+            Scoring::Mi => DEFAULT_MI_DELTA,
+        }
+    }
+}
+
+/// Default threshold of the raw conditional MI, in nats (see the README for how it was set).
+pub const DEFAULT_MI_DELTA: f32 = 0.05;
+
+/// Settings of one influence-scope estimate.
+#[derive(Clone, Debug, Serialize)]
+pub struct ScopeConfig {
+    /// The task.
+    pub task: TaskName,
+    /// Number of agents.
+    pub agents: usize,
+    /// Seed of the random interaction.
+    pub seed: u64,
+    /// Threshold on the chosen score (strict).
+    pub delta: f32,
+    /// Minimum transitions collected per agent (whole episodes are kept).
+    pub transitions: usize,
+    /// The score thresholded into the sets.
+    pub scoring: Scoring,
+    /// Bin width of state changes.
+    pub w_bin: f32,
+    /// Window W of state changes.
+    pub windows: usize,
+}
+
+impl ScopeConfig {
+    /// Checks the values a user can get wrong.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.delta >= 0.0 && self.delta.is_finite()) {
+            bail!("--delta {}: the threshold must be a finite number >= 0", self.delta);
+        }
+        if self.transitions == 0 {
+            bail!("--transitions 0: at least one transition per agent is needed");
+        }
+        if !(self.w_bin > 0.0 && self.w_bin.is_finite()) {
+            bail!("bin width {}: must be a finite number > 0", self.w_bin);
+        }
+        if self.windows == 0 {
+            bail!("window 0: the window W must be at least 1");
+        }
+        Ok(())
+    }
+}
+
+/// One agent's random-interaction rows, in the layout of [`isa_core::mi::Rollout`].
+#[derive(Clone, Debug, Default)]
+pub struct AgentData {
+    /// State dimensions.
+    pub dims: usize,
+    /// Row-major states, `rows * dims`.
+    pub states: Vec<f32>,
+    /// The agent's action at each row ([`NO_ACTION`] on an episode's last state).
+    pub actions: Vec<u8>,
+    /// Dense context index of each row.
+    pub contexts: Vec<u16>,
+    /// Episode index of each row.
+    pub episodes: Vec<u32>,
+    /// Transitions collected (rows with an action).
+    pub transitions: usize,
+    /// Distinct contexts seen.
+    pub n_contexts: usize,
+}
+
+impl AgentData {
+    /// The rows as an isa-core rollout view.
+    pub fn rollout(&self) -> Result<Rollout<'_>> {
+        Ok(Rollout::new_checked(
+            self.dims,
+            &self.states,
+            &self.actions,
+            &self.contexts,
+            &self.episodes,
+        )?)
+    }
+}
+
+/// Collects at least `transitions` transitions of agent `agent` under the protocol of
+/// `isa-algorithm.md` section 1 (whole episodes; a fresh fixed a_{-i} per episode).
+pub fn collect_agent<E: MultiAgentEnv>(
+    env: &mut E,
+    agent: usize,
+    transitions: usize,
+    rng: &mut Rng,
+) -> Result<AgentData> {
+    let n = env.n_agents();
+    let dims = env.state_dim();
+    let mut data = AgentData {
+        dims,
+        ..AgentData::default()
+    };
+    let mut contexts: HashMap<Vec<u8>, u16> = HashMap::new();
+    let mut state = vec![0.0f32; dims];
+    let mut fixed = vec![0u8; n];
+    let mut actions = vec![0u8; n];
+    let mut episode = 0u32;
+    while data.transitions < transitions {
+        env.reset(rng.next_u64());
+        for (j, slot) in fixed.iter_mut().enumerate() {
+            *slot = if j == agent {
+                0
+            } else {
+                env.avail_actions(j).sample(rng)
+            };
+        }
+        let next_index = contexts.len();
+        let context = *contexts.entry(fixed.clone()).or_insert(next_index as u16);
+        if contexts.len() > MAX_CONTEXTS {
+            bail!(
+                "agent {agent}: more than {MAX_CONTEXTS} distinct contexts after {} transitions; \
+                 ask for fewer --transitions",
+                data.transitions
+            );
+        }
+        loop {
+            env.write_state(&mut state)?;
+            data.states.extend_from_slice(&state);
+            data.contexts.push(context);
+            data.episodes.push(episode);
+            if env.is_done() {
+                data.actions.push(NO_ACTION);
+                break;
+            }
+            for (j, a) in actions.iter_mut().enumerate() {
+                let avail = env.avail_actions(j);
+                *a = if j == agent {
+                    avail.sample(rng)
+                } else if avail.contains(fixed[j]) {
+                    fixed[j]
+                } else {
+                    avail.first().unwrap_or(0)
+                };
+            }
+            data.actions.push(actions[agent]);
+            env.step(&actions)
+                .with_context(|| format!("stepping agent {agent}'s data collection"))?;
+            data.transitions += 1;
+        }
+        episode += 1;
+    }
+    data.n_contexts = contexts.len();
+    Ok(data)
+}
+
+/// Scores of one agent, `[action][dim]`.
+pub fn score_agent(
+    data: &AgentData,
+    n_actions: usize,
+    cfg: &ScopeConfig,
+    hist: &mut Histogram,
+) -> Result<Vec<ActionScore>> {
+    let mut out = vec![ActionScore::default(); n_actions * data.dims];
+    let score_cfg = ScoreConfig {
+        w_bin: cfg.w_bin,
+        windows: cfg.windows,
+        n_actions,
+    };
+    mi::score_rollout(&data.rollout()?, &score_cfg, hist, &mut out)?;
+    Ok(out)
+}
+
+/// The influence-scope report: the settings, the scores and the sets.
+#[derive(Clone, Debug, Serialize)]
+pub struct ScopeReport {
+    /// The settings it was computed with.
+    pub config: ScopeConfig,
+    /// State dimensions.
+    pub state_dims: usize,
+    /// Actions per agent.
+    pub n_actions: usize,
+    /// Transitions collected per agent.
+    pub transitions: Vec<usize>,
+    /// Distinct contexts per agent.
+    pub contexts: Vec<usize>,
+    /// Readable names of the actions.
+    pub action_names: Vec<String>,
+    /// Readable names of the state dimensions.
+    pub dim_names: Vec<String>,
+    /// D(a): `[agent][action]` -> ascending dimensions.
+    pub d_action: Vec<Vec<Vec<usize>>>,
+    /// D_i per agent.
+    pub d_i: Vec<Vec<usize>>,
+    /// D^c.
+    pub d_c: Vec<usize>,
+    /// D^(i-c) per agent.
+    pub d_special: Vec<Vec<usize>>,
+    /// Agents with an empty scope (the paper's "dummy agents").
+    pub dummy_agents: Vec<usize>,
+    /// Normalised conditional MI, `[agent][action][dim]`.
+    pub scores_conditioned: Vec<Vec<Vec<f32>>>,
+    /// Pooled NMI, `[agent][action][dim]`.
+    pub scores_pooled: Vec<Vec<Vec<f32>>>,
+    /// Conditional MI in nats, `[agent][action][dim]`.
+    pub scores_mi: Vec<Vec<Vec<f32>>>,
+    /// The sets, for the trainer (not serialised).
+    #[serde(skip)]
+    pub scopes: Box<TeamScopes>,
+}
+
+fn dims_of<const W: usize>(d: &DimSet<W>) -> Vec<usize> {
+    d.iter().collect()
+}
+
+/// Collected data of every agent, ready to score.
+#[derive(Clone, Debug)]
+pub struct TeamData {
+    /// One entry per agent.
+    pub agents: Vec<AgentData>,
+    /// Actions per agent.
+    pub n_actions: usize,
+}
+
+/// Runs the data collection of the scope phase for every agent of `env`.
+pub fn collect<E: MultiAgentEnv>(env: &mut E, cfg: &ScopeConfig) -> Result<TeamData> {
+    let agents = (0..env.n_agents())
+        .map(|i| {
+            let mut rng = Rng::with_stream(cfg.seed, i as u64);
+            collect_agent(env, i, cfg.transitions, &mut rng)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok(TeamData {
+        agents,
+        n_actions: env.n_actions(),
+    })
+}
+
+/// Scores collected data and builds the sets.
+pub fn analyse(data: &TeamData, cfg: &ScopeConfig) -> Result<ScopeReport> {
+    let n_agents = data.agents.len();
+    let n_actions = data.n_actions;
+    let dims = data.agents.first().map_or(0, |a| a.dims);
+    let mut hist = Box::new(Histogram::new());
+    let mut scores = Vec::with_capacity(n_agents);
+    for (i, agent) in data.agents.iter().enumerate() {
+        scores.push(
+            score_agent(agent, n_actions, cfg, &mut hist)
+                .with_context(|| format!("scoring agent {i}"))?,
+        );
+    }
+    let pick = |s: &ActionScore| match cfg.scoring {
+        Scoring::Conditioned => s.conditioned,
+        Scoring::Pooled => s.pooled,
+        Scoring::Mi => s.conditional_mi,
+    };
+    let flat: Vec<f32> = scores.iter().flatten().map(pick).collect();
+    let scopes = Box::new(TeamScopes::from_scores(
+        n_agents, n_actions, dims, &flat, cfg.delta,
+    )?);
+    let table = |f: fn(&ActionScore) -> f32| -> Vec<Vec<Vec<f32>>> {
+        scores
+            .iter()
+            .map(|agent| agent.chunks(dims.max(1)).map(|row| row.iter().map(f).collect()).collect())
+            .collect()
+    };
+    let kind = cfg.task.kind();
+    Ok(ScopeReport {
+        config: cfg.clone(),
+        state_dims: dims,
+        n_actions,
+        transitions: data.agents.iter().map(|a| a.transitions).collect(),
+        contexts: data.agents.iter().map(|a| a.n_contexts).collect(),
+        action_names: (0..n_actions).map(|a| action_name(a).to_string()).collect(),
+        dim_names: (0..dims).map(|k| dim_name(kind, n_agents, k)).collect(),
+        d_action: (0..n_agents)
+            .map(|i| (0..n_actions).map(|a| dims_of(scopes.d_action(i, a))).collect())
+            .collect(),
+        d_i: (0..n_agents).map(|i| dims_of(scopes.d_i(i))).collect(),
+        d_c: dims_of(scopes.d_c()),
+        d_special: (0..n_agents).map(|i| dims_of(scopes.d_special(i))).collect(),
+        dummy_agents: (0..n_agents).filter(|&i| scopes.is_dummy(i)).collect(),
+        scores_conditioned: table(|s| s.conditioned),
+        scores_pooled: table(|s| s.pooled),
+        scores_mi: table(|s| s.conditional_mi),
+        scopes,
+    })
+}
+
+/// Collects and analyses: the whole scope phase for `cfg`.
+pub fn estimate(cfg: &ScopeConfig) -> Result<ScopeReport> {
+    cfg.validate()?;
+    let mut env = make_task(cfg.task, Some(cfg.agents))?;
+    let data = collect(&mut env, cfg)?;
+    analyse(&data, cfg)
+}
+
+impl ScopeReport {
+    fn set_text(&self, dims: &[usize]) -> String {
+        let names: Vec<&str> = dims.iter().map(|&k| self.dim_names[k].as_str()).collect();
+        format!("{{{}}}", names.join(", "))
+    }
+
+    fn score_of(&self, agent: usize, action: usize, dim: usize) -> f32 {
+        let t = match self.config.scoring {
+            Scoring::Conditioned => &self.scores_conditioned,
+            Scoring::Pooled => &self.scores_pooled,
+            Scoring::Mi => &self.scores_mi,
+        };
+        t[agent][action][dim]
+    }
+
+    /// Writes the report for a reader: per agent D(a) for every action (with the scores of
+    /// the included dimensions), D_i and D^(i-c); then D^c and any dummy agents.
+    pub fn print(&self, mut w: impl Write) -> std::io::Result<()> {
+        let c = &self.config;
+        let score_name = match c.scoring {
+            Scoring::Conditioned => "normalised conditional MI",
+            Scoring::Pooled => "pooled NMI",
+            Scoring::Mi => "conditional MI (nats)",
+        };
+        writeln!(
+            w,
+            "Influence scopes of {} ({} agents, {} state dims), seed {}, {} > {}",
+            c.task.name(),
+            c.agents,
+            self.state_dims,
+            c.seed,
+            score_name,
+            c.delta
+        )?;
+        writeln!(
+            w,
+            "  transitions per agent: {:?}, contexts per agent: {:?}",
+            self.transitions, self.contexts
+        )?;
+        let width = self.action_names.iter().map(|n| n.len()).max().unwrap_or(0);
+        for i in 0..self.d_i.len() {
+            writeln!(w, "agent {i}")?;
+            for (a, name) in self.action_names.iter().enumerate() {
+                let dims = &self.d_action[i][a];
+                let scores: Vec<String> = dims
+                    .iter()
+                    .map(|&k| format!("{:.2}", self.score_of(i, a, k)))
+                    .collect();
+                let detail = if scores.is_empty() {
+                    String::new()
+                } else {
+                    format!("  scores {}", scores.join(", "))
+                };
+                writeln!(
+                    w,
+                    "  D({name}){:pad$} = {}{detail}",
+                    "",
+                    self.set_text(dims),
+                    pad = width - name.len()
+                )?;
+            }
+            writeln!(w, "  D_{i}{:pad$} = {}", "", self.set_text(&self.d_i[i]), pad = width + 1 - i.to_string().len())?;
+            writeln!(w, "  D^({i}-c){:pad$} = {}", "", self.set_text(&self.d_special[i]), pad = (width + 1).saturating_sub(i.to_string().len() + 5))?;
+        }
+        writeln!(w, "D^c = {}", self.set_text(&self.d_c))?;
+        if !self.dummy_agents.is_empty() {
+            writeln!(
+                w,
+                "WARNING: dummy agents (empty influence scope, no goal reward): {:?}",
+                self.dummy_agents
+            )?;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,94 @@
+//! The tasks a user can name on the command line, their presets, and readable names for
+//! their actions and state dimensions.
+
+use anyhow::{bail, Result};
+use isa_core::grid::{GridTask, GridTaskKind};
+use serde::Serialize;
+
+/// A built-in task.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TaskName {
+    /// Navigation: n agents on a 20x20 grid occupy n landmarks.
+    Navigation,
+    /// Shooting: 3 agents take positions and fire more than 50 shots.
+    Shooting,
+    /// Unlock: each of n agents opens its own lock.
+    Unlock,
+}
+
+impl TaskName {
+    /// The grid task this name stands for.
+    pub fn kind(self) -> GridTaskKind {
+        match self {
+            TaskName::Navigation => GridTaskKind::Navigation,
+            TaskName::Shooting => GridTaskKind::Shooting,
+            TaskName::Unlock => GridTaskKind::Unlock,
+        }
+    }
+
+    /// The name as the command line spells it.
+    pub fn name(self) -> &'static str {
+        self.kind().name()
+    }
+
+    /// The influence-scope preset of `hyperparameters.md` for this task.
+    pub fn scope_preset(self) -> ScopePreset {
+        ScopePreset {
+            delta: 0.3,
+            transitions: 2_000,
+            windows: 1,
+            w_bin: 0.05,
+        }
+    }
+}
+
+/// The influence-scope settings of a task (`hyperparameters.md`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct ScopePreset {
+    /// Threshold on the normalised score.
+    pub delta: f32,
+    /// Transitions collected per agent.
+    pub transitions: usize,
+    /// Window W of state changes.
+    pub windows: usize,
+    /// Bin width of state changes.
+    pub w_bin: f32,
+}
+
+/// Builds `task` with `agents` agents (the paper's count when `None`), with a message naming
+/// the limit when the count is out of range.
+pub fn make_task(task: TaskName, agents: Option<usize>) -> Result<GridTask> {
+    let kind = task.kind();
+    let n = agents.unwrap_or(kind.default_agents());
+    if n == 0 || n > kind.max_agents() {
+        bail!(
+            "--agents {n}: {} takes 1 to {} agents",
+            kind.name(),
+            kind.max_agents()
+        );
+    }
+    Ok(GridTask::new(kind, n)?)
+}
+
+/// A short name for action `a` of a grid task.
+pub fn action_name(a: usize) -> &'static str {
+    const NAMES: [&str; 6] = ["stay", "y-1", "y+1", "x-1", "x+1", "shoot"];
+    NAMES.get(a).copied().unwrap_or("?")
+}
+
+/// A short name for state dimension `k` of a grid task with `n` agents: `x3`, `y3` for agent
+/// 3's position, `Lx2`/`Ly2` for landmark or lock 2, `shots` for the shot counter.
+pub fn dim_name(kind: GridTaskKind, n: usize, k: usize) -> String {
+    let axis = |j: usize| if j % 2 == 0 { "x" } else { "y" };
+    if k < 2 * n {
+        return format!("{}{}", axis(k), k / 2);
+    }
+    match kind {
+        GridTaskKind::Shooting => "shots".to_string(),
+        _ => {
+            let j = k - 2 * n;
+            format!("L{}{}", axis(j), j / 2)
+        }
+    }
+}
