@@ -5,7 +5,7 @@
 //! The crate is built bottom-up; each layer uses only the ones above it in this list.
 //!
 //! 1. [`rng`]: a seeded PCG32 generator. Host and target produce identical streams.
-//! 2. [`env`]: the multi-agent task interface ([`env::MultiAgentEnv`]), action masks and step
+//! 2. [`env`](mod@env): the multi-agent task interface ([`env::MultiAgentEnv`]), action masks and step
 //!    outcomes; [`grid`] implements the paper's three grid tasks on it.
 //! 3. [`mi`]: equal-width binning of state changes, plug-in entropies, mutual information and
 //!    the normalised scores of ISA's Equation (1), over a fixed-capacity joint histogram.

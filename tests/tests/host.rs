@@ -1,0 +1,28 @@
+//! Runs every cross-target case as a host test.
+
+macro_rules! host_cases {
+    ($($name:ident),* $(,)?) => {
+        $(
+            #[test]
+            fn $name() {
+                isa_tests::cases::$name().unwrap();
+            }
+        )*
+
+        /// The host list and the crate's `ALL` table name the same cases.
+        #[test]
+        fn every_case_runs_on_the_host() {
+            let host = [$(stringify!($name)),*];
+            let all: Vec<&str> = isa_tests::ALL.iter().map(|(n, _)| *n).collect();
+            assert_eq!(host.to_vec(), all);
+        }
+    };
+}
+
+host_cases!(
+    rng_reference_stream,
+    dim_set_algebra,
+    scopes_of_shooting_table,
+    navigation_scripted_solve,
+    shooting_needs_height,
+);
