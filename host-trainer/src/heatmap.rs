@@ -35,7 +35,11 @@ pub fn viridis(t: f32) -> RGBColor {
         (170, 220, 50),
         (253, 231, 37),
     ];
-    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 };
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     let x = t * (ANCHORS.len() - 1) as f32;
     let i = (x.floor() as usize).min(ANCHORS.len() - 2);
     let f = x - i as f32;
@@ -52,7 +56,9 @@ pub fn draw(report: &ScopeReport, path: &Path) -> Result<()> {
     let dims = report.state_dims;
     let rows = n_agents * n_actions;
     if rows == 0 || dims == 0 {
-        return Err(anyhow!("nothing to draw: {rows} rows and {dims} dimensions"));
+        return Err(anyhow!(
+            "nothing to draw: {rows} rows and {dims} dimensions"
+        ));
     }
     let cell_w = (720 / dims).clamp(4, 28) as i32;
     let cell_h = (900 / rows).clamp(4, 22) as i32;
@@ -67,7 +73,8 @@ pub fn draw(report: &ScopeReport, path: &Path) -> Result<()> {
     let height = (top + panel_h + bottom) as u32;
 
     let root = BitMapBackend::new(path, (width, height)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("drawing {}: {e}", path.display()))?;
+    root.fill(&WHITE)
+        .map_err(|e| anyhow!("drawing {}: {e}", path.display()))?;
     let c = &report.config;
     let title = format!(
         "Influence scores of {} ({} agents, seed {}, {} transitions per agent)",
@@ -155,8 +162,11 @@ pub fn draw(report: &ScopeReport, path: &Path) -> Result<()> {
         let t = 1.0 - s as f32 / steps as f32;
         let y = top + (s * panel_h.max(100)) / steps;
         let y1 = top + ((s + 1) * panel_h.max(100)) / steps;
-        root.draw(&Rectangle::new([(bx, y), (bx + 18, y1)], viridis(t).filled()))
-            .map_err(err)?;
+        root.draw(&Rectangle::new(
+            [(bx, y), (bx + 18, y1)],
+            viridis(t).filled(),
+        ))
+        .map_err(err)?;
     }
     for (t, label) in [(1.0f32, "1.0"), (0.5, "0.5"), (0.0, "0.0")] {
         let y = top + ((1.0 - t) * panel_h.max(100) as f32) as i32 - 6;
@@ -168,8 +178,12 @@ pub fn draw(report: &ScopeReport, path: &Path) -> Result<()> {
     } else {
         "red: in D(a) (MI)".to_string()
     };
-    root.draw(&Text::new(legend, (bx - 10, top - 18), (FONT, 11).into_font()))
-        .map_err(err)?;
+    root.draw(&Text::new(
+        legend,
+        (bx - 10, top - 18),
+        (FONT, 11).into_font(),
+    ))
+    .map_err(err)?;
     root.present()
         .map_err(|e| anyhow!("writing {}: {e}", path.display()))?;
     Ok(())

@@ -97,8 +97,8 @@ fn run_scope(args: ScopeArgs) -> Result<()> {
         (t2 - t1).as_secs_f64() * 1e3
     )?;
     if let Some(path) = &args.json {
-        let file = fs::File::create(path)
-            .with_context(|| format!("creating {}", path.display()))?;
+        let file =
+            fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
         let mut w = BufWriter::new(file);
         serde_json::to_writer_pretty(&mut w, &report)?;
         w.flush()

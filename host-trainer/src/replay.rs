@@ -32,7 +32,11 @@ pub struct StepRecord {
 /// writes a [`StepRecord`] per step to `output`. After an episode ends, the next line starts a
 /// new one from the initial state. Blank lines are skipped. A malformed line or an action out
 /// of range stops with an error naming the line (records already written stay written).
-pub fn run<E: MultiAgentEnv>(env: &mut E, input: impl BufRead, mut output: impl Write) -> Result<()> {
+pub fn run<E: MultiAgentEnv>(
+    env: &mut E,
+    input: impl BufRead,
+    mut output: impl Write,
+) -> Result<()> {
     let n = env.n_agents();
     let n_actions = env.n_actions();
     let mut actions = vec![0u8; n];
@@ -93,7 +97,9 @@ fn record<E: MultiAgentEnv>(
     let avail = (0..env.n_agents())
         .map(|i| {
             let m = env.avail_actions(i);
-            (0..env.n_actions()).map(|a| m.contains(a as u8) as u8).collect()
+            (0..env.n_actions())
+                .map(|a| m.contains(a as u8) as u8)
+                .collect()
         })
         .collect();
     Ok(StepRecord {

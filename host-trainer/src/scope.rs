@@ -82,7 +82,10 @@ impl ScopeConfig {
     /// Checks the values a user can get wrong.
     pub fn validate(&self) -> Result<()> {
         if !(self.delta >= 0.0 && self.delta.is_finite()) {
-            bail!("--delta {}: the threshold must be a finite number >= 0", self.delta);
+            bail!(
+                "--delta {}: the threshold must be a finite number >= 0",
+                self.delta
+            );
         }
         if self.transitions == 0 {
             bail!("--transitions 0: at least one transition per agent is needed");
@@ -303,7 +306,12 @@ pub fn analyse(data: &TeamData, cfg: &ScopeConfig) -> Result<ScopeReport> {
     let table = |f: fn(&ActionScore) -> f32| -> Vec<Vec<Vec<f32>>> {
         scores
             .iter()
-            .map(|agent| agent.chunks(dims.max(1)).map(|row| row.iter().map(f).collect()).collect())
+            .map(|agent| {
+                agent
+                    .chunks(dims.max(1))
+                    .map(|row| row.iter().map(f).collect())
+                    .collect()
+            })
             .collect()
     };
     let kind = cfg.task.kind();
@@ -316,11 +324,17 @@ pub fn analyse(data: &TeamData, cfg: &ScopeConfig) -> Result<ScopeReport> {
         action_names: (0..n_actions).map(|a| action_name(a).to_string()).collect(),
         dim_names: (0..dims).map(|k| dim_name(kind, n_agents, k)).collect(),
         d_action: (0..n_agents)
-            .map(|i| (0..n_actions).map(|a| dims_of(scopes.d_action(i, a))).collect())
+            .map(|i| {
+                (0..n_actions)
+                    .map(|a| dims_of(scopes.d_action(i, a)))
+                    .collect()
+            })
             .collect(),
         d_i: (0..n_agents).map(|i| dims_of(scopes.d_i(i))).collect(),
         d_c: dims_of(scopes.d_c()),
-        d_special: (0..n_agents).map(|i| dims_of(scopes.d_special(i))).collect(),
+        d_special: (0..n_agents)
+            .map(|i| dims_of(scopes.d_special(i)))
+            .collect(),
         dummy_agents: (0..n_agents).filter(|&i| scopes.is_dummy(i)).collect(),
         scores_conditioned: table(|s| s.conditioned),
         scores_pooled: table(|s| s.pooled),
@@ -398,8 +412,20 @@ impl ScopeReport {
                     pad = width - name.len()
                 )?;
             }
-            writeln!(w, "  D_{i}{:pad$} = {}", "", self.set_text(&self.d_i[i]), pad = width + 1 - i.to_string().len())?;
-            writeln!(w, "  D^({i}-c){:pad$} = {}", "", self.set_text(&self.d_special[i]), pad = (width + 1).saturating_sub(i.to_string().len() + 5))?;
+            writeln!(
+                w,
+                "  D_{i}{:pad$} = {}",
+                "",
+                self.set_text(&self.d_i[i]),
+                pad = width + 1 - i.to_string().len()
+            )?;
+            writeln!(
+                w,
+                "  D^({i}-c){:pad$} = {}",
+                "",
+                self.set_text(&self.d_special[i]),
+                pad = (width + 1).saturating_sub(i.to_string().len() + 5)
+            )?;
         }
         writeln!(w, "D^c = {}", self.set_text(&self.d_c))?;
         if !self.dummy_agents.is_empty() {

@@ -72,18 +72,22 @@ impl ActionMask {
     /// The `k`-th available action in ascending order, if there are more than `k`.
     #[inline]
     pub fn nth(self, k: u32) -> Option<u8> {
-        let mut bits = self.0;
-        for _ in 0..k {
-            if bits == 0 {
-                return None;
-            }
-            bits &= bits - 1;
+        if k >= self.count() {
+            return None;
         }
-        if bits == 0 {
-            None
-        } else {
-            Some(bits.trailing_zeros() as u8)
+        // Branch-free select: binary search on popcounts of halves.
+        let (mut bits, mut k, mut pos) = (self.0, k, 0u32);
+        let mut shift = 16;
+        while shift > 0 {
+            let low = bits & ((1u32 << shift) - 1);
+            let c = low.count_ones();
+            let go = (k >= c) as u32;
+            pos += go * shift;
+            k -= go * c;
+            bits = if go == 1 { bits >> shift } else { low };
+            shift /= 2;
         }
+        Some(pos as u8)
     }
 
     /// The lowest available action, if any.

@@ -38,10 +38,18 @@ impl core::error::Error for LenMismatch {}
 
 /// Checks that `got == expected`, naming the buffer in the error.
 #[inline]
-pub(crate) fn check_len(what: &'static str, expected: usize, got: usize) -> Result<(), LenMismatch> {
+pub(crate) fn check_len(
+    what: &'static str,
+    expected: usize,
+    got: usize,
+) -> Result<(), LenMismatch> {
     if expected == got {
         Ok(())
     } else {
-        Err(LenMismatch { what, expected, got })
+        Err(LenMismatch {
+            what,
+            expected,
+            got,
+        })
     }
 }

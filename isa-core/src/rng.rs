@@ -59,10 +59,7 @@ impl Rng {
 
     #[inline(always)]
     const fn step(&mut self) {
-        self.state = self
-            .state
-            .wrapping_mul(MULTIPLIER)
-            .wrapping_add(self.inc);
+        self.state = self.state.wrapping_mul(MULTIPLIER).wrapping_add(self.inc);
     }
 
     /// The next 32 uniformly distributed bits.

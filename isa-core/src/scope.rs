@@ -37,7 +37,11 @@ pub struct DimOutOfRange {
 
 impl fmt::Display for DimOutOfRange {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "dimension {} is out of range 0..{}", self.dim, self.bound)
+        write!(
+            f,
+            "dimension {} is out of range 0..{}",
+            self.dim, self.bound
+        )
     }
 }
 
@@ -500,7 +504,10 @@ mod tests {
         assert_eq!(DimSet::<4>::new().end(), 0);
         assert_eq!(
             DimSet::<4>::new().insert(256),
-            Err(DimOutOfRange { dim: 256, bound: 256 })
+            Err(DimOutOfRange {
+                dim: 256,
+                bound: 256
+            })
         );
         assert_eq!(DimSet::<4>::full(65).unwrap().len(), 65);
         assert!(DimSet::<4>::full(257).is_err());
@@ -571,7 +578,11 @@ mod tests {
         nan[7] = f32::NAN;
         assert_eq!(
             Scopes::<2, 4>::from_scores(2, 3, 5, &nan, 0.3),
-            Err(ScopeError::NotFinite { agent: 0, action: 1, dim: 2 })
+            Err(ScopeError::NotFinite {
+                agent: 0,
+                action: 1,
+                dim: 2
+            })
         );
         let s = Scopes::<2, 4>::from_scores(2, 3, 5, &z, 0.3).unwrap();
         assert!(s.is_dummy(0) && s.is_dummy(1));

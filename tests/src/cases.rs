@@ -20,7 +20,10 @@ pub const ALL: &[(&str, fn() -> CaseResult)] = &[
 pub fn rng_reference_stream() -> CaseResult {
     let mut rng = Rng::with_stream(42, 54);
     for e in [0xa15c02b7u32, 0x7b47f409, 0xba1d3330, 0x83d2f293] {
-        check(rng.next_u32() == e, "PCG32 stream differs from the reference")?;
+        check(
+            rng.next_u32() == e,
+            "PCG32 stream differs from the reference",
+        )?;
     }
     Ok(())
 }
@@ -57,7 +60,10 @@ pub fn scopes_of_shooting_table() -> CaseResult {
     check(s.d_c().iter().eq([4]), "D^c = {shots}")?;
     check(s.d_i(1).iter().eq([2, 3, 4]), "D_1")?;
     check(s.d_special(1).iter().eq([2, 3]), "D^(1-c)")?;
-    check(s.touches_common(0, 5) && !s.touches_common(0, 4), "the gate")
+    check(
+        s.touches_common(0, 5) && !s.touches_common(0, 4),
+        "the gate",
+    )
 }
 
 /// Navigation with 2 agents: walking each agent to its landmark, (12,5) and (12,14), solves
@@ -69,7 +75,13 @@ pub fn navigation_scripted_solve() -> CaseResult {
     let mut done = false;
     // Agent 0: 12 x+1 then 5 y+1. Agent 1: 12 x+1 then 14 y+1.
     for t in 0..26 {
-        let a0 = if t < 12 { 4 } else if t < 17 { 2 } else { 0 };
+        let a0 = if t < 12 {
+            4
+        } else if t < 17 {
+            2
+        } else {
+            0
+        };
         let a1 = if t < 12 { 4 } else { 2 };
         let out = env.step(&[a0, a1]).map_err(|_| "step")?;
         total += out.reward;
