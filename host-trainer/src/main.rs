@@ -40,7 +40,7 @@ struct ScopeArgs {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Threshold: a dimension is in D(a) when its score is above it (default 0.3 for the
-    /// normalised scores, 0.05 nats for `mi`).
+    /// normalised scores, 0.25 nats for `mi`).
     #[arg(long)]
     delta: Option<f32>,
     /// Minimum transitions collected per agent (default: the task's preset, 2,000).

@@ -8,6 +8,7 @@
 
 use std::collections::HashMap;
 use std::io::Write;
+use std::sync::Mutex;
 
 use anyhow::{bail, Context, Result};
 use isa_core::env::MultiAgentEnv;
@@ -29,6 +30,11 @@ pub const MAX_AGENTS: usize = 64;
 
 /// The histogram type used for every score.
 pub type Histogram = JointHistogram<MAX_CONTEXTS, MAX_BINS, MAX_ACTIONS>;
+/// The one histogram of the process: 2 MiB, built at compile time in a `static` (isa-core's
+/// `const fn new`), so it never passes through a stack. Scoring holds the lock for a few
+/// milliseconds.
+static HISTOGRAM: Mutex<Histogram> = Mutex::new(Histogram::new());
+
 /// The scope sets type.
 pub type TeamScopes = Scopes<MAX_AGENTS, MAX_ACTIONS>;
 
@@ -54,8 +60,11 @@ impl Scoring {
     }
 }
 
-/// Default threshold of the raw conditional MI, in nats (see the README for how it was set).
-pub const DEFAULT_MI_DELTA: f32 = 0.05;
+/// Default threshold of the raw conditional MI, in nats. On navigation and unlock (seed 0,
+/// 2,000 transitions) the included scores are >= 0.37 nats and the excluded <= 0.17; on
+/// shooting no threshold separates them (0.11 inside, 0.13 outside), because raw MI scales
+/// with the entropy of a rare action's indicator: use a normalised score there.
+pub const DEFAULT_MI_DELTA: f32 = 0.25;
 
 /// Settings of one influence-scope estimate.
 #[derive(Clone, Debug, Serialize)]
@@ -286,7 +295,10 @@ pub fn analyse(data: &TeamData, cfg: &ScopeConfig) -> Result<ScopeReport> {
     let n_agents = data.agents.len();
     let n_actions = data.n_actions;
     let dims = data.agents.first().map_or(0, |a| a.dims);
-    let mut hist = Box::new(Histogram::new());
+    // A panic while the lock was held leaves nothing half-done: every use starts by clearing.
+    let mut hist = HISTOGRAM
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner());
     let mut scores = Vec::with_capacity(n_agents);
     for (i, agent) in data.agents.iter().enumerate() {
         scores.push(

@@ -550,6 +550,9 @@ pub struct JointHistogram<const C: usize, const B: usize, const A: usize> {
     /// found without a search (and without a data-dependent branch).
     direct: [u16; DIRECT_LEN],
     n_bins: usize,
+    /// One past the highest context counted since the last clear: rows `>= ctx_end` of
+    /// every slot hold stale data and are zeroed when a sample first reaches them.
+    ctx_end: usize,
     total: u32,
 }
 
@@ -594,6 +597,7 @@ impl<const C: usize, const B: usize, const A: usize> JointHistogram<C, B, A> {
             bins: [0; B],
             direct: [0; DIRECT_LEN],
             n_bins: 0,
+            ctx_end: 0,
             total: 0,
         }
     }
@@ -608,6 +612,7 @@ impl<const C: usize, const B: usize, const A: usize> JointHistogram<C, B, A> {
             }
         }
         self.n_bins = 0;
+        self.ctx_end = 0;
         self.total = 0;
     }
 
@@ -616,7 +621,7 @@ impl<const C: usize, const B: usize, const A: usize> JointHistogram<C, B, A> {
     /// Errors (the histogram is unchanged then): `context >= C`, `action >= A`, a new bin
     /// value when all `B` slots are taken, or `u32::MAX` samples already counted.
     /// *O*(1) for a bin value in `-15..=15` and *O*(number of distinct bins) for others, plus
-    /// *O*(C * A) the first time a bin value appears.
+    /// *O*(contexts seen * A) the first time a bin value appears.
     #[inline]
     pub fn add(&mut self, context: usize, bin: i32, action: u8) -> Result<(), HistogramError> {
         if context >= C {
@@ -637,6 +642,7 @@ impl<const C: usize, const B: usize, const A: usize> JointHistogram<C, B, A> {
             .checked_add(1)
             .ok_or(HistogramError::CountOverflow)?;
         let slot = self.slot_or_insert(bin)?;
+        self.cover_context(context);
         self.counts[slot][context][a] += 1;
         self.total = total;
         Ok(())
@@ -652,6 +658,7 @@ impl<const C: usize, const B: usize, const A: usize> JointHistogram<C, B, A> {
         action: usize,
     ) -> Result<(), HistogramError> {
         let slot = self.slot_or_insert(bin)?;
+        self.cover_context(context);
         if let Some(cell) = self.counts[slot]
             .get_mut(context)
             .and_then(|r| r.get_mut(action))
@@ -672,13 +679,30 @@ impl<const C: usize, const B: usize, const A: usize> JointHistogram<C, B, A> {
             return Err(HistogramError::TooManyBins { capacity: B, bin });
         }
         self.bins[slot] = bin;
-        self.counts[slot] = [[0; A]; C];
+        for row in &mut self.counts[slot][..self.ctx_end] {
+            *row = [0; A];
+        }
         if let Some(d) = self.direct.get_mut(direct_index(bin)) {
             // slot < B < 65,536, checked at compile time.
             *d = slot as u16 + 1;
         }
         self.n_bins = slot + 1;
         Ok(slot)
+    }
+
+    /// Makes rows `..=context` of every registered slot live, zeroing the rows that were
+    /// stale. Amortised *O*(n_bins * A) per context first seen.
+    #[inline]
+    fn cover_context(&mut self, context: usize) {
+        if context >= self.ctx_end {
+            let end = (context + 1).min(C);
+            for slot in &mut self.counts[..self.n_bins] {
+                for row in &mut slot[self.ctx_end..end] {
+                    *row = [0; A];
+                }
+            }
+            self.ctx_end = end;
+        }
     }
 
     #[inline]
@@ -711,7 +735,7 @@ impl<const C: usize, const B: usize, const A: usize> JointHistogram<C, B, A> {
     /// an out-of-range context or action. *O*(number of distinct bins).
     pub fn count(&self, context: usize, bin: i32, action: u8) -> u32 {
         match self.slot(bin) {
-            Some(slot) => self.counts[slot]
+            Some(slot) => self.counts[slot][..self.ctx_end]
                 .get(context)
                 .and_then(|row| row.get(usize::from(action)))
                 .copied()
@@ -773,7 +797,7 @@ impl<const C: usize, const B: usize, const A: usize> JointHistogram<C, B, A> {
         let mut hx = 0.0f32;
         let mut hy = [0.0f32; A];
         let mut mi = [0.0f32; A];
-        for c in 0..C {
+        for c in 0..self.ctx_end {
             let mut n_c = 0u32;
             let mut sum_x = 0.0f32;
             let mut m_c = [0u32; A];
@@ -812,7 +836,7 @@ impl<const C: usize, const B: usize, const A: usize> JointHistogram<C, B, A> {
         for slot in slots {
             let mut n_x = 0u32;
             let mut m_x = [0u32; A];
-            for row in slot {
+            for row in &slot[..self.ctx_end] {
                 n_x += row.iter().sum::<u32>();
                 for (&m, mx) in row[acts.clone()].iter().zip(&mut m_x) {
                     *mx += m;

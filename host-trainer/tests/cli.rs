@@ -1,0 +1,224 @@
+//! The `isa` binary end to end: replay, scope output files and error messages.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::{Command, Output, Stdio};
+
+use serde_json::Value;
+
+fn isa(args: &[&str], stdin: &str) -> Output {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_isa"))
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the isa binary starts");
+    child
+        .stdin
+        .take()
+        .expect("piped stdin")
+        .write_all(stdin.as_bytes())
+        .expect("stdin accepts the input");
+    child.wait_with_output().expect("isa exits")
+}
+
+fn lines(out: &Output) -> Vec<Value> {
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("each output line is JSON"))
+        .collect()
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("isa-cli-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+#[test]
+fn replay_steps_the_task_by_its_rules() {
+    // Navigation, 2 agents at (0,0). Agent 1's y-1 is unavailable at y = 0 and becomes stay.
+    let out = isa(
+        &["replay", "--task", "navigation", "--agents", "2"],
+        "[4, 1]\n\n[2, 4]\n",
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v = lines(&out);
+    assert_eq!(v.len(), 2);
+    assert_eq!(
+        v[0]["state"],
+        serde_json::json!([1.0, 0.0, 0.0, 0.0, 12.0, 5.0, 12.0, 14.0])
+    );
+    assert_eq!(
+        v[0]["obs"][1],
+        serde_json::json!([0.0, 0.0, 12.0, 5.0, 12.0, 14.0])
+    );
+    // At (1,0) agent 0 may stay, y+1, x-1, x+1; at (0,0) agent 1 may stay, y+1, x+1.
+    assert_eq!(
+        v[0]["avail"],
+        serde_json::json!([[1, 0, 1, 1, 1], [1, 0, 1, 0, 1]])
+    );
+    assert_eq!(
+        v[1]["state"],
+        serde_json::json!([1.0, 1.0, 1.0, 0.0, 12.0, 5.0, 12.0, 14.0])
+    );
+    assert_eq!(v[1]["step"], 2);
+    assert_eq!(v[1]["reward"], 0.0);
+    assert_eq!(v[1]["done"], false);
+    assert_eq!(v[1]["success"], false);
+}
+
+#[test]
+fn replay_starts_a_new_episode_after_the_end() {
+    // Unlock with 1 agent: its lock is at (12,5): 12 x+1 then 5 y+1 unlocks it.
+    let mut input = String::new();
+    for _ in 0..12 {
+        input.push_str("[4]\n");
+    }
+    for _ in 0..5 {
+        input.push_str("[2]\n");
+    }
+    input.push_str("[4]\n");
+    let out = isa(&["replay", "--task", "unlock", "--agents", "1"], &input);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v = lines(&out);
+    assert_eq!(v.len(), 18);
+    assert_eq!(v[16]["reward"], 1.0);
+    assert_eq!(v[16]["done"], true);
+    assert_eq!(v[16]["success"], true);
+    assert_eq!(v[17]["episode"], 1);
+    assert_eq!(v[17]["step"], 1);
+    assert_eq!(v[17]["state"], serde_json::json!([1.0, 0.0, 12.0, 5.0]));
+}
+
+#[test]
+fn replay_errors_name_the_line() {
+    for (input, needle) in [
+        ("[0, 0, 0]\n[0, 0\n", "line 2"),
+        (
+            "[0, 0, 0]\n[0, 0]\n",
+            "line 2: 2 actions given, the task has 3 agents",
+        ),
+        (
+            "[0, 9, 0]\n",
+            "line 1: agent 1's action 9 is out of range 0..6",
+        ),
+        (
+            "[0, -1, 0]\n",
+            "line 1: agent 1's action -1 is out of range",
+        ),
+        ("\"stay\"\n", "line 1"),
+    ] {
+        let out = isa(&["replay", "--task", "shooting"], input);
+        assert!(!out.status.success(), "{input:?} was accepted");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "{input:?}: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
+    // Records before the bad line are written.
+    let out = isa(&["replay", "--task", "shooting"], "[0, 0, 0]\nnope\n");
+    assert_eq!(lines(&out).len(), 1);
+}
+
+#[test]
+fn bad_flags_are_clear_errors() {
+    for (args, needle) in [
+        (vec!["scope", "--task", "chess"], "invalid value 'chess'"),
+        (
+            vec!["scope", "--task", "shooting", "--agents", "6"],
+            "shooting takes 1 to 5 agents",
+        ),
+        (
+            vec!["scope", "--task", "navigation", "--agents", "51"],
+            "navigation takes 1 to 50 agents",
+        ),
+        (vec!["scope", "--agents", "0"], "takes 1 to 50 agents"),
+        (vec!["scope", "--delta=-0.5"], "--delta -0.5"),
+        (vec!["scope", "--transitions", "0"], "--transitions 0"),
+        (
+            vec!["replay", "--task", "unlock", "--agents", "99"],
+            "unlock takes 1 to 50 agents",
+        ),
+    ] {
+        let out = isa(&args, "");
+        assert!(!out.status.success(), "{args:?} was accepted");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
+}
+
+#[test]
+fn scope_writes_json_and_heat_maps() {
+    let dir = scratch("scope");
+    let json = dir.join("scope.json");
+    let png = dir.join("scope.png");
+    let out = isa(
+        &[
+            "scope",
+            "--task",
+            "shooting",
+            "--seed",
+            "3",
+            "--json",
+            json.to_str().unwrap(),
+            "--heatmap",
+            png.to_str().unwrap(),
+        ],
+        "",
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("D^c = {shots}"), "{text}");
+    assert!(text.contains("D(shoot) = {shots}"), "{text}");
+
+    let report: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(report["d_c"], serde_json::json!([6]));
+    assert_eq!(report["d_i"][1], serde_json::json!([2, 3, 6]));
+    assert_eq!(report["d_special"][2], serde_json::json!([4, 5]));
+    assert_eq!(report["d_action"][0][5], serde_json::json!([6]));
+    for key in ["scores_conditioned", "scores_pooled"] {
+        let t = report[key].as_array().unwrap();
+        assert_eq!(t.len(), 3, "{key}: agents");
+        assert_eq!(t[0].as_array().unwrap().len(), 6, "{key}: actions");
+        assert_eq!(t[0][0].as_array().unwrap().len(), 7, "{key}: dims");
+    }
+    assert_eq!(report["config"]["seed"], 3);
+
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    let width = u32::from_be_bytes(bytes[16..20].try_into().unwrap());
+    let height = u32::from_be_bytes(bytes[20..24].try_into().unwrap());
+    assert!(width > 400 && height > 300, "{width}x{height}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn scope_refuses_an_unwritable_output() {
+    let out = isa(
+        &[
+            "scope",
+            "--task",
+            "shooting",
+            "--json",
+            "/nonexistent-dir/x.json",
+        ],
+        "",
+    );
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("/nonexistent-dir/x.json"), "{err}");
+}
