@@ -19,9 +19,11 @@ rustc --version
 
 step "format"
 cargo fmt --all -- --check
+(cd tests/firmware && cargo fmt -- --check)
 
 step "clippy"
 cargo clippy --workspace --all-targets -- -D warnings
+(cd tests/firmware && cargo clippy --release -- -D warnings)
 
 step "tests (host)"
 cargo test --workspace
@@ -37,8 +39,19 @@ for target in thumbv7em-none-eabihf thumbv6m-none-eabi; do
     cargo build -p isa-core --no-default-features --features defmt --target "$target"
 done
 
-step "no-allocator link (isa-core in a firmware image without a global allocator)"
+step "no-allocator link: isa-core and the cross-target cases in a firmware image"
 (cd tests/firmware && cargo build --release)
+
+step "cross-target cases on an emulated Cortex-M4 (QEMU mps2-an386)"
+if ! command -v qemu-system-arm >/dev/null; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+        apt-get update -qq && apt-get install -y -qq --no-install-recommends qemu-system-arm
+    else
+        echo "error: qemu-system-arm is missing; install it (Debian: apt-get install -y qemu-system-arm)" >&2
+        exit 1
+    fi
+fi
+(cd tests/firmware && cargo run --release)
 
 step "docs"
 RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps

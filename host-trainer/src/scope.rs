@@ -402,9 +402,10 @@ impl ScopeReport {
             "  transitions per agent: {:?}, contexts per agent: {:?}",
             self.transitions, self.contexts
         )?;
-        let width = self.action_names.iter().map(|n| n.len()).max().unwrap_or(0);
         for i in 0..self.d_i.len() {
             writeln!(w, "agent {i}")?;
+            // (label, set, detail) rows, aligned on the '='.
+            let mut rows: Vec<(String, &[usize], String)> = Vec::new();
             for (a, name) in self.action_names.iter().enumerate() {
                 let dims = &self.d_action[i][a];
                 let scores: Vec<String> = dims
@@ -414,30 +415,16 @@ impl ScopeReport {
                 let detail = if scores.is_empty() {
                     String::new()
                 } else {
-                    format!("  scores {}", scores.join(", "))
+                    format!("  score {}", scores.join(", "))
                 };
-                writeln!(
-                    w,
-                    "  D({name}){:pad$} = {}{detail}",
-                    "",
-                    self.set_text(dims),
-                    pad = width - name.len()
-                )?;
+                rows.push((format!("D({name})"), dims, detail));
             }
-            writeln!(
-                w,
-                "  D_{i}{:pad$} = {}",
-                "",
-                self.set_text(&self.d_i[i]),
-                pad = width + 1 - i.to_string().len()
-            )?;
-            writeln!(
-                w,
-                "  D^({i}-c){:pad$} = {}",
-                "",
-                self.set_text(&self.d_special[i]),
-                pad = (width + 1).saturating_sub(i.to_string().len() + 5)
-            )?;
+            rows.push((format!("D_{i}"), &self.d_i[i], String::new()));
+            rows.push((format!("D^({i}-c)"), &self.d_special[i], String::new()));
+            let width = rows.iter().map(|r| r.0.len()).max().unwrap_or(0);
+            for (label, dims, detail) in rows {
+                writeln!(w, "  {label:width$} = {}{detail}", self.set_text(dims))?;
+            }
         }
         writeln!(w, "D^c = {}", self.set_text(&self.d_c))?;
         if !self.dummy_agents.is_empty() {

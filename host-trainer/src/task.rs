@@ -80,7 +80,7 @@ pub fn action_name(a: usize) -> &'static str {
 /// A short name for state dimension `k` of a grid task with `n` agents: `x3`, `y3` for agent
 /// 3's position, `Lx2`/`Ly2` for landmark or lock 2, `shots` for the shot counter.
 pub fn dim_name(kind: GridTaskKind, n: usize, k: usize) -> String {
-    let axis = |j: usize| if j % 2 == 0 { "x" } else { "y" };
+    let axis = |j: usize| if j.is_multiple_of(2) { "x" } else { "y" };
     if k < 2 * n {
         return format!("{}{}", axis(k), k / 2);
     }

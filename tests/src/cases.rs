@@ -1,19 +1,34 @@
 //! The cases. Each one states the reference its expected values come from.
 
+use isa_core::counter::VisitCounter;
 use isa_core::env::MultiAgentEnv;
+use isa_core::goal::{exploration_bonus, goal_reward, segment_distance};
+use isa_core::goal_buffer::{GoalBuffer, Inserted};
 use isa_core::grid::{GridTask, GridTaskKind};
+use isa_core::mi::{mutual_info, normalized_mutual_info, JointHistogram};
 use isa_core::rng::Rng;
 use isa_core::scope::{DimSet, Scopes};
 
-use crate::{check, CaseResult};
+use crate::{check, check_close, Case, CaseResult};
 
 /// Every case of this module, by name (the host test checks it runs exactly these).
-pub const ALL: &[(&str, fn() -> CaseResult)] = &[
+pub const ALL: &[Case] = &[
     ("rng_reference_stream", rng_reference_stream),
     ("dim_set_algebra", dim_set_algebra),
     ("scopes_of_shooting_table", scopes_of_shooting_table),
     ("navigation_scripted_solve", navigation_scripted_solve),
     ("shooting_needs_height", shooting_needs_height),
+    ("mi_matches_sklearn", mi_matches_sklearn),
+    (
+        "conditioned_score_is_a_ratio_of_sums",
+        conditioned_score_is_a_ratio_of_sums,
+    ),
+    ("segment_distance_and_credit", segment_distance_and_credit),
+    (
+        "visit_counter_is_exact_until_full",
+        visit_counter_is_exact_until_full,
+    ),
+    ("goal_buffer_set_and_eviction", goal_buffer_set_and_eviction),
 ];
 
 /// PCG32 with `pcg32_srandom_r(42, 54)` gives the reference C demo's first outputs.
@@ -106,4 +121,114 @@ pub fn shooting_needs_height() -> CaseResult {
     check(!env.avail_actions(0).contains(5), "y = 5: no shot")?;
     env.step(&[2]).map_err(|_| "step")?;
     check(env.avail_actions(0).contains(5), "y = 6: shot available")
+}
+
+/// MI and NMI of a 3x3 table against scikit-learn 1.9.1:
+///
+/// ```python
+/// from sklearn.metrics import mutual_info_score, normalized_mutual_info_score
+/// x = [0]*5 + [1]*3 + [2]*2;  y = [0,0,0,1,2, 1,1,2, 2,0]
+/// mutual_info_score(x, y)             # 0.2841810191281737
+/// normalized_mutual_info_score(x, y)  # 0.2682784150773996
+/// ```
+pub fn mi_matches_sklearn() -> CaseResult {
+    // Rows x = 0, 1, 2; columns y = 0, 1, 2.
+    let joint = [3, 1, 1, 0, 2, 1, 1, 0, 1];
+    let mi = mutual_info(&joint, 3, 3).map_err(|_| "shape")?;
+    let nmi = normalized_mutual_info(&joint, 3, 3).map_err(|_| "shape")?;
+    check_close(mi, 0.284_181_02, 1e-5, "MI differs from sklearn")?;
+    check_close(nmi, 0.268_278_42, 1e-5, "NMI differs from sklearn")?;
+    // Both constant: sklearn says 1.0, ISA's convention is 0.
+    let constant = normalized_mutual_info(&[7], 1, 1).map_err(|_| "shape")?;
+    check(constant == 0.0, "NMI of constants is 0")
+}
+
+/// Two contexts, hand-computed. Context 0: X = Y exactly (2 samples each of (0,0), (1,1));
+/// context 1: X constant 0, Y balanced (4 samples). I(X;Y|C) = 0.5 ln 2, H(X|C) = 0.5 ln 2,
+/// H(Y|C) = ln 2, so the conditioned score is 0.5 / 0.75 = 2/3, while the mean of the
+/// per-context NMIs would be (1 + 0) / 2 = 1/2.
+pub fn conditioned_score_is_a_ratio_of_sums() -> CaseResult {
+    let mut h = JointHistogram::<2, 4, 2>::new();
+    for (c, x, a) in [(0, 0, 0), (0, 0, 0), (0, 1, 1), (0, 1, 1)] {
+        h.add(c, x, a).map_err(|_| "add")?;
+    }
+    for (c, x, a) in [(1, 0, 0), (1, 0, 0), (1, 0, 1), (1, 0, 1)] {
+        h.add(c, x, a).map_err(|_| "add")?;
+    }
+    let s = h.score(1);
+    check_close(s.conditioned, 2.0 / 3.0, 1e-5, "conditioned score")?;
+    check_close(
+        s.conditional_mi,
+        0.5 * core::f32::consts::LN_2,
+        1e-5,
+        "conditional MI",
+    )
+}
+
+/// Euclid + lambda * Hamming, and the gate of Equation (4).
+pub fn segment_distance_and_credit() -> CaseResult {
+    // |(0,3) - (4,0)| = 5, two components differ.
+    let d = segment_distance(&[0.0, 3.0], &[4.0, 0.0], 10.0).map_err(|_| "len")?;
+    check_close(d, 25.0, 1e-6, "5 + 10 * 2")?;
+    let d_c = DimSet::<4>::from_dims(&[2]).map_err(|_| "dims")?;
+    let d_s = DimSet::<4>::from_dims(&[0]).map_err(|_| "dims")?;
+    let (s, s_next) = ([0.0, 9.0, 0.0], [1.0, 9.0, 1.0]);
+    let (g_c, g_s) = ([3.0], [2.0]);
+    let open =
+        goal_reward(&s, &s_next, &g_c, &g_s, &d_c, &d_s, true, 0.5, 0.0).map_err(|_| "reward")?;
+    // Common: 3 - 2 = 1; special: 0.5 * (2 - 1) = 0.5.
+    check_close(open.total, 1.5, 1e-6, "gate open")?;
+    let shut =
+        goal_reward(&s, &s_next, &g_c, &g_s, &d_c, &d_s, false, 0.5, 0.0).map_err(|_| "reward")?;
+    check_close(shut.total, 0.5, 1e-6, "gate shut")?;
+    let bonus = exploration_bonus(4, 16, false, 0.2).map_err(|_| "bonus")?;
+    check_close(
+        bonus.total,
+        0.2 / 4.0,
+        1e-7,
+        "Eq. 5 without the common term",
+    )
+}
+
+/// Counts are exact while the table has room; a new key in a full table is refused.
+pub fn visit_counter_is_exact_until_full() -> CaseResult {
+    let mut c = VisitCounter::<4>::new();
+    for (k, times) in [(1, 3u32), (2, 1), (3, 2), (4, 5)] {
+        for t in 1..=times {
+            check(c.increment(&[k, -k]) == Ok(t), "count goes up by one")?;
+        }
+    }
+    check(c.is_full(), "four keys fill four slots")?;
+    check(c.increment(&[5, -5]).is_err(), "a fifth key is refused")?;
+    check(
+        c.get(&[4, -4]) == 5 && c.get(&[5, -5]) == 0,
+        "counts unchanged",
+    )?;
+    check(c.increment(&[1, -1]) == Ok(4), "known keys still count")
+}
+
+/// No exact duplicates, oldest evicted first, uniform sampling from a seeded RNG.
+pub fn goal_buffer_set_and_eviction() -> CaseResult {
+    let mut b = GoalBuffer::<2, 3>::new(3).map_err(|_| "new")?;
+    check(b.insert(&[1.0, 2.0, 3.0]) == Ok(Inserted::New), "first")?;
+    check(
+        b.insert(&[1.0, 2.0, 3.0]) == Ok(Inserted::Duplicate),
+        "duplicate",
+    )?;
+    check(b.insert(&[4.0, 5.0, 6.0]) == Ok(Inserted::New), "second")?;
+    check(
+        b.insert(&[7.0, 8.0, 9.0]) == Ok(Inserted::NewEvicted),
+        "third evicts",
+    )?;
+    check(
+        b.get(0) == Some(&[4.0, 5.0, 6.0][..]),
+        "oldest left is the second",
+    )?;
+    let mut rng = Rng::new(5);
+    let mut seen = [0u32; 2];
+    for _ in 0..200 {
+        let g = b.sample(&mut rng).ok_or("sample")?;
+        seen[(g[0] == 7.0) as usize] += 1;
+    }
+    check(seen[0] > 70 && seen[1] > 70, "both goals are drawn")
 }

@@ -2,8 +2,8 @@
 //!
 //! Each case is a plain `fn() -> Result<(), &'static str>` that needs nothing but `core`, so
 //! the very same cases run on the host (`tests/host.rs` turns each into a `#[test]`) and,
-//! unchanged, on an emulated Cortex-M4 (a bare-metal runner, to come with the cross-target
-//! issue). [`ALL`] lists them by name.
+//! unchanged, on an emulated Cortex-M4 (`tests/firmware`, under QEMU `mps2-an386`). [`ALL`]
+//! lists them by name.
 #![no_std]
 #![deny(unsafe_code)]
 #![deny(missing_docs)]
@@ -13,8 +13,11 @@ pub mod cases;
 /// The outcome of one case: `Err` carries a message saying what did not hold.
 pub type CaseResult = Result<(), &'static str>;
 
+/// A named case.
+pub type Case = (&'static str, fn() -> CaseResult);
+
 /// Every case, by name.
-pub const ALL: &[(&str, fn() -> CaseResult)] = cases::ALL;
+pub const ALL: &[Case] = cases::ALL;
 
 /// Fails with `msg` unless `cond` holds.
 #[inline]

@@ -25,4 +25,9 @@ host_cases!(
     scopes_of_shooting_table,
     navigation_scripted_solve,
     shooting_needs_height,
+    mi_matches_sklearn,
+    conditioned_score_is_a_ratio_of_sums,
+    segment_distance_and_credit,
+    visit_counter_is_exact_until_full,
+    goal_buffer_set_and_eviction,
 );

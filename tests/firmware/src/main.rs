@@ -1,45 +1,51 @@
-//! A bare-metal image that links isa-core's kernels without a global allocator.
+//! A bare-metal image that links isa-core without a global allocator and runs the
+//! cross-target cases of `isa-tests` on the target.
 //!
-//! It runs one random Navigation episode, scores the agent-0 data with the MI kernels, builds
-//! the scopes and credit, and exits through semihosting (0 on success). Its purpose in CI is
-//! the link itself: any use of `alloc` in isa-core's dependency graph makes this image fail to
-//! link ("no global memory allocator found"). It also runs under QEMU `mps2-an386`.
+//! In CI the link itself is the gate: any use of `alloc` in isa-core's dependency graph makes
+//! this image fail to link ("no global memory allocator found"). Under QEMU (`mps2-an386`,
+//! Cortex-M4F) it runs every case of `isa_tests::ALL`, prints `test NAME ... ok|FAILED` and
+//! `N passed, N failed` through semihosting, and exits 0 when all pass, 1 otherwise.
 #![no_std]
 #![no_main]
 
-use core::hint::black_box;
-
-use cortex_m_rt::entry;
+use cortex_m_rt::{entry, exception, ExceptionFrame};
 use cortex_m_semihosting::debug::{self, EXIT_FAILURE, EXIT_SUCCESS};
-use isa_core::env::MultiAgentEnv;
-use isa_core::grid::{GridTask, GridTaskKind};
-use isa_core::rng::Rng;
+use cortex_m_semihosting::hprintln;
 
 #[panic_handler]
-fn panic(_: &core::panic::PanicInfo) -> ! {
+fn panic(info: &core::panic::PanicInfo) -> ! {
+    hprintln!("panic: {}", info);
     debug::exit(EXIT_FAILURE);
     loop {}
 }
 
-fn run() -> Result<(), ()> {
-    let mut env = GridTask::new(GridTaskKind::Navigation, 7).map_err(|_| ())?;
-    let mut rng = Rng::new(black_box(1));
-    env.reset(0);
-    let mut actions = [0u8; 7];
-    let mut total = 0.0f32;
-    while !env.is_done() {
-        for (i, a) in actions.iter_mut().enumerate() {
-            *a = env.avail_actions(i).sample(&mut rng);
-        }
-        total += env.step(&actions).map_err(|_| ())?.reward;
-    }
-    black_box(total);
-    Ok(())
+#[exception]
+unsafe fn HardFault(_frame: &ExceptionFrame) -> ! {
+    hprintln!("hard fault");
+    debug::exit(EXIT_FAILURE);
+    loop {}
 }
 
 #[entry]
 fn main() -> ! {
-    let code = if run().is_ok() { EXIT_SUCCESS } else { EXIT_FAILURE };
-    debug::exit(code);
+    let (mut passed, mut failed) = (0u32, 0u32);
+    for (name, case) in isa_tests::ALL {
+        match case() {
+            Ok(()) => {
+                passed += 1;
+                hprintln!("test {} ... ok", name);
+            }
+            Err(msg) => {
+                failed += 1;
+                hprintln!("test {} ... FAILED: {}", name, msg);
+            }
+        }
+    }
+    hprintln!("{} passed, {} failed", passed, failed);
+    debug::exit(if failed == 0 {
+        EXIT_SUCCESS
+    } else {
+        EXIT_FAILURE
+    });
     loop {}
 }
