@@ -41,9 +41,10 @@ struct ScopeArgs {
     seed: u64,
     /// Threshold: a dimension is in D(a) when its score is above it (default 0.3 for the
     /// normalised scores, 0.25 nats for `mi`).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     delta: Option<f32>,
-    /// Minimum transitions collected per agent (default: the task's preset, 2,000).
+    /// Minimum transitions collected per agent (default: the task's preset, 2,000; at most
+    /// 1,000,000, and at most 512 distinct contexts per agent).
     #[arg(long)]
     transitions: Option<usize>,
     /// The score thresholded into the sets.

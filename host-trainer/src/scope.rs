@@ -27,6 +27,8 @@ pub const MAX_BINS: usize = 32;
 pub const MAX_ACTIONS: usize = 32;
 /// Agents of a team.
 pub const MAX_AGENTS: usize = 64;
+/// Transitions collected per agent at most (the rows are held in memory).
+pub const MAX_TRANSITIONS: usize = 1_000_000;
 
 /// The histogram type used for every score.
 pub type Histogram = JointHistogram<MAX_CONTEXTS, MAX_BINS, MAX_ACTIONS>;
@@ -51,6 +53,15 @@ pub enum Scoring {
 }
 
 impl Scoring {
+    /// This scoring's value out of the three scores of a cell.
+    pub fn pick(self, s: &ActionScore) -> f32 {
+        match self {
+            Scoring::Conditioned => s.conditioned,
+            Scoring::Pooled => s.pooled,
+            Scoring::Mi => s.conditional_mi,
+        }
+    }
+
     /// The default threshold for this score.
     pub fn default_delta(self) -> f32 {
         match self {
@@ -98,6 +109,12 @@ impl ScopeConfig {
         }
         if self.transitions == 0 {
             bail!("--transitions 0: at least one transition per agent is needed");
+        }
+        if self.transitions > MAX_TRANSITIONS {
+            bail!(
+                "--transitions {}: at most {MAX_TRANSITIONS} transitions per agent are kept in memory",
+                self.transitions
+            );
         }
         if !(self.w_bin > 0.0 && self.w_bin.is_finite()) {
             bail!("bin width {}: must be a finite number > 0", self.w_bin);
@@ -263,8 +280,8 @@ pub struct ScopeReport {
     pub scopes: Box<TeamScopes>,
 }
 
-fn dims_of<const W: usize>(d: &DimSet<W>) -> Vec<usize> {
-    d.iter().collect()
+fn dims_of<const W: usize>(d: Option<&DimSet<W>>) -> Vec<usize> {
+    d.map_or_else(Vec::new, |d| d.iter().collect())
 }
 
 /// Collected data of every agent, ready to score.
@@ -306,12 +323,11 @@ pub fn analyse(data: &TeamData, cfg: &ScopeConfig) -> Result<ScopeReport> {
                 .with_context(|| format!("scoring agent {i}"))?,
         );
     }
-    let pick = |s: &ActionScore| match cfg.scoring {
-        Scoring::Conditioned => s.conditioned,
-        Scoring::Pooled => s.pooled,
-        Scoring::Mi => s.conditional_mi,
-    };
-    let flat: Vec<f32> = scores.iter().flatten().map(pick).collect();
+    let flat: Vec<f32> = scores
+        .iter()
+        .flatten()
+        .map(|s| cfg.scoring.pick(s))
+        .collect();
     let scopes = Box::new(TeamScopes::from_scores(
         n_agents, n_actions, dims, &flat, cfg.delta,
     )?);
@@ -343,7 +359,7 @@ pub fn analyse(data: &TeamData, cfg: &ScopeConfig) -> Result<ScopeReport> {
             })
             .collect(),
         d_i: (0..n_agents).map(|i| dims_of(scopes.d_i(i))).collect(),
-        d_c: dims_of(scopes.d_c()),
+        d_c: dims_of(Some(scopes.d_c())),
         d_special: (0..n_agents)
             .map(|i| dims_of(scopes.d_special(i)))
             .collect(),

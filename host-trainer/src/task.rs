@@ -1,7 +1,7 @@
 //! The tasks a user can name on the command line, their presets, and readable names for
 //! their actions and state dimensions.
 
-use anyhow::{bail, Result};
+use anyhow::{anyhow, Result};
 use isa_core::grid::{GridTask, GridTaskKind};
 use serde::Serialize;
 
@@ -35,7 +35,6 @@ impl TaskName {
     /// The influence-scope preset of `hyperparameters.md` for this task.
     pub fn scope_preset(self) -> ScopePreset {
         ScopePreset {
-            delta: 0.3,
             transitions: 2_000,
             windows: 1,
             w_bin: 0.05,
@@ -46,8 +45,6 @@ impl TaskName {
 /// The influence-scope settings of a task (`hyperparameters.md`).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct ScopePreset {
-    /// Threshold on the normalised score.
-    pub delta: f32,
     /// Transitions collected per agent.
     pub transitions: usize,
     /// Window W of state changes.
@@ -56,19 +53,12 @@ pub struct ScopePreset {
     pub w_bin: f32,
 }
 
-/// Builds `task` with `agents` agents (the paper's count when `None`), with a message naming
-/// the limit when the count is out of range.
+/// Builds `task` with `agents` agents (the paper's count when `None`); an out-of-range count
+/// is an error naming the flag and the limit.
 pub fn make_task(task: TaskName, agents: Option<usize>) -> Result<GridTask> {
     let kind = task.kind();
     let n = agents.unwrap_or(kind.default_agents());
-    if n == 0 || n > kind.max_agents() {
-        bail!(
-            "--agents {n}: {} takes 1 to {} agents",
-            kind.name(),
-            kind.max_agents()
-        );
-    }
-    Ok(GridTask::new(kind, n)?)
+    GridTask::new(kind, n).map_err(|e| anyhow!("--agents {n}: {e}"))
 }
 
 /// A short name for action `a` of a grid task.

@@ -135,18 +135,27 @@ fn bad_flags_are_clear_errors() {
         (vec!["scope", "--task", "chess"], "invalid value 'chess'"),
         (
             vec!["scope", "--task", "shooting", "--agents", "6"],
-            "shooting takes 1 to 5 agents",
+            "--agents 6: the shooting task takes at most 5 agents, got 6",
         ),
         (
             vec!["scope", "--task", "navigation", "--agents", "51"],
-            "navigation takes 1 to 50 agents",
+            "the navigation task takes at most 50 agents",
         ),
-        (vec!["scope", "--agents", "0"], "takes 1 to 50 agents"),
+        (
+            vec!["scope", "--agents", "0"],
+            "--agents 0: a grid task needs at least one agent",
+        ),
         (vec!["scope", "--delta=-0.5"], "--delta -0.5"),
+        (vec!["scope", "--delta", "-1"], "--delta -1"),
+        (vec!["scope", "--delta", "NaN"], "--delta NaN"),
         (vec!["scope", "--transitions", "0"], "--transitions 0"),
         (
+            vec!["scope", "--transitions", "1000001"],
+            "at most 1000000 transitions",
+        ),
+        (
             vec!["replay", "--task", "unlock", "--agents", "99"],
-            "unlock takes 1 to 50 agents",
+            "the unlock task takes at most 50 agents",
         ),
     ] {
         let out = isa(&args, "");

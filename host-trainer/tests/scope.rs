@@ -1,7 +1,11 @@
 //! The influence-scope phase against the table at the end of `grid-tasks.md`.
 
-use host_trainer::scope::{estimate, ScopeConfig, ScopeReport, Scoring};
+use host_trainer::scope::{collect_agent, estimate, ScopeConfig, ScopeReport, Scoring};
 use host_trainer::task::TaskName;
+use isa_core::env::{ActionMask, MultiAgentEnv, StepError, StepOutcome};
+use isa_core::mi::NO_ACTION;
+use isa_core::rng::Rng;
+use isa_core::LenMismatch;
 
 fn config(task: TaskName, agents: usize, seed: u64, scoring: Scoring) -> ScopeConfig {
     ScopeConfig {
@@ -145,7 +149,8 @@ fn collection_protocol() {
     let report = estimate(&config(TaskName::Navigation, 7, 0, Scoring::Conditioned)).unwrap();
     // Whole 60-step episodes until at least 2,000 transitions: 34 episodes.
     assert!(report.transitions.iter().all(|&t| t == 2_040));
-    // One fresh context a episode; with 5^6 tuples a repeat is rare.
+    // One fresh context an episode; at (0,0) each other agent has 3 available actions, so
+    // there are 3^6 = 729 tuples and a repeat among 34 draws is rare.
     assert!(report.contexts.iter().all(|&c| (30..=34).contains(&c)));
     // Same seed, same report; another seed, other data.
     let again = estimate(&config(TaskName::Navigation, 7, 0, Scoring::Conditioned)).unwrap();
@@ -169,5 +174,163 @@ fn bad_settings_are_errors() {
         .contains("--transitions"));
     let cfg = config(TaskName::Shooting, 6, 0, Scoring::Conditioned);
     let msg = estimate(&cfg).unwrap_err().to_string();
-    assert!(msg.contains("1 to 5 agents"), "{msg}");
+    assert!(msg.contains("takes at most 5 agents"), "{msg}");
+}
+
+/// A task that records every joint action, with a mask that changes mid-episode.
+struct Recorder {
+    step: usize,
+    episode: usize,
+    /// (episode, step, masks before the step, joint action)
+    log: Vec<(usize, usize, Vec<u32>, Vec<u8>)>,
+}
+
+impl Recorder {
+    const AGENTS: usize = 3;
+    const LIMIT: usize = 5;
+
+    /// All 4 actions at steps 0 and 1; from step 2 on only actions 1 and 2, so a fixed 0 or 3
+    /// must fall back to the first available action, 1.
+    fn mask(&self) -> ActionMask {
+        if self.step < 2 {
+            ActionMask::all(4)
+        } else {
+            ActionMask(0b0110)
+        }
+    }
+}
+
+impl MultiAgentEnv for Recorder {
+    fn n_agents(&self) -> usize {
+        Self::AGENTS
+    }
+    fn n_actions(&self) -> usize {
+        4
+    }
+    fn obs_dim(&self) -> usize {
+        1
+    }
+    fn state_dim(&self) -> usize {
+        2
+    }
+    fn episode_limit(&self) -> usize {
+        Self::LIMIT
+    }
+    fn reset(&mut self, _seed: u64) {
+        if !self.log.is_empty() {
+            self.episode += 1;
+        }
+        self.step = 0;
+    }
+    fn step(&mut self, actions: &[u8]) -> Result<StepOutcome, StepError> {
+        let masks = (0..Self::AGENTS).map(|i| self.avail_actions(i).0).collect();
+        self.log
+            .push((self.episode, self.step, masks, actions.to_vec()));
+        self.step += 1;
+        Ok(StepOutcome {
+            reward: 0.0,
+            done: self.is_done(),
+            success: false,
+            terminal: false,
+        })
+    }
+    fn avail_actions(&self, _agent: usize) -> ActionMask {
+        self.mask()
+    }
+    fn write_obs(&self, _agent: usize, out: &mut [f32]) -> Result<(), LenMismatch> {
+        out.fill(self.step as f32);
+        Ok(())
+    }
+    fn write_state(&self, out: &mut [f32]) -> Result<(), LenMismatch> {
+        out.fill(self.step as f32);
+        Ok(())
+    }
+    fn steps(&self) -> usize {
+        self.step
+    }
+    fn is_done(&self) -> bool {
+        self.step >= Self::LIMIT
+    }
+    fn is_success(&self) -> bool {
+        false
+    }
+}
+
+#[test]
+fn collection_follows_the_protocol_step_by_step() {
+    let mut env = Recorder {
+        step: 0,
+        episode: 0,
+        log: Vec::new(),
+    };
+    let agent = 1;
+    let data = collect_agent(&mut env, agent, 300, &mut Rng::new(11)).unwrap();
+    assert_eq!(data.transitions, 300);
+    // 60 episodes of 5 transitions, each with 6 rows (the last without an action).
+    assert_eq!(data.actions.len(), 360);
+    let episodes = env.log.last().unwrap().0 + 1;
+    assert_eq!(episodes, 60);
+
+    let mut context_of_tuple = std::collections::HashMap::new();
+    let mut agent_counts = [0u32; 4];
+    for e in 0..episodes {
+        let steps: Vec<_> = env.log.iter().filter(|l| l.0 == e).collect();
+        assert_eq!(steps.len(), Recorder::LIMIT);
+        let fixed = steps[0].3.clone();
+        for (_, t, masks, actions) in &steps {
+            for j in 0..Recorder::AGENTS {
+                let mask = ActionMask(masks[j]);
+                assert!(
+                    mask.contains(actions[j]),
+                    "episode {e} step {t}: unavailable action"
+                );
+                if j == agent {
+                    agent_counts[actions[j] as usize] += 1;
+                } else if mask.contains(fixed[j]) {
+                    assert_eq!(
+                        actions[j], fixed[j],
+                        "episode {e} step {t}: agent {j} keeps its action"
+                    );
+                } else {
+                    assert_eq!(
+                        actions[j],
+                        mask.first().unwrap(),
+                        "falls back to the first available"
+                    );
+                }
+            }
+        }
+        // The rows of this episode carry one context; equal tuples share it, others do not.
+        let rows: Vec<usize> = (0..data.episodes.len())
+            .filter(|&r| data.episodes[r] as usize == e)
+            .collect();
+        assert_eq!(rows.len(), Recorder::LIMIT + 1);
+        let ctx = data.contexts[rows[0]];
+        assert!(rows.iter().all(|&r| data.contexts[r] == ctx));
+        let mut others = fixed.clone();
+        others[agent] = 0;
+        let known = *context_of_tuple.entry(others).or_insert(ctx);
+        assert_eq!(known, ctx, "episode {e}: equal tuples share a context");
+        // Recorded actions are agent 1's; the last row has none.
+        for (k, (_, _, _, actions)) in steps.iter().enumerate() {
+            assert_eq!(data.actions[rows[k]], actions[agent]);
+        }
+        assert_eq!(data.actions[*rows.last().unwrap()], NO_ACTION);
+    }
+    let distinct: std::collections::HashSet<_> = context_of_tuple.values().collect();
+    assert_eq!(
+        distinct.len(),
+        context_of_tuple.len(),
+        "distinct tuples, distinct contexts"
+    );
+    assert_eq!(data.n_contexts, context_of_tuple.len());
+    // Agent 1 is uniform among the available actions: steps 0-1 over 4 actions, 2-4 over {1, 2}.
+    // Expected counts: actions 0 and 3: 120 * 1/4 = 30 each; 1 and 2: 30 + 90 = 120 each.
+    for (a, expected) in [(0, 30.0), (1, 120.0), (2, 120.0), (3, 30.0)] {
+        let got = agent_counts[a] as f64;
+        assert!(
+            (got - expected).abs() < 4.0 * expected.sqrt() + 4.0,
+            "action {a}: {got}"
+        );
+    }
 }

@@ -1041,15 +1041,17 @@ pub fn score_rollout<const C: usize, const B: usize, const A: usize>(
         }
     }
 
+    let rows = rollout.rows();
+    if u32::try_from(rows).is_err() {
+        return Err(MiError::TooManyRows { rows });
+    }
     out.fill(ActionScore::default());
     let mut table = [0.0f32; XLOGX_TABLE_LEN];
     let xl = XLogX::with_table(&mut table);
     let mut scores = [ActionScore::default(); A];
     let scores = &mut scores[..n_actions];
-    let rows = rollout.rows();
-    if u32::try_from(rows).is_err() {
-        return Err(MiError::TooManyRows { rows });
-    }
+    // A window as long as the data has no pairs and scores 0: never loop past it.
+    let windows = cfg.windows.min(rows.saturating_sub(1));
 
     // Dimensions that never change inside an episode have every change 0, one bin, and
     // score 0: find them with one contiguous pass per block of 64 dimensions and skip them.
@@ -1059,7 +1061,7 @@ pub fn score_rollout<const C: usize, const B: usize, const A: usize>(
         let width = (dims - block).min(64);
         let moving = moving_dims(rollout, block, width);
         for dim in (block..block + width).filter(|d| (moving >> (d - block)) & 1 == 1) {
-            for window in 1..=cfg.windows {
+            for window in 1..=windows {
                 hist.clear();
                 // `run_end` is the first row after the episode of row `r`.
                 let mut run_end = 0;

@@ -309,6 +309,8 @@ pub enum ScopeError {
     TooManyDims(DimOutOfRange),
     /// The score slice is not `agents * actions * dims` long.
     Scores(crate::LenMismatch),
+    /// The threshold is NaN or infinite.
+    InvalidThreshold,
     /// A score is NaN or infinite.
     NotFinite {
         /// Agent of the bad score.
@@ -331,6 +333,7 @@ impl fmt::Display for ScopeError {
             }
             ScopeError::TooManyDims(e) => write!(f, "too many state dimensions: {e}"),
             ScopeError::Scores(e) => write!(f, "{e}"),
+            ScopeError::InvalidThreshold => f.write_str("the threshold must be a finite number"),
             ScopeError::NotFinite { agent, action, dim } => write!(
                 f,
                 "score of agent {agent}, action {action}, dimension {dim} is not finite"
@@ -343,9 +346,9 @@ impl core::error::Error for ScopeError {}
 
 /// The influence scopes of a team: D(a) per agent and action, D_i, D^c and D^(i-c).
 ///
-/// Built once by [`Scopes::from_scores`]; every accessor is then infallible for agents below
-/// [`n_agents`](Self::n_agents) and actions below [`n_actions`](Self::n_actions) (and
-/// panics, like slice indexing, beyond the capacities).
+/// Built once by [`Scopes::from_scores`]. The set accessors return `None` for an agent at or
+/// beyond [`n_agents`](Self::n_agents) or an action at or beyond
+/// [`n_actions`](Self::n_actions); nothing panics.
 #[derive(Debug, Clone, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Scopes<const MAX_AGENTS: usize, const MAX_ACTIONS: usize, const W: usize = 4> {
@@ -393,6 +396,9 @@ impl<const MAX_AGENTS: usize, const MAX_ACTIONS: usize, const W: usize>
         }
         crate::error::check_len("score table", n_agents * n_actions * dims, scores.len())
             .map_err(ScopeError::Scores)?;
+        if !delta.is_finite() {
+            return Err(ScopeError::InvalidThreshold);
+        }
         let mut s = Scopes {
             n_agents,
             n_actions,
@@ -446,13 +452,17 @@ impl<const MAX_AGENTS: usize, const MAX_ACTIONS: usize, const W: usize>
     }
 
     /// D(a) of `agent`: the dimensions its action `action` influences.
-    pub fn d_action(&self, agent: usize, action: usize) -> &DimSet<W> {
-        &self.d_action[agent][action]
+    pub fn d_action(&self, agent: usize, action: usize) -> Option<&DimSet<W>> {
+        if agent < self.n_agents && action < self.n_actions {
+            Some(&self.d_action[agent][action])
+        } else {
+            None
+        }
     }
 
     /// D_i, the influence scope of `agent`.
-    pub fn d_i(&self, agent: usize) -> &DimSet<W> {
-        &self.d_i[agent]
+    pub fn d_i(&self, agent: usize) -> Option<&DimSet<W>> {
+        self.d_i[..self.n_agents].get(agent)
     }
 
     /// D^c, the team's common scope.
@@ -461,19 +471,21 @@ impl<const MAX_AGENTS: usize, const MAX_ACTIONS: usize, const W: usize>
     }
 
     /// D^(i-c), the special part of `agent`'s scope.
-    pub fn d_special(&self, agent: usize) -> &DimSet<W> {
-        &self.d_special[agent]
+    pub fn d_special(&self, agent: usize) -> Option<&DimSet<W>> {
+        self.d_special[..self.n_agents].get(agent)
     }
 
     /// Whether `action` of `agent` can move the common scope (D(a) ∩ D^c ≠ ∅): the gate of
-    /// Equations (4) and (5). False for an action beyond the task's.
+    /// Equations (4) and (5). False for an agent or action the team does not have.
     pub fn touches_common(&self, agent: usize, action: usize) -> bool {
-        action < self.n_actions && self.d_action[agent][action].intersects(&self.d_c)
+        self.d_action(agent, action)
+            .is_some_and(|d| d.intersects(&self.d_c))
     }
 
-    /// Whether `agent` is a "dummy agent" (empty D_i): it gets no goal reward.
+    /// Whether `agent` is a "dummy agent" (empty D_i): it gets no goal reward. False for an
+    /// agent the team does not have.
     pub fn is_dummy(&self, agent: usize) -> bool {
-        self.d_i[agent].is_empty()
+        self.d_i(agent).is_some_and(|d| d.is_empty())
     }
 
     /// G = max_i |D_i|, the padded length of every individual goal.
@@ -548,11 +560,14 @@ mod tests {
             0.0, 0.0, 0.0, 0.0, 0.3001,
         ];
         let s = Scopes::<4, 4>::from_scores(2, 3, 5, &scores, 0.3).unwrap();
-        assert!(s.d_action(0, 0).is_empty());
-        assert!(s.d_i(0).iter().eq([0, 4].into_iter()));
-        assert!(s.d_i(1).iter().eq([3, 4].into_iter()));
+        assert!(s.d_action(0, 0).unwrap().is_empty());
+        assert_eq!(s.d_action(0, 3), None);
+        assert_eq!(s.d_i(2), None);
+        assert!(!s.is_dummy(2) && !s.touches_common(2, 0));
+        assert!(s.d_i(0).unwrap().iter().eq([0, 4].into_iter()));
+        assert!(s.d_i(1).unwrap().iter().eq([3, 4].into_iter()));
         assert!(s.d_c().iter().eq([4].into_iter()));
-        assert!(s.d_special(0).iter().eq([0].into_iter()));
+        assert!(s.d_special(0).unwrap().iter().eq([0].into_iter()));
         assert!(s.touches_common(0, 2) && !s.touches_common(0, 1) && !s.touches_common(0, 9));
         assert_eq!(s.goal_len(), 2);
         // Exactly at the threshold is excluded.
@@ -560,7 +575,7 @@ mod tests {
         at[29] = 0.3;
         let s = Scopes::<4, 4>::from_scores(2, 3, 5, &at, 0.3).unwrap();
         assert!(s.d_c().is_empty());
-        assert!(s.d_i(1).iter().eq([3].into_iter()));
+        assert!(s.d_i(1).unwrap().iter().eq([3].into_iter()));
     }
 
     #[test]
@@ -583,6 +598,10 @@ mod tests {
                 action: 1,
                 dim: 2
             })
+        );
+        assert_eq!(
+            Scopes::<2, 4>::from_scores(2, 3, 5, &z, f32::NAN),
+            Err(ScopeError::InvalidThreshold)
         );
         let s = Scopes::<2, 4>::from_scores(2, 3, 5, &z, 0.3).unwrap();
         assert!(s.is_dummy(0) && s.is_dummy(1));

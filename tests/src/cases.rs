@@ -73,8 +73,11 @@ pub fn scopes_of_shooting_table() -> CaseResult {
     }
     let s = Scopes::<2, 6>::from_scores(2, 6, 5, &scores, 0.3).map_err(|_| "from_scores")?;
     check(s.d_c().iter().eq([4]), "D^c = {shots}")?;
-    check(s.d_i(1).iter().eq([2, 3, 4]), "D_1")?;
-    check(s.d_special(1).iter().eq([2, 3]), "D^(1-c)")?;
+    check(s.d_i(1).ok_or("no agent 1")?.iter().eq([2, 3, 4]), "D_1")?;
+    check(
+        s.d_special(1).ok_or("no agent 1")?.iter().eq([2, 3]),
+        "D^(1-c)",
+    )?;
     check(
         s.touches_common(0, 5) && !s.touches_common(0, 4),
         "the gate",
