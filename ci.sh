@@ -54,7 +54,7 @@ fi
 (cd tests/firmware && cargo run --release)
 
 step "docs"
-RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps
+RUSTDOCFLAGS="-D warnings --cfg docsrs" cargo doc --workspace --no-deps
 
 step "smoke: the README's main command"
 cargo run --release -q -p host-trainer --bin isa -- scope --task navigation >/dev/null

@@ -334,3 +334,31 @@ fn collection_follows_the_protocol_step_by_step() {
         );
     }
 }
+
+/// Beyond about 10 agents, navigation's table changes in one documented way: landmarks 12 and
+/// up lie near the start, agents freeze early on them, and "stay" (a frozen agent's only
+/// action) then predicts "no change", so D(stay) may hold the agent's own position. The scope
+/// D_i itself is still the agent's own position.
+#[test]
+fn larger_navigation_teams_keep_their_own_scopes() {
+    let mut stay_nonempty = 0;
+    for seed in 0..3 {
+        let report = estimate(&config(
+            TaskName::Navigation,
+            12,
+            seed,
+            Scoring::Conditioned,
+        ))
+        .unwrap();
+        for i in 0..12 {
+            assert_eq!(report.d_i[i], vec![2 * i, 2 * i + 1], "seed {seed}: D_{i}");
+            assert!(report.d_action[i][0].iter().all(|&k| k / 2 == i));
+            stay_nonempty += !report.d_action[i][0].is_empty() as usize;
+        }
+        assert!(report.d_c.is_empty());
+    }
+    assert!(
+        stay_nonempty > 0,
+        "the effect this test documents has gone: update the README"
+    );
+}
