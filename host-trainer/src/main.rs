@@ -47,6 +47,10 @@ struct ScopeArgs {
     /// 1,000,000, and at most 512 distinct contexts per agent).
     #[arg(long)]
     transitions: Option<usize>,
+    /// Episodes that share one draw of the other agents' fixed actions (default 8, the
+    /// reference's 8 parallel environments; 1 draws afresh every episode).
+    #[arg(long)]
+    episodes_per_draw: Option<usize>,
     /// The score thresholded into the sets.
     #[arg(long, value_enum, default_value_t = Scoring::Conditioned)]
     scoring: Scoring,
@@ -77,6 +81,7 @@ fn run_scope(args: ScopeArgs) -> Result<()> {
         seed: args.seed,
         delta: args.delta.unwrap_or(args.scoring.default_delta()),
         transitions: args.transitions.unwrap_or(preset.transitions),
+        episodes_per_draw: args.episodes_per_draw.unwrap_or(preset.episodes_per_draw),
         scoring: args.scoring,
         w_bin: preset.w_bin,
         windows: preset.windows,

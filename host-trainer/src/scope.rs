@@ -88,8 +88,10 @@ pub struct ScopeConfig {
     pub seed: u64,
     /// Threshold on the chosen score (strict).
     pub delta: f32,
-    /// Minimum transitions collected per agent (whole episodes are kept).
+    /// Minimum transitions collected per agent (whole batches of episodes are kept).
     pub transitions: usize,
+    /// Episodes that share one draw of the other agents' fixed actions.
+    pub episodes_per_draw: usize,
     /// The score thresholded into the sets.
     pub scoring: Scoring,
     /// Bin width of state changes.
@@ -118,6 +120,9 @@ impl ScopeConfig {
         }
         if !(self.w_bin > 0.0 && self.w_bin.is_finite()) {
             bail!("bin width {}: must be a finite number > 0", self.w_bin);
+        }
+        if self.episodes_per_draw == 0 {
+            bail!("--episodes-per-draw 0: each draw of the other agents' actions needs an episode");
         }
         if self.windows == 0 {
             bail!("window 0: the window W must be at least 1");
@@ -159,13 +164,19 @@ impl AgentData {
 }
 
 /// Collects at least `transitions` transitions of agent `agent` under the protocol of
-/// `isa-algorithm.md` section 1 (whole episodes; a fresh fixed a_{-i} per episode).
+/// `isa-algorithm.md` section 1: whole batches of `episodes_per_draw` episodes, each batch
+/// sharing one fixed a_{-i} drawn at its first state (1 = a fresh draw every episode; 8 = the
+/// reference's 8 parallel environments).
 pub fn collect_agent<E: MultiAgentEnv>(
     env: &mut E,
     agent: usize,
     transitions: usize,
+    episodes_per_draw: usize,
     rng: &mut Rng,
 ) -> Result<AgentData> {
+    if episodes_per_draw == 0 {
+        bail!("--episodes-per-draw 0: each draw of the other agents' actions needs an episode");
+    }
     let n = env.n_agents();
     let dims = env.state_dim();
     let mut data = AgentData {
@@ -191,35 +202,40 @@ pub fn collect_agent<E: MultiAgentEnv>(
         if contexts.len() > MAX_CONTEXTS {
             bail!(
                 "agent {agent}: more than {MAX_CONTEXTS} distinct contexts after {} transitions; \
-                 ask for fewer --transitions",
+                 ask for fewer --transitions or more --episodes-per-draw",
                 data.transitions
             );
         }
-        loop {
-            env.write_state(&mut state)?;
-            data.states.extend_from_slice(&state);
-            data.contexts.push(context);
-            data.episodes.push(episode);
-            if env.is_done() {
-                data.actions.push(NO_ACTION);
-                break;
+        for e in 0..episodes_per_draw {
+            if e > 0 {
+                env.reset(rng.next_u64());
             }
-            for (j, a) in actions.iter_mut().enumerate() {
-                let avail = env.avail_actions(j);
-                *a = if j == agent {
-                    avail.sample(rng)
-                } else if avail.contains(fixed[j]) {
-                    fixed[j]
-                } else {
-                    avail.first().unwrap_or(0)
-                };
+            loop {
+                env.write_state(&mut state)?;
+                data.states.extend_from_slice(&state);
+                data.contexts.push(context);
+                data.episodes.push(episode);
+                if env.is_done() {
+                    data.actions.push(NO_ACTION);
+                    break;
+                }
+                for (j, a) in actions.iter_mut().enumerate() {
+                    let avail = env.avail_actions(j);
+                    *a = if j == agent {
+                        avail.sample(rng)
+                    } else if avail.contains(fixed[j]) {
+                        fixed[j]
+                    } else {
+                        avail.first().unwrap_or(0)
+                    };
+                }
+                data.actions.push(actions[agent]);
+                env.step(&actions)
+                    .with_context(|| format!("stepping agent {agent}'s data collection"))?;
+                data.transitions += 1;
             }
-            data.actions.push(actions[agent]);
-            env.step(&actions)
-                .with_context(|| format!("stepping agent {agent}'s data collection"))?;
-            data.transitions += 1;
+            episode += 1;
         }
-        episode += 1;
     }
     data.n_contexts = contexts.len();
     Ok(data)
@@ -298,7 +314,7 @@ pub fn collect<E: MultiAgentEnv>(env: &mut E, cfg: &ScopeConfig) -> Result<TeamD
     let agents = (0..env.n_agents())
         .map(|i| {
             let mut rng = Rng::with_stream(cfg.seed, i as u64);
-            collect_agent(env, i, cfg.transitions, &mut rng)
+            collect_agent(env, i, cfg.transitions, cfg.episodes_per_draw, &mut rng)
         })
         .collect::<Result<Vec<_>>>()?;
     Ok(TeamData {

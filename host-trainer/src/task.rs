@@ -36,6 +36,7 @@ impl TaskName {
     pub fn scope_preset(self) -> ScopePreset {
         ScopePreset {
             transitions: 2_000,
+            episodes_per_draw: 8,
             windows: 1,
             w_bin: 0.05,
         }
@@ -47,6 +48,9 @@ impl TaskName {
 pub struct ScopePreset {
     /// Transitions collected per agent.
     pub transitions: usize,
+    /// Episodes sharing one draw of the other agents' actions (the reference's 8 parallel
+    /// environments).
+    pub episodes_per_draw: usize,
     /// Window W of state changes.
     pub windows: usize,
     /// Bin width of state changes.

@@ -14,6 +14,7 @@ fn config(task: TaskName, agents: usize, seed: u64, scoring: Scoring) -> ScopeCo
         seed,
         delta: scoring.default_delta(),
         transitions: 2_000,
+        episodes_per_draw: 8,
         scoring,
         w_bin: 0.05,
         windows: 1,
@@ -131,14 +132,19 @@ fn a_single_agent_has_its_whole_scope_in_common() {
 #[test]
 fn pooled_and_mi_scorings_find_the_table() {
     // Raw MI is not normalised and separates nothing on shooting (see DEFAULT_MI_DELTA).
-    for (task, n, scoring) in [
-        (TaskName::Navigation, 7, Scoring::Pooled),
-        (TaskName::Shooting, 3, Scoring::Pooled),
-        (TaskName::Navigation, 7, Scoring::Mi),
-        (TaskName::Unlock, 7, Scoring::Mi),
+    // Pooled NMI on navigation shares the thin "stay" margin of the README (2 of 200 seeds
+    // fail at 2,000 transitions), so it is checked with 4,000.
+    for (task, n, scoring, transitions) in [
+        (TaskName::Navigation, 7, Scoring::Pooled, 4_000),
+        (TaskName::Unlock, 7, Scoring::Pooled, 2_000),
+        (TaskName::Shooting, 3, Scoring::Pooled, 2_000),
+        (TaskName::Navigation, 7, Scoring::Mi, 2_000),
+        (TaskName::Unlock, 7, Scoring::Mi, 2_000),
     ] {
         for seed in 0..4 {
-            let report = estimate(&config(task, n, seed, scoring)).unwrap();
+            let mut cfg = config(task, n, seed, scoring);
+            cfg.transitions = transitions;
+            let report = estimate(&cfg).unwrap();
             assert_table(&report, task, n);
         }
     }
@@ -147,11 +153,11 @@ fn pooled_and_mi_scorings_find_the_table() {
 #[test]
 fn collection_protocol() {
     let report = estimate(&config(TaskName::Navigation, 7, 0, Scoring::Conditioned)).unwrap();
-    // Whole 60-step episodes until at least 2,000 transitions: 34 episodes.
-    assert!(report.transitions.iter().all(|&t| t == 2_040));
-    // One fresh context an episode; at (0,0) each other agent has 3 available actions, so
-    // there are 3^6 = 729 tuples and a repeat among 34 draws is rare.
-    assert!(report.contexts.iter().all(|&c| (30..=34).contains(&c)));
+    // Whole batches of 8 episodes of 60 steps until at least 2,000 transitions: 5 batches.
+    assert!(report.transitions.iter().all(|&t| t == 2_400));
+    // One draw a batch; at (0,0) each other agent has 3 available actions, so there are
+    // 3^6 = 729 tuples and a repeat among 5 draws is rare.
+    assert!(report.contexts.iter().all(|&c| (4..=5).contains(&c)));
     // Same seed, same report; another seed, other data.
     let again = estimate(&config(TaskName::Navigation, 7, 0, Scoring::Conditioned)).unwrap();
     assert_eq!(report.scores_conditioned, again.scores_conditioned);
@@ -258,13 +264,26 @@ impl MultiAgentEnv for Recorder {
 
 #[test]
 fn collection_follows_the_protocol_step_by_step() {
+    for episodes_per_draw in [1, 3] {
+        check_protocol(episodes_per_draw);
+    }
+    let mut env = Recorder {
+        step: 0,
+        episode: 0,
+        log: Vec::new(),
+    };
+    let err = collect_agent(&mut env, 0, 10, 0, &mut Rng::new(0)).unwrap_err();
+    assert!(err.to_string().contains("--episodes-per-draw 0"));
+}
+
+fn check_protocol(episodes_per_draw: usize) {
     let mut env = Recorder {
         step: 0,
         episode: 0,
         log: Vec::new(),
     };
     let agent = 1;
-    let data = collect_agent(&mut env, agent, 300, &mut Rng::new(11)).unwrap();
+    let data = collect_agent(&mut env, agent, 300, episodes_per_draw, &mut Rng::new(11)).unwrap();
     assert_eq!(data.transitions, 300);
     // 60 episodes of 5 transitions, each with 6 rows (the last without an action).
     assert_eq!(data.actions.len(), 360);
@@ -276,7 +295,15 @@ fn collection_follows_the_protocol_step_by_step() {
     for e in 0..episodes {
         let steps: Vec<_> = env.log.iter().filter(|l| l.0 == e).collect();
         assert_eq!(steps.len(), Recorder::LIMIT);
-        let fixed = steps[0].3.clone();
+        // The draw is made at the first state of the batch's first episode.
+        let first_of_batch = e - e % episodes_per_draw;
+        let fixed = env
+            .log
+            .iter()
+            .find(|l| l.0 == first_of_batch)
+            .unwrap()
+            .3
+            .clone();
         for (_, t, masks, actions) in &steps {
             for j in 0..Recorder::AGENTS {
                 let mask = ActionMask(masks[j]);
