@@ -180,7 +180,7 @@ pub fn draw(report: &ScopeReport, path: &Path) -> Result<()> {
     };
     root.draw(&Text::new(
         legend,
-        (bx - 10, top - 18),
+        (bx - 10, top + panel_h.max(100) + 10),
         (FONT, 11).into_font(),
     ))
     .map_err(err)?;
