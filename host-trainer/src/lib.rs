@@ -7,6 +7,7 @@
 //! - [`replay`]: stepping a task from JSON lines.
 
 pub mod heatmap;
+pub mod ppo;
 pub mod replay;
 pub mod scope;
 pub mod task;

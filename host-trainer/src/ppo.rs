@@ -1,0 +1,275 @@
+//! The maths of IPPO as ISA trains it: GAE, value normalisation, the masked categorical
+//! distribution, and the clipped policy and value losses.
+//!
+//! Every function here is checked against worked values computed with NumPy (the snippets
+//! are in `tests/ppo.rs`). Conventions follow CleanRL's `ppo.py` and the MAPPO code the
+//! authors built on:
+//! - padded steps (after an episode's end) carry a `valid` mask of 0 and count in no mean;
+//! - true terminal states (success, defeat) bootstrap from 0, time-outs from the critic;
+//! - advantages are normalised over the valid steps of the batch;
+//! - value targets are normalised by running statistics (MAPPO's `ValueNorm`).
+
+use anyhow::{bail, Result};
+use candle_core::{DType, Tensor, D};
+
+// ---------------------------------------------------------------------------------------------
+// GAE
+// ---------------------------------------------------------------------------------------------
+
+/// Generalised advantage estimation over one agent's episode.
+///
+/// `rewards` and `values` hold steps `0..T` (values denormalised); `bootstrap` is the value of
+/// the state after the last step, 0 when the episode ended on a true terminal state. Writes
+/// the advantages and the returns (`advantage + value`) into slices of length `T`:
+///
+/// delta_t = r_t + gamma * v_{t+1} - v_t,  A_t = delta_t + gamma * lambda * A_{t+1}.
+///
+/// *O*(T), no allocation.
+pub fn gae(
+    rewards: &[f32],
+    values: &[f32],
+    bootstrap: f32,
+    gamma: f32,
+    gae_lambda: f32,
+    advantages: &mut [f32],
+    returns: &mut [f32],
+) -> Result<()> {
+    let t = rewards.len();
+    if values.len() != t || advantages.len() != t || returns.len() != t {
+        bail!(
+            "gae: rewards {t}, values {}, advantages {}, returns {}: all must have the same length",
+            values.len(),
+            advantages.len(),
+            returns.len()
+        );
+    }
+    let mut next_value = bootstrap;
+    let mut last = 0.0f32;
+    for k in (0..t).rev() {
+        let delta = rewards[k] + gamma * next_value - values[k];
+        last = delta + gamma * gae_lambda * last;
+        advantages[k] = last;
+        returns[k] = last + values[k];
+        next_value = values[k];
+    }
+    Ok(())
+}
+
+/// Normalises `advantages` in place over the entries whose `valid` flag is set: subtract the
+/// mean, divide by the (population) standard deviation plus 1e-5. Invalid entries become 0.
+pub fn normalize_advantages(advantages: &mut [f32], valid: &[bool]) -> Result<()> {
+    if advantages.len() != valid.len() {
+        bail!(
+            "normalize_advantages: {} advantages but {} valid flags",
+            advantages.len(),
+            valid.len()
+        );
+    }
+    let n = valid.iter().filter(|&&v| v).count();
+    if n == 0 {
+        advantages.fill(0.0);
+        return Ok(());
+    }
+    let mean = advantages
+        .iter()
+        .zip(valid)
+        .filter(|(_, &v)| v)
+        .map(|(&a, _)| a as f64)
+        .sum::<f64>()
+        / n as f64;
+    let var = advantages
+        .iter()
+        .zip(valid)
+        .filter(|(_, &v)| v)
+        .map(|(&a, _)| (a as f64 - mean).powi(2))
+        .sum::<f64>()
+        / n as f64;
+    let scale = 1.0 / (var.sqrt() + 1e-5);
+    for (a, &v) in advantages.iter_mut().zip(valid) {
+        *a = if v {
+            ((*a as f64 - mean) * scale) as f32
+        } else {
+            0.0
+        };
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------------
+// Value normalisation
+// ---------------------------------------------------------------------------------------------
+
+/// Running statistics of the value targets, as MAPPO's `ValueNorm` (beta = 0.99999, debiased
+/// exponential moving averages of the mean and the mean square; the variance is floored at
+/// 1e-2).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ValueNorm {
+    /// Weight of the old statistics in each update.
+    pub beta: f64,
+    running_mean: f64,
+    running_mean_sq: f64,
+    debiasing_term: f64,
+}
+
+impl Default for ValueNorm {
+    fn default() -> Self {
+        Self::new(0.99999)
+    }
+}
+
+impl ValueNorm {
+    const EPSILON: f64 = 1e-5;
+    const MIN_VAR: f64 = 1e-2;
+
+    /// Empty statistics with update weight `beta`.
+    pub fn new(beta: f64) -> Self {
+        ValueNorm {
+            beta,
+            running_mean: 0.0,
+            running_mean_sq: 0.0,
+            debiasing_term: 0.0,
+        }
+    }
+
+    /// The raw state (mean, mean square, debiasing term), e.g. for a checkpoint.
+    pub fn to_parts(&self) -> [f64; 3] {
+        [self.running_mean, self.running_mean_sq, self.debiasing_term]
+    }
+
+    /// Restores statistics saved with [`ValueNorm::to_parts`].
+    pub fn from_parts(beta: f64, parts: [f64; 3]) -> Self {
+        ValueNorm {
+            beta,
+            running_mean: parts[0],
+            running_mean_sq: parts[1],
+            debiasing_term: parts[2],
+        }
+    }
+
+    /// Folds one batch of targets into the statistics (an empty batch changes nothing).
+    pub fn update(&mut self, batch: &[f32]) {
+        if batch.is_empty() {
+            return;
+        }
+        let n = batch.len() as f64;
+        let mean = batch.iter().map(|&x| x as f64).sum::<f64>() / n;
+        let mean_sq = batch.iter().map(|&x| (x as f64).powi(2)).sum::<f64>() / n;
+        let w = self.beta;
+        self.running_mean = self.running_mean * w + mean * (1.0 - w);
+        self.running_mean_sq = self.running_mean_sq * w + mean_sq * (1.0 - w);
+        self.debiasing_term = self.debiasing_term * w + (1.0 - w);
+    }
+
+    /// The debiased mean and variance.
+    pub fn mean_var(&self) -> (f64, f64) {
+        let d = self.debiasing_term.max(Self::EPSILON);
+        let mean = self.running_mean / d;
+        let mean_sq = self.running_mean_sq / d;
+        (mean, (mean_sq - mean * mean).max(Self::MIN_VAR))
+    }
+
+    /// `(x - mean) / std`.
+    pub fn normalize(&self, x: f32) -> f32 {
+        let (mean, var) = self.mean_var();
+        ((x as f64 - mean) / var.sqrt()) as f32
+    }
+
+    /// `x * std + mean`.
+    pub fn denormalize(&self, x: f32) -> f32 {
+        let (mean, var) = self.mean_var();
+        (x as f64 * var.sqrt() + mean) as f32
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The masked categorical distribution
+// ---------------------------------------------------------------------------------------------
+
+/// Logit given to unavailable actions before the softmax (as MAPPO: `-1e10`).
+pub const MASKED_LOGIT: f64 = -1e10;
+
+/// Log-probabilities of a categorical over `logits` `(batch, actions)` with the unavailable
+/// actions (`avail` 0.0, same shape, 1.0 for available) masked out. A row with no available
+/// action at all is uniform over every action.
+pub fn masked_log_softmax(logits: &Tensor, avail: &Tensor) -> Result<Tensor> {
+    let penalty = ((avail - 1.0)? * -MASKED_LOGIT)?;
+    let masked = (logits + penalty)?;
+    Ok(candle_nn::ops::log_softmax(&masked, D::Minus1)?)
+}
+
+/// `log pi(a)` for each row's action: `log_probs` `(batch, actions)`, `actions` `(batch,)`
+/// as `u32`; returns `(batch,)`.
+pub fn log_prob_of(log_probs: &Tensor, actions: &Tensor) -> Result<Tensor> {
+    let idx = actions.to_dtype(DType::U32)?.unsqueeze(1)?;
+    Ok(log_probs.gather(&idx, 1)?.squeeze(1)?)
+}
+
+/// Entropy of each row, over the available actions only: `(batch,)`.
+pub fn entropy(log_probs: &Tensor, avail: &Tensor) -> Result<Tensor> {
+    let p = log_probs.exp()?;
+    Ok((p * log_probs)?.mul(avail)?.sum(D::Minus1)?.neg()?)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Losses
+// ---------------------------------------------------------------------------------------------
+
+/// Mean of `x` over the entries where `valid` (same shape, 1.0 or 0.0) is 1.
+pub fn masked_mean(x: &Tensor, valid: &Tensor) -> Result<Tensor> {
+    let n = valid.sum_all()?.to_scalar::<f32>()?;
+    if n <= 0.0 {
+        bail!("masked_mean: no valid entries");
+    }
+    Ok((x.mul(valid)?.sum_all()? / n as f64)?)
+}
+
+/// The clipped surrogate policy loss, with the statistics CleanRL logs.
+#[derive(Debug)]
+pub struct PolicyLoss {
+    /// `-mean(min(ratio * A, clip(ratio, 1 - eps, 1 + eps) * A))` over valid steps.
+    pub loss: Tensor,
+    /// Share of valid steps whose ratio left `[1 - eps, 1 + eps]` (`losses/clipfrac`).
+    pub clipfrac: f32,
+    /// `mean((ratio - 1) - log ratio)` (`losses/approx_kl`, the low-variance estimator).
+    pub approx_kl: f32,
+}
+
+/// PPO's clipped policy loss. All tensors are `(batch,)`; `valid` is 1.0 for real steps.
+pub fn policy_loss(
+    new_log_prob: &Tensor,
+    old_log_prob: &Tensor,
+    advantages: &Tensor,
+    valid: &Tensor,
+    clip_coef: f64,
+) -> Result<PolicyLoss> {
+    let log_ratio = (new_log_prob - old_log_prob)?;
+    let ratio = log_ratio.exp()?;
+    let surr1 = (&ratio * advantages)?;
+    let surr2 = (ratio.clamp(1.0 - clip_coef, 1.0 + clip_coef)? * advantages)?;
+    let loss = masked_mean(&surr1.minimum(&surr2)?, valid)?.neg()?;
+    let clipped = ((&ratio - 1.0)?.abs()?.gt(clip_coef)?).to_dtype(DType::F32)?;
+    let clipfrac = masked_mean(&clipped, valid)?.to_scalar::<f32>()?;
+    let kl = ((&ratio - 1.0)? - &log_ratio)?;
+    let approx_kl = masked_mean(&kl, valid)?.to_scalar::<f32>()?;
+    Ok(PolicyLoss {
+        loss,
+        clipfrac,
+        approx_kl,
+    })
+}
+
+/// PPO's clipped value loss `0.5 * mean(max((v - R)^2, (v_clip - R)^2))` with
+/// `v_clip = v_old + clip(v - v_old, -eps, eps)`, over valid steps (all `(batch,)`, in
+/// normalised units).
+pub fn value_loss(
+    values: &Tensor,
+    old_values: &Tensor,
+    returns: &Tensor,
+    valid: &Tensor,
+    clip_coef: f64,
+) -> Result<Tensor> {
+    let unclipped = (values - returns)?.sqr()?;
+    let v_clip = (old_values + (values - old_values)?.clamp(-clip_coef, clip_coef)?)?;
+    let clipped = (v_clip - returns)?.sqr()?;
+    Ok((masked_mean(&unclipped.maximum(&clipped)?, valid)? * 0.5)?)
+}

@@ -1,0 +1,152 @@
+//! PPO maths against worked values. The expected numbers come from this NumPy program:
+//!
+//! ```python
+//! import numpy as np
+//! def gae(r, v, boot, g, l):
+//!     T = len(r); adv = np.zeros(T); last = 0; nv = boot
+//!     for t in reversed(range(T)):
+//!         d = r[t] + g * nv - v[t]; last = d + g * l * last; adv[t] = last; nv = v[t]
+//!     return adv, adv + np.array(v)
+//! gae([0, 0, 1], [0.5, 0.4, 0.9], 0.0, 0.9, 0.95)  # [0.2836525 0.4955 0.1], [0.7836525 0.8955 1.]
+//! gae([0, 0, 1], [0.5, 0.4, 0.9], 0.7, 0.9, 0.95)  # [0.74419825 1.03415 0.73], [1.24419825 1.43415 1.63]
+//! logits = np.array([[1.0, 2.0, 0.5], [0.1, -0.3, 0.2]]); avail = np.array([[1, 1, 0], [1, 1, 1.]])
+//! m = logits + (avail - 1) * 1e10
+//! lp = m - np.log(np.exp(m - m.max(1, keepdims=True)).sum(1, keepdims=True)) - m.max(1, keepdims=True)
+//! # lp[0, :2] = [-1.313261688 -0.313261688], lp[1] = [-1.020827656 -1.420827656 -0.920827656]
+//! p = np.exp(lp); -(p * lp * avail).sum(1)  # [0.582203109 1.077614339]
+//! new = np.array([-0.5, -1.0, -0.2, -2.0]); old = np.array([-0.7, -0.9, -0.2, -1.0])
+//! adv = np.array([1.0, -2.0, 0.5, 3.0]); valid = np.array([1, 1, 1, 0.])
+//! ratio = np.exp(new - old); s1 = ratio * adv; s2 = np.clip(ratio, 0.8, 1.2) * adv
+//! -(np.minimum(s1, s2) * valid).sum() / valid.sum()            # 0.03655827869063977
+//! ((np.abs(ratio - 1) > 0.2) * valid).sum() / valid.sum()      # 0.3333333333333333
+//! (((ratio - 1) - (new - old)) * valid).sum() / valid.sum()    # 0.008746725398709835
+//! v = np.array([0.5, 1.5, -0.2, 3.0]); vo = np.array([0.4, 1.0, 0.0, 0.0]); R = np.array([1.0, 1.0, 0.1, 0.0])
+//! vc = vo + np.clip(v - vo, -0.2, 0.2)
+//! 0.5 * (np.maximum((v - R)**2, (vc - R)**2) * valid).sum() / valid.sum()  # 0.09833333333333334
+//! beta = 0.9; rm = rs = db = 0.0
+//! for b in [[1, 2, 3], [4, 5]]:
+//!     b = np.array(b, float); rm = rm*beta + b.mean()*(1-beta); rs = rs*beta + (b**2).mean()*(1-beta); db = db*beta + (1-beta)
+//! mean = rm / db; var = max(rs / db - mean**2, 1e-2)  # 3.315789473684211, 2.005540166204982
+//! (3.0 - mean) / np.sqrt(var)                          # -0.2229882438741505
+//! a = np.array([1., 2., 3.]); (a - a.mean()) / (a.std() + 1e-5)  # [-1.224729872 0. 1.224729872]
+//! ```
+
+use anyhow::Result;
+use candle_core::{Device, Tensor};
+use host_trainer::ppo::{
+    entropy, gae, log_prob_of, masked_log_softmax, normalize_advantages, policy_loss, value_loss,
+    ValueNorm,
+};
+
+fn close(a: &[f32], b: &[f64], tol: f32) {
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(b) {
+        assert!((x - *y as f32).abs() <= tol, "{a:?} vs {b:?}");
+    }
+}
+
+#[test]
+fn gae_terminal_and_timeout() -> Result<()> {
+    let (mut adv, mut ret) = ([0.0; 3], [0.0; 3]);
+    gae(
+        &[0.0, 0.0, 1.0],
+        &[0.5, 0.4, 0.9],
+        0.0,
+        0.9,
+        0.95,
+        &mut adv,
+        &mut ret,
+    )?;
+    close(&adv, &[0.2836525, 0.4955, 0.1], 1e-6);
+    close(&ret, &[0.7836525, 0.8955, 1.0], 1e-6);
+    gae(
+        &[0.0, 0.0, 1.0],
+        &[0.5, 0.4, 0.9],
+        0.7,
+        0.9,
+        0.95,
+        &mut adv,
+        &mut ret,
+    )?;
+    close(&adv, &[0.74419825, 1.03415, 0.73], 1e-6);
+    close(&ret, &[1.24419825, 1.43415, 1.63], 1e-6);
+    assert!(gae(&[0.0; 3], &[0.0; 2], 0.0, 0.9, 0.95, &mut adv, &mut ret).is_err());
+    Ok(())
+}
+
+#[test]
+fn advantages_normalised_over_valid_steps() -> Result<()> {
+    let mut a = [1.0, 2.0, 100.0, 3.0];
+    normalize_advantages(&mut a, &[true, true, false, true])?;
+    close(&a, &[-1.224729872, 0.0, 0.0, 1.224729872], 1e-5);
+    let mut none = [5.0, 6.0];
+    normalize_advantages(&mut none, &[false, false])?;
+    assert_eq!(none, [0.0, 0.0]);
+    Ok(())
+}
+
+#[test]
+fn value_norm_running_statistics() {
+    let mut vn = ValueNorm::new(0.9);
+    vn.update(&[1.0, 2.0, 3.0]);
+    vn.update(&[4.0, 5.0]);
+    let (mean, var) = vn.mean_var();
+    assert!((mean - 3.315789473684211).abs() < 1e-12);
+    assert!((var - 2.005540166204982).abs() < 1e-12);
+    assert!((vn.normalize(3.0) + 0.2229882438741505).abs() < 1e-6);
+    assert!((vn.denormalize(vn.normalize(7.5)) - 7.5).abs() < 1e-5);
+    let restored = ValueNorm::from_parts(0.9, vn.to_parts());
+    assert_eq!(restored, vn);
+    // Before any update the variance floor keeps normalisation finite.
+    assert!(ValueNorm::default().normalize(1.0).is_finite());
+}
+
+#[test]
+fn masked_categorical() -> Result<()> {
+    let dev = Device::Cpu;
+    let logits = Tensor::new(&[[1.0f32, 2.0, 0.5], [0.1, -0.3, 0.2]], &dev)?;
+    let avail = Tensor::new(&[[1.0f32, 1.0, 0.0], [1.0, 1.0, 1.0]], &dev)?;
+    let lp = masked_log_softmax(&logits, &avail)?;
+    let rows = lp.to_vec2::<f32>()?;
+    close(&rows[0][..2], &[-1.313261688, -0.313261688], 1e-6);
+    assert!(rows[0][2] < -1e9, "the unavailable action has no mass");
+    close(&rows[1], &[-1.020827656, -1.420827656, -0.920827656], 1e-6);
+    let actions = Tensor::new(&[1u32, 2], &dev)?;
+    close(
+        &log_prob_of(&lp, &actions)?.to_vec1::<f32>()?,
+        &[-0.3132616875182228, -0.9208276555532593],
+        1e-6,
+    );
+    close(
+        &entropy(&lp, &avail)?.to_vec1::<f32>()?,
+        &[0.582203109, 1.077614339],
+        1e-6,
+    );
+    Ok(())
+}
+
+#[test]
+fn clipped_losses() -> Result<()> {
+    let dev = Device::Cpu;
+    let t = |v: &[f32]| Tensor::new(v, &dev);
+    let valid = t(&[1.0, 1.0, 1.0, 0.0])?;
+    let pl = policy_loss(
+        &t(&[-0.5, -1.0, -0.2, -2.0])?,
+        &t(&[-0.7, -0.9, -0.2, -1.0])?,
+        &t(&[1.0, -2.0, 0.5, 3.0])?,
+        &valid,
+        0.2,
+    )?;
+    close(&[pl.loss.to_scalar::<f32>()?], &[0.03655827869063977], 1e-6);
+    close(&[pl.clipfrac], &[1.0 / 3.0], 1e-6);
+    close(&[pl.approx_kl], &[0.008746725398709835], 1e-6);
+    let vl = value_loss(
+        &t(&[0.5, 1.5, -0.2, 3.0])?,
+        &t(&[0.4, 1.0, 0.0, 0.0])?,
+        &t(&[1.0, 1.0, 0.1, 0.0])?,
+        &valid,
+        0.2,
+    )?;
+    close(&[vl.to_scalar::<f32>()?], &[0.09833333333333334], 1e-6);
+    Ok(())
+}
