@@ -7,6 +7,7 @@
 //! - [`replay`]: stepping a task from JSON lines.
 
 pub mod heatmap;
+pub mod net;
 pub mod ppo;
 pub mod replay;
 pub mod scope;
