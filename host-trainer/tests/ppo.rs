@@ -31,6 +31,9 @@
 //! a = np.array([1., 2., 3.]); (a - a.mean()) / (a.std() + 1e-5)  # [-1.224729872 0. 1.224729872]
 //! ```
 
+// The expected values are NumPy's, copied digit for digit.
+#![allow(clippy::excessive_precision)]
+
 use anyhow::Result;
 use candle_core::{Device, Tensor};
 use host_trainer::ppo::{
