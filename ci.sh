@@ -56,8 +56,12 @@ fi
 step "docs"
 RUSTDOCFLAGS="-D warnings --cfg docsrs" cargo doc --workspace --no-deps
 
-step "smoke: the README's main command"
+step "smoke: isa scope and a short isa train"
 cargo run --release -q -p host-trainer --bin isa -- scope --task navigation >/dev/null
+rm -rf target/smoke-train
+RAYON_NUM_THREADS=1 cargo run --release -q -p host-trainer --bin isa -- \
+    train --task shooting --steps 12000 --out target/smoke-train --no-progress
+test "$(wc -l < target/smoke-train/metrics.csv)" -ge 3
 
 echo
 echo "ci.sh: all checks passed"

@@ -6,9 +6,11 @@
 //! - [`heatmap`]: the score heat maps (the paper's Fig. 4a/4b);
 //! - [`replay`]: stepping a task from JSON lines.
 
+pub mod config;
 pub mod heatmap;
 pub mod net;
 pub mod ppo;
 pub mod replay;
 pub mod scope;
 pub mod task;
+pub mod train;

@@ -8,8 +8,10 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
+use host_trainer::config::TrainConfig;
 use host_trainer::scope::{self, ScopeConfig, Scoring};
 use host_trainer::task::{make_task, TaskName};
+use host_trainer::train::{self, TrainOptions};
 use host_trainer::{heatmap, replay};
 
 /// ISA (Influence Scope of Agents) for sparse-reward multi-agent reinforcement learning.
@@ -26,6 +28,30 @@ enum Command {
     Scope(ScopeArgs),
     /// Step a task from JSON lines of joint actions on stdin; one JSON object per step on stdout.
     Replay(ReplayArgs),
+    /// Train ISA (influence scope, focused exploration, goal-conditioned credit) on a task.
+    Train(TrainArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct TrainArgs {
+    /// The task.
+    #[arg(long, value_enum, default_value_t = TaskName::Navigation)]
+    task: TaskName,
+    /// Seed of everything random in the run.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Env-step budget (default: the preset's 2,100,000), every phase counted.
+    #[arg(long)]
+    steps: Option<usize>,
+    /// TOML file whose keys override the task's preset (an unknown key is an error).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Run directory (default: runs/{task}__isa__{seed}__{unix time}).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// No progress bar (for logs and CI).
+    #[arg(long)]
+    no_progress: bool,
 }
 
 #[derive(clap::Args, Debug)]
@@ -125,11 +151,60 @@ fn run_replay(args: ReplayArgs) -> Result<()> {
     replay::run(&mut env, stdin.lock(), stdout.lock())
 }
 
+fn run_train(args: TrainArgs) -> Result<()> {
+    let mut config = match &args.config {
+        Some(path) => TrainConfig::from_file(args.task, path)?,
+        None => TrainConfig::preset(args.task),
+    };
+    if let Some(steps) = args.steps {
+        config.total_steps = steps;
+    }
+    config.validate()?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| train::default_run_dir(args.task, args.seed));
+    let opts = TrainOptions {
+        task: args.task,
+        seed: args.seed,
+        config,
+        out: out.clone(),
+        progress: !args.no_progress,
+    };
+    let s = train::train(&opts)?;
+    let share = |x: f64| 100.0 * x / s.wall_seconds.max(1e-9);
+    println!("run {}:", out.display());
+    println!(
+        "  final greedy test success rate {:.2} after {} env steps in {:.1} s ({:.0} steps/s)",
+        s.final_success_rate,
+        s.env_steps,
+        s.wall_seconds,
+        s.env_steps as f64 / s.wall_seconds.max(1e-9)
+    );
+    let at = |x: Option<usize>| x.map_or("never".to_string(), |v| v.to_string());
+    println!(
+        "  first reached 0.5 at env step {}, 0.9 at {}",
+        at(s.first_step_at_0_5),
+        at(s.first_step_at_0_9)
+    );
+    println!(
+        "  wall time: influence scope {:.1}%, data collection {:.1}%, credit assignment {:.1}%, \
+         training {:.1}%, evaluation {:.1}%",
+        share(s.time.influence_scope),
+        share(s.time.data_collection),
+        share(s.time.credit_assignment),
+        share(s.time.training),
+        share(s.time.evaluation)
+    );
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Scope(args) => run_scope(args),
         Command::Replay(args) => run_replay(args),
+        Command::Train(args) => run_train(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

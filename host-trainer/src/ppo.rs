@@ -10,7 +10,12 @@
 //! - value targets are normalised by running statistics (MAPPO's `ValueNorm`).
 
 use anyhow::{bail, Result};
-use candle_core::{DType, Tensor, D};
+use candle_core::{backprop::GradStore, DType, Device, Tensor, Var, D};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarMap};
+use isa_core::rng::Rng;
+use serde::Serialize;
+
+use crate::net::{NetShape, RecurrentNet};
 
 // ---------------------------------------------------------------------------------------------
 // GAE
@@ -272,4 +277,299 @@ pub fn value_loss(
     let v_clip = (old_values + (values - old_values)?.clamp(-clip_coef, clip_coef)?)?;
     let clipped = (v_clip - returns)?.sqr()?;
     Ok((masked_mean(&unclipped.maximum(&clipped)?, valid)? * 0.5)?)
+}
+
+// ---------------------------------------------------------------------------------------------
+// The learner: actor, critic, their optimisers and the update
+// ---------------------------------------------------------------------------------------------
+
+/// PPO hyperparameters of one update (CleanRL's names).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PpoParams {
+    /// Discount.
+    pub gamma: f32,
+    /// GAE lambda.
+    pub gae_lambda: f32,
+    /// Policy and value clip.
+    pub clip_coef: f64,
+    /// Critic loss weight.
+    pub vf_coef: f64,
+    /// Entropy bonus weight.
+    pub ent_coef: f64,
+    /// Gradient-norm clip, per network.
+    pub max_grad_norm: f64,
+    /// Full-batch epochs.
+    pub update_epochs: usize,
+}
+
+/// One agent's stretch of an episode, as the update consumes it.
+#[derive(Debug, Clone, Default)]
+pub struct Sequence {
+    /// Network inputs, `len * input` values.
+    pub inputs: Vec<f32>,
+    /// Actions taken.
+    pub actions: Vec<u32>,
+    /// Availability, `len * n_actions` values of 0.0 or 1.0.
+    pub avail: Vec<f32>,
+    /// `log pi(a)` when acting.
+    pub log_probs: Vec<f32>,
+    /// Critic outputs when acting (normalised units).
+    pub values: Vec<f32>,
+    /// Rewards the agent is trained on.
+    pub rewards: Vec<f32>,
+    /// Critic output at the state after the last step (normalised), used on a time-out.
+    pub bootstrap: f32,
+    /// Whether the episode ended on a true terminal state (then the bootstrap is 0).
+    pub terminal: bool,
+}
+
+impl Sequence {
+    /// Steps in the sequence.
+    pub fn len(&self) -> usize {
+        self.actions.len()
+    }
+
+    /// Whether it holds no step.
+    pub fn is_empty(&self) -> bool {
+        self.actions.is_empty()
+    }
+}
+
+/// What one update measured (CleanRL's `losses/*`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct UpdateStats {
+    /// Policy loss of the last epoch.
+    pub policy_loss: f32,
+    /// Value loss of the last epoch.
+    pub value_loss: f32,
+    /// Mean entropy over valid steps, last epoch.
+    pub entropy: f32,
+    /// Approximate KL of the last epoch.
+    pub approx_kl: f32,
+    /// Clip fraction of the last epoch.
+    pub clipfrac: f32,
+}
+
+/// An actor, a critic (separate networks, each shared by all agents), their Adam optimisers
+/// and the value normaliser.
+pub struct Learner {
+    /// Actor parameters.
+    pub actor_vars: VarMap,
+    /// Critic parameters.
+    pub critic_vars: VarMap,
+    /// The actor.
+    pub actor: RecurrentNet,
+    /// The critic.
+    pub critic: RecurrentNet,
+    actor_opt: AdamW,
+    critic_opt: AdamW,
+    /// Running statistics of the value targets.
+    pub value_norm: ValueNorm,
+    n_actions: usize,
+    device: Device,
+}
+
+impl std::fmt::Debug for Learner {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Learner")
+            .field("actor", &self.actor.shape())
+            .field("critic", &self.critic.shape())
+            .field("value_norm", &self.value_norm)
+            .finish()
+    }
+}
+
+impl Learner {
+    /// A fresh learner for inputs of `input` features, `n_actions` actions and hidden size
+    /// `hidden`, initialised from `rng`.
+    pub fn new(
+        input: usize,
+        hidden: usize,
+        n_actions: usize,
+        learning_rate: f64,
+        adam_eps: f64,
+        rng: &mut Rng,
+    ) -> Result<Self> {
+        let device = Device::Cpu;
+        let mut actor_vars = VarMap::new();
+        let mut critic_vars = VarMap::new();
+        let actor = RecurrentNet::new(
+            &mut actor_vars,
+            "actor",
+            NetShape {
+                input,
+                hidden,
+                output: n_actions,
+            },
+            0.01,
+            rng,
+            &device,
+        )?;
+        let critic = RecurrentNet::new(
+            &mut critic_vars,
+            "critic",
+            NetShape {
+                input,
+                hidden,
+                output: 1,
+            },
+            1.0,
+            rng,
+            &device,
+        )?;
+        let params = ParamsAdamW {
+            lr: learning_rate,
+            eps: adam_eps,
+            weight_decay: 0.0,
+            ..ParamsAdamW::default()
+        };
+        Ok(Learner {
+            actor_opt: AdamW::new(actor_vars.all_vars(), params.clone())?,
+            critic_opt: AdamW::new(critic_vars.all_vars(), params)?,
+            actor_vars,
+            critic_vars,
+            actor,
+            critic,
+            value_norm: ValueNorm::default(),
+            n_actions,
+            device,
+        })
+    }
+
+    /// The device tensors live on.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// One PPO update on `sequences` (each one agent's episode): GAE on denormalised values,
+    /// advantage normalisation over real steps, value-target normalisation, then
+    /// `update_epochs` full-batch epochs of the clipped losses with Adam and a gradient-norm
+    /// clip per network. A NaN in a loss stops with an error.
+    pub fn update(&mut self, sequences: &[Sequence], p: &PpoParams) -> Result<UpdateStats> {
+        let b = sequences.len();
+        let t_max = sequences.iter().map(Sequence::len).max().unwrap_or(0);
+        if b == 0 || t_max == 0 {
+            bail!("update: no steps to train on");
+        }
+        let input = self.actor.shape().input;
+        let a_n = self.n_actions;
+        let cells = b * t_max;
+        let mut inputs = vec![0.0f32; cells * input];
+        let mut actions = vec![0u32; cells];
+        let mut avail = vec![1.0f32; cells * a_n];
+        let mut old_logp = vec![0.0f32; cells];
+        let mut old_values = vec![0.0f32; cells];
+        let mut advantages = vec![0.0f32; cells];
+        let mut returns = vec![0.0f32; cells];
+        let mut valid = vec![false; cells];
+        for (k, s) in sequences.iter().enumerate() {
+            let len = s.len();
+            let base = k * t_max;
+            if s.inputs.len() != len * input || s.avail.len() != len * a_n {
+                bail!("update: sequence {k} has inconsistent lengths");
+            }
+            inputs[base * input..(base + len) * input].copy_from_slice(&s.inputs);
+            actions[base..base + len].copy_from_slice(&s.actions);
+            avail[base * a_n..(base + len) * a_n].copy_from_slice(&s.avail);
+            old_logp[base..base + len].copy_from_slice(&s.log_probs);
+            old_values[base..base + len].copy_from_slice(&s.values);
+            valid[base..base + len].fill(true);
+            let values: Vec<f32> = s
+                .values
+                .iter()
+                .map(|&v| self.value_norm.denormalize(v))
+                .collect();
+            let bootstrap = if s.terminal {
+                0.0
+            } else {
+                self.value_norm.denormalize(s.bootstrap)
+            };
+            gae(
+                &s.rewards,
+                &values,
+                bootstrap,
+                p.gamma,
+                p.gae_lambda,
+                &mut advantages[base..base + len],
+                &mut returns[base..base + len],
+            )?;
+        }
+        normalize_advantages(&mut advantages, &valid)?;
+        let real_returns: Vec<f32> = returns
+            .iter()
+            .zip(&valid)
+            .filter(|(_, &v)| v)
+            .map(|(&r, _)| r)
+            .collect();
+        self.value_norm.update(&real_returns);
+        for r in returns.iter_mut() {
+            *r = self.value_norm.normalize(*r);
+        }
+
+        let dev = &self.device;
+        let x = Tensor::from_vec(inputs, (b, t_max, input), dev)?;
+        let actions = Tensor::from_vec(actions, cells, dev)?;
+        let avail = Tensor::from_vec(avail, (cells, a_n), dev)?;
+        let old_logp = Tensor::from_vec(old_logp, cells, dev)?;
+        let old_values = Tensor::from_vec(old_values, cells, dev)?;
+        let advantages = Tensor::from_vec(advantages, cells, dev)?;
+        let returns = Tensor::from_vec(returns, cells, dev)?;
+        let valid_f: Vec<f32> = valid.iter().map(|&v| v as u8 as f32).collect();
+        let valid = Tensor::from_vec(valid_f, cells, dev)?;
+
+        let mut stats = UpdateStats::default();
+        for _ in 0..p.update_epochs {
+            let logits = self.actor.unroll(&x)?.reshape((cells, a_n))?;
+            let log_probs = masked_log_softmax(&logits, &avail)?;
+            let new_logp = log_prob_of(&log_probs, &actions)?;
+            let ent = masked_mean(&entropy(&log_probs, &avail)?, &valid)?;
+            let pl = policy_loss(&new_logp, &old_logp, &advantages, &valid, p.clip_coef)?;
+            let values = self.critic.unroll(&x)?.reshape(cells)?;
+            let vl = value_loss(&values, &old_values, &returns, &valid, p.clip_coef)?;
+            let loss = ((&pl.loss - (&ent * p.ent_coef)?)? + (&vl * p.vf_coef)?)?;
+            let loss_value = loss.to_scalar::<f32>()?;
+            if !loss_value.is_finite() {
+                bail!(
+                    "the PPO loss is {loss_value} (policy {}, value {}): stopping",
+                    pl.loss.to_scalar::<f32>()?,
+                    vl.to_scalar::<f32>()?
+                );
+            }
+            let mut grads = loss.backward()?;
+            clip_grad_norm(&mut grads, &self.actor_vars.all_vars(), p.max_grad_norm)?;
+            clip_grad_norm(&mut grads, &self.critic_vars.all_vars(), p.max_grad_norm)?;
+            self.actor_opt.step(&grads)?;
+            self.critic_opt.step(&grads)?;
+            stats = UpdateStats {
+                policy_loss: pl.loss.to_scalar::<f32>()?,
+                value_loss: vl.to_scalar::<f32>()?,
+                entropy: ent.to_scalar::<f32>()?,
+                approx_kl: pl.approx_kl,
+                clipfrac: pl.clipfrac,
+            };
+        }
+        Ok(stats)
+    }
+}
+
+/// Scales the gradients of `vars` in `grads` so that their joint L2 norm is at most
+/// `max_norm` (PyTorch's `clip_grad_norm_`); returns the norm before clipping.
+pub fn clip_grad_norm(grads: &mut GradStore, vars: &[Var], max_norm: f64) -> Result<f64> {
+    let mut total = 0.0f64;
+    for v in vars {
+        if let Some(g) = grads.get(v.as_tensor()) {
+            total += g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64;
+        }
+    }
+    let norm = total.sqrt();
+    let scale = max_norm / (norm + 1e-6);
+    if scale < 1.0 {
+        for v in vars {
+            if let Some(g) = grads.get(v.as_tensor()) {
+                let scaled = (g * scale)?;
+                grads.insert(v.as_tensor(), scaled);
+            }
+        }
+    }
+    Ok(norm)
 }

@@ -1,0 +1,205 @@
+//! The training configuration: per-task presets from `hyperparameters.md`, overridable from a
+//! TOML file in which an unknown key or a wrong type is an error naming it.
+
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use serde::{Deserialize, Serialize};
+
+use crate::task::TaskName;
+
+/// Every hyperparameter of an ISA run (CleanRL's names where it has one).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Number of agents.
+    pub agents: usize,
+    /// Influence-scope threshold on the normalised conditional score.
+    pub delta: f32,
+    /// Transitions collected per agent in the scope phase.
+    pub scope_transitions: usize,
+    /// Episodes sharing one draw of the other agents' actions in the scope phase.
+    pub scope_episodes_per_draw: usize,
+    /// Window W of state changes.
+    pub window: usize,
+    /// Bin width of state changes.
+    pub w_bin: f32,
+    /// lambda, the Hamming weight of the segment distance.
+    pub hamming_lambda: f32,
+    /// alpha_1, the weight of the special part of the goal reward (Eq. 4).
+    pub alpha_1: f32,
+    /// beta_1, the weight of the special count bonus (Eq. 5).
+    pub beta_1: f32,
+    /// alpha_2 = beta_2, the weight of the team reward.
+    pub team_reward_weight: f32,
+    /// Quantisation scale of the hashed counts.
+    pub count_scale: f32,
+    /// Goals needed before the goal-conditioned phase (L).
+    pub goals_to_start: usize,
+    /// Hidden size H.
+    pub hidden: usize,
+    /// Parallel environments.
+    pub num_envs: usize,
+    /// Episodes each update trains on (the most recent ones).
+    pub buffer_episodes: usize,
+    /// New episodes between updates.
+    pub episodes_per_update: usize,
+    /// PPO epochs per update (full batch).
+    pub update_epochs: usize,
+    /// Discount.
+    pub gamma: f32,
+    /// GAE lambda.
+    pub gae_lambda: f32,
+    /// Adam learning rate.
+    pub learning_rate: f64,
+    /// Adam epsilon.
+    pub adam_eps: f64,
+    /// Policy and value clip.
+    pub clip_coef: f64,
+    /// Critic loss coefficient.
+    pub vf_coef: f64,
+    /// Entropy bonus coefficient.
+    pub ent_coef: f64,
+    /// Gradient-norm clip (per network).
+    pub max_grad_norm: f64,
+    /// Env steps between greedy tests.
+    pub test_interval: usize,
+    /// Greedy test episodes.
+    pub test_episodes: usize,
+    /// Total env-step budget, every phase counted.
+    pub total_steps: usize,
+}
+
+impl TrainConfig {
+    /// The preset of `task` (the authors' configs, `hyperparameters.md`).
+    pub fn preset(task: TaskName) -> Self {
+        let (agents, alpha_1) = match task {
+            TaskName::Navigation => (7, 0.5),
+            TaskName::Unlock => (7, 0.2),
+            TaskName::Shooting => (3, 0.2),
+        };
+        TrainConfig {
+            agents,
+            delta: 0.3,
+            scope_transitions: 2_000,
+            scope_episodes_per_draw: 8,
+            window: 1,
+            w_bin: 0.05,
+            hamming_lambda: 0.0,
+            alpha_1,
+            beta_1: 0.2,
+            team_reward_weight: 1.0,
+            count_scale: 1.0,
+            goals_to_start: 1,
+            hidden: 12,
+            num_envs: 8,
+            buffer_episodes: 32,
+            episodes_per_update: 8,
+            update_epochs: 8,
+            gamma: 0.9,
+            gae_lambda: 0.95,
+            learning_rate: 5e-4,
+            adam_eps: 1e-5,
+            clip_coef: 0.2,
+            vf_coef: 0.5,
+            ent_coef: 0.001,
+            max_grad_norm: 10.0,
+            test_interval: 2_000,
+            test_episodes: 16,
+            total_steps: 2_100_000,
+        }
+    }
+
+    /// The preset of `task` with the keys of the TOML file `path` laid over it.
+    pub fn from_file(task: TaskName, path: &Path) -> Result<Self> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        Self::preset(task)
+            .overlay(&text)
+            .with_context(|| format!("in {}", path.display()))
+    }
+
+    /// The keys of the TOML document `text` laid over `self`.
+    pub fn overlay(&self, text: &str) -> Result<Self> {
+        let user: toml::Table = toml::from_str(text).context("not a valid TOML document")?;
+        let mut merged = toml::Table::try_from(self).context("serialising the preset")?;
+        for (key, value) in user {
+            let Some(slot) = merged.get_mut(&key) else {
+                bail!("unknown key `{key}`");
+            };
+            *slot = value;
+        }
+        let cfg: TrainConfig = toml::Value::Table(merged)
+            .try_into()
+            .map_err(|e: toml::de::Error| anyhow::anyhow!("{}", e.message()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Checks the values a user can get wrong.
+    pub fn validate(&self) -> Result<()> {
+        let positive = [
+            ("agents", self.agents),
+            ("scope_transitions", self.scope_transitions),
+            ("scope_episodes_per_draw", self.scope_episodes_per_draw),
+            ("window", self.window),
+            ("goals_to_start", self.goals_to_start),
+            ("hidden", self.hidden),
+            ("num_envs", self.num_envs),
+            ("buffer_episodes", self.buffer_episodes),
+            ("episodes_per_update", self.episodes_per_update),
+            ("update_epochs", self.update_epochs),
+            ("test_interval", self.test_interval),
+            ("test_episodes", self.test_episodes),
+            ("total_steps", self.total_steps),
+        ];
+        for (key, v) in positive {
+            if v == 0 {
+                bail!("`{key}` must be at least 1");
+            }
+        }
+        if self.goals_to_start > crate::train::GOAL_CAPACITY {
+            bail!(
+                "`goals_to_start` ({}) exceeds the goal buffer's capacity ({})",
+                self.goals_to_start,
+                crate::train::GOAL_CAPACITY
+            );
+        }
+        if self.episodes_per_update > self.buffer_episodes {
+            bail!(
+                "`episodes_per_update` ({}) exceeds `buffer_episodes` ({})",
+                self.episodes_per_update,
+                self.buffer_episodes
+            );
+        }
+        let finite = [
+            ("delta", self.delta as f64),
+            ("w_bin", self.w_bin as f64),
+            ("hamming_lambda", self.hamming_lambda as f64),
+            ("alpha_1", self.alpha_1 as f64),
+            ("beta_1", self.beta_1 as f64),
+            ("team_reward_weight", self.team_reward_weight as f64),
+            ("count_scale", self.count_scale as f64),
+            ("gamma", self.gamma as f64),
+            ("gae_lambda", self.gae_lambda as f64),
+            ("learning_rate", self.learning_rate),
+            ("adam_eps", self.adam_eps),
+            ("clip_coef", self.clip_coef),
+            ("vf_coef", self.vf_coef),
+            ("ent_coef", self.ent_coef),
+            ("max_grad_norm", self.max_grad_norm),
+        ];
+        for (key, v) in finite {
+            if !v.is_finite() {
+                bail!("`{key}` must be a finite number, got {v}");
+            }
+        }
+        if self.w_bin <= 0.0 || self.learning_rate <= 0.0 || self.max_grad_norm <= 0.0 {
+            bail!("`w_bin`, `learning_rate` and `max_grad_norm` must be positive");
+        }
+        if !(0.0..=1.0).contains(&self.gamma) || !(0.0..=1.0).contains(&self.gae_lambda) {
+            bail!("`gamma` and `gae_lambda` must lie in [0, 1]");
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,904 @@
+//! `isa train`: Algorithm 1 of the paper on a grid task.
+//!
+//! A) the influence scope ([`crate::scope`]); B) the exploration policy pi^e, rewarded by the
+//! focused count bonus of Equation (5), until the goal buffer holds `goals_to_start` success
+//! states; C) the goal-conditioned policy pi, rewarded by the credit of Equation (4) on goals
+//! drawn from the buffer, which successes keep filling. Both policies are IPPO learners
+//! ([`crate::ppo::Learner`]). Every environment step of every phase counts in the budget;
+//! greedy test episodes do not.
+
+use std::collections::VecDeque;
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use candle_core::Tensor;
+use indicatif::{ProgressBar, ProgressStyle};
+use isa_core::counter::VisitCounter;
+use isa_core::env::MultiAgentEnv;
+use isa_core::goal::{exploration_bonus, goal_reward, individual_goal};
+use isa_core::goal_buffer::GoalBuffer;
+use isa_core::grid::GridTask;
+use isa_core::rng::Rng;
+use serde::Serialize;
+
+use crate::config::TrainConfig;
+use crate::ppo::{Learner, PpoParams, Sequence, UpdateStats, MASKED_LOGIT};
+use crate::scope::{self, ScopeConfig, ScopeReport, Scoring, TeamScopes};
+use crate::task::{make_task, TaskName};
+
+/// Success states the goal buffer holds (the spec's 100).
+pub const GOAL_CAPACITY: usize = 100;
+/// Longest state a goal can have.
+pub const GOAL_DIMS: usize = 256;
+/// Distinct hashed projections one visit counter holds.
+pub const COUNTER_SLOTS: usize = 1 << 14;
+
+type Goals = GoalBuffer<GOAL_CAPACITY, GOAL_DIMS>;
+type Counter = VisitCounter<COUNTER_SLOTS>;
+
+/// The phases of Algorithm 1.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Phase {
+    /// A: estimating the influence scopes.
+    Scope,
+    /// B: exploring with the count bonus.
+    Explore,
+    /// C: goal-conditioned learning.
+    Goal,
+}
+
+impl Phase {
+    fn name(self) -> &'static str {
+        match self {
+            Phase::Scope => "scope",
+            Phase::Explore => "explore",
+            Phase::Goal => "goal",
+        }
+    }
+}
+
+/// One row of `metrics.csv` / `metrics.jsonl`.
+#[derive(Debug, Clone, Serialize)]
+pub struct MetricsRow {
+    /// Env steps so far (every phase).
+    pub env_step: usize,
+    /// Phase when the test ran.
+    pub phase: Phase,
+    /// Greedy test success rate (`charts/test_success_rate`).
+    pub test_success_rate: f32,
+    /// Mean greedy test team return.
+    pub test_return: f32,
+    /// Mean greedy test episode length.
+    pub test_length: f32,
+    /// Success rate of the last 32 training episodes.
+    pub train_success_rate: f32,
+    /// Last update's policy loss.
+    pub policy_loss: f32,
+    /// Last update's value loss.
+    pub value_loss: f32,
+    /// Last update's entropy.
+    pub entropy: f32,
+    /// Env steps per second of wall time so far (`charts/SPS`).
+    pub sps: f32,
+    /// Goals in the buffer.
+    pub goals: usize,
+}
+
+/// Where the wall time went (the paper's overhead table).
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct TimeShares {
+    /// Influence-scope phase, seconds.
+    pub influence_scope: f64,
+    /// Acting in the environments (network forward passes and env steps), seconds.
+    pub data_collection: f64,
+    /// ISA rewards: counts, bonuses, goals and credit, seconds.
+    pub credit_assignment: f64,
+    /// PPO updates, seconds.
+    pub training: f64,
+    /// Greedy tests, seconds.
+    pub evaluation: f64,
+}
+
+/// The end of a run.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// Last greedy test success rate.
+    pub final_success_rate: f32,
+    /// Env step at which the test success rate first reached 0.5, if it did.
+    pub first_step_at_0_5: Option<usize>,
+    /// Env step at which it first reached 0.9, if it did.
+    pub first_step_at_0_9: Option<usize>,
+    /// Env steps taken.
+    pub env_steps: usize,
+    /// Wall time, seconds.
+    pub wall_seconds: f64,
+    /// Where it went.
+    pub time: TimeShares,
+}
+
+/// What a user asks of `isa train`.
+#[derive(Debug, Clone)]
+pub struct TrainOptions {
+    /// The task.
+    pub task: TaskName,
+    /// The seed of everything random.
+    pub seed: u64,
+    /// The resolved configuration.
+    pub config: TrainConfig,
+    /// The run directory.
+    pub out: PathBuf,
+    /// Whether to draw a progress bar.
+    pub progress: bool,
+}
+
+/// One environment with its in-flight episode.
+struct Slot {
+    env: GridTask,
+    /// Each agent's sequence so far.
+    seqs: Vec<Sequence>,
+    /// Previous action of each agent (for the input), `n_actions` = none yet.
+    prev: Vec<usize>,
+    /// The global goal of this episode (phase C) and each agent's individual goal and segments.
+    goal: Option<EpisodeGoal>,
+    team_return: f32,
+}
+
+#[derive(Clone)]
+struct EpisodeGoal {
+    /// Individual goal g_i, padded to G.
+    padded: Vec<Vec<f32>>,
+    /// Proj_{D^c}(g).
+    common: Vec<f32>,
+    /// Proj_{D^(i-c)}(g) per agent.
+    special: Vec<Vec<f32>>,
+}
+
+/// Builds the agents' network inputs.
+struct Features {
+    n_agents: usize,
+    n_actions: usize,
+    obs_dim: usize,
+    goal_len: usize,
+}
+
+impl Features {
+    fn width(&self, with_goal: bool) -> usize {
+        self.obs_dim + self.n_actions + self.n_agents + if with_goal { self.goal_len } else { 0 }
+    }
+
+    /// `[obs_i, onehot(prev action), onehot(i), g_i]` into `out`.
+    fn write(
+        &self,
+        env: &GridTask,
+        agent: usize,
+        prev: usize,
+        goal: Option<&[f32]>,
+        out: &mut Vec<f32>,
+    ) -> Result<()> {
+        let start = out.len();
+        out.resize(start + self.obs_dim, 0.0);
+        env.write_obs(agent, &mut out[start..])?;
+        for a in 0..self.n_actions {
+            out.push((a == prev) as u8 as f32);
+        }
+        for i in 0..self.n_agents {
+            out.push((i == agent) as u8 as f32);
+        }
+        if let Some(g) = goal {
+            out.extend_from_slice(g);
+        }
+        Ok(())
+    }
+}
+
+/// The ISA state shared by the phases.
+struct Isa<'a> {
+    cfg: &'a TrainConfig,
+    scopes: &'a TeamScopes,
+    common_counter: Box<Counter>,
+    special_counters: Vec<Box<Counter>>,
+    goals: Box<Goals>,
+    scratch: Vec<i32>,
+    proj: Vec<f32>,
+}
+
+impl Isa<'_> {
+    fn project(&mut self, dims: &isa_core::scope::DimSet, state: &[f32]) -> Result<usize> {
+        self.proj.resize(state.len().max(1), 0.0);
+        Ok(dims.project(state, &mut self.proj)?)
+    }
+
+    /// Counts the visit of `next_state` and returns each agent's Equation (5) bonus plus the
+    /// weighted team reward.
+    fn exploration_rewards(
+        &mut self,
+        next_state: &[f32],
+        actions: &[usize],
+        team: f32,
+        out: &mut [f32],
+    ) -> Result<()> {
+        let scale = self.cfg.count_scale;
+        let n = self.project(self.scopes.d_c(), next_state)?;
+        let n_common = self
+            .common_counter
+            .observe(&self.proj[..n], scale, &mut self.scratch)
+            .context("the common visit counter")?;
+        for (i, r) in out.iter_mut().enumerate() {
+            let dims = *self
+                .scopes
+                .d_special(i)
+                .context("agent beyond the scopes")?;
+            let n = self.project(&dims, next_state)?;
+            let n_special = self.special_counters[i]
+                .observe(&self.proj[..n], scale, &mut self.scratch)
+                .with_context(|| format!("agent {i}'s visit counter"))?;
+            let bonus = exploration_bonus(
+                n_common,
+                n_special,
+                self.scopes.touches_common(i, actions[i]),
+                self.cfg.beta_1,
+            )?;
+            *r = bonus.with_team(team, self.cfg.team_reward_weight);
+        }
+        Ok(())
+    }
+
+    /// Each agent's Equation (4) credit plus the weighted team reward.
+    fn goal_rewards(
+        &self,
+        state: &[f32],
+        next_state: &[f32],
+        goal: &EpisodeGoal,
+        actions: &[usize],
+        team: f32,
+        out: &mut [f32],
+    ) -> Result<()> {
+        for (i, r) in out.iter_mut().enumerate() {
+            let special = self
+                .scopes
+                .d_special(i)
+                .context("agent beyond the scopes")?;
+            let credit = if self.scopes.is_dummy(i) {
+                0.0
+            } else {
+                goal_reward(
+                    state,
+                    next_state,
+                    &goal.common,
+                    &goal.special[i],
+                    self.scopes.d_c(),
+                    special,
+                    self.scopes.touches_common(i, actions[i]),
+                    self.cfg.alpha_1,
+                    self.cfg.hamming_lambda,
+                )?
+                .total
+            };
+            *r = credit + self.cfg.team_reward_weight * team;
+        }
+        Ok(())
+    }
+
+    fn draw_goal(&self, rng: &mut Rng, goal_len: usize) -> Result<EpisodeGoal> {
+        let g = self.goals.sample(rng).context("the goal buffer is empty")?;
+        let n = self.scopes.n_agents();
+        let mut padded = vec![vec![0.0f32; goal_len]; n];
+        let mut special = Vec::with_capacity(n);
+        let mut proj = vec![0.0f32; g.len().max(1)];
+        let k = self.scopes.d_c().project(g, &mut proj)?;
+        let common = proj[..k].to_vec();
+        for (i, slot) in padded.iter_mut().enumerate() {
+            let d_s = self
+                .scopes
+                .d_special(i)
+                .context("agent beyond the scopes")?;
+            individual_goal(g, self.scopes.d_c(), d_s, slot)?;
+            let k = d_s.project(g, &mut proj)?;
+            special.push(proj[..k].to_vec());
+        }
+        Ok(EpisodeGoal {
+            padded,
+            common,
+            special,
+        })
+    }
+}
+
+/// Samples (or, greedy, takes the argmax of) the masked policy for every row.
+fn choose(
+    logits: &Tensor,
+    avail: &[f32],
+    n_actions: usize,
+    greedy: bool,
+    rng: &mut Rng,
+) -> Result<(Vec<usize>, Vec<f32>)> {
+    let rows = logits.to_vec2::<f32>()?;
+    let mut actions = Vec::with_capacity(rows.len());
+    let mut log_probs = Vec::with_capacity(rows.len());
+    for (r, row) in rows.iter().enumerate() {
+        let mask = &avail[r * n_actions..(r + 1) * n_actions];
+        let masked: Vec<f64> = row
+            .iter()
+            .zip(mask)
+            .map(|(&l, &m)| if m > 0.0 { l as f64 } else { MASKED_LOGIT })
+            .collect();
+        let max = masked.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+        let exp: Vec<f64> = masked.iter().map(|&l| (l - max).exp()).collect();
+        let z: f64 = exp.iter().sum();
+        let a = if greedy {
+            (0..n_actions)
+                .filter(|&a| mask[a] > 0.0)
+                .max_by(|&x, &y| masked[x].total_cmp(&masked[y]).then(y.cmp(&x)))
+                .unwrap_or(0)
+        } else {
+            let u = rng.next_f32() as f64 * z;
+            let mut acc = 0.0;
+            let mut pick = n_actions - 1;
+            for (a, &e) in exp.iter().enumerate() {
+                acc += e;
+                if u < acc {
+                    pick = a;
+                    break;
+                }
+            }
+            pick
+        };
+        actions.push(a);
+        log_probs.push(((exp[a] / z).max(1e-30)).ln() as f32);
+    }
+    Ok((actions, log_probs))
+}
+
+/// Rolling success of the latest training episodes.
+#[derive(Default)]
+struct Rolling(VecDeque<bool>);
+
+impl Rolling {
+    fn push(&mut self, success: bool) {
+        self.0.push_back(success);
+        if self.0.len() > 32 {
+            self.0.pop_front();
+        }
+    }
+    fn rate(&self) -> f32 {
+        if self.0.is_empty() {
+            0.0
+        } else {
+            self.0.iter().filter(|&&s| s).count() as f32 / self.0.len() as f32
+        }
+    }
+}
+
+/// A policy being trained: its learner and its buffer of finished episodes.
+struct Trainee {
+    learner: Learner,
+    with_goal: bool,
+    /// Finished episodes, each one `Sequence` per agent, newest last.
+    episodes: VecDeque<Vec<Sequence>>,
+    new_episodes: usize,
+    last: UpdateStats,
+}
+
+impl Trainee {
+    fn push(&mut self, episode: Vec<Sequence>, cfg: &TrainConfig) {
+        self.episodes.push_back(episode);
+        while self.episodes.len() > cfg.buffer_episodes {
+            self.episodes.pop_front();
+        }
+        self.new_episodes += 1;
+    }
+
+    fn maybe_update(&mut self, p: &PpoParams, cfg: &TrainConfig) -> Result<bool> {
+        if self.new_episodes < cfg.episodes_per_update {
+            return Ok(false);
+        }
+        let seqs: Vec<Sequence> = self.episodes.iter().flatten().cloned().collect();
+        self.last = self.learner.update(&seqs, p)?;
+        self.new_episodes = 0;
+        Ok(true)
+    }
+}
+
+/// Everything a run writes, in its directory.
+struct RunFiles {
+    csv: fs::File,
+    jsonl: fs::File,
+}
+
+impl RunFiles {
+    fn create(dir: &Path) -> Result<Self> {
+        let open = |name: &str| {
+            let path = dir.join(name);
+            fs::File::create(&path).with_context(|| format!("creating {}", path.display()))
+        };
+        let mut csv = open("metrics.csv")?;
+        writeln!(
+            csv,
+            "env_step,phase,test_success_rate,test_return,test_length,train_success_rate,\
+             policy_loss,value_loss,entropy,sps,goals"
+        )?;
+        Ok(RunFiles {
+            csv,
+            jsonl: open("metrics.jsonl")?,
+        })
+    }
+
+    fn write(&mut self, m: &MetricsRow) -> Result<()> {
+        writeln!(
+            self.csv,
+            "{},{},{},{},{},{},{},{},{},{},{}",
+            m.env_step,
+            m.phase.name(),
+            m.test_success_rate,
+            m.test_return,
+            m.test_length,
+            m.train_success_rate,
+            m.policy_loss,
+            m.value_loss,
+            m.entropy,
+            m.sps,
+            m.goals
+        )?;
+        serde_json::to_writer(&mut self.jsonl, m)?;
+        writeln!(self.jsonl)?;
+        self.csv.flush()?;
+        self.jsonl.flush()?;
+        Ok(())
+    }
+}
+
+/// Runs Algorithm 1 and writes the run directory; returns the summary.
+pub fn train(opts: &TrainOptions) -> Result<Summary> {
+    let cfg = &opts.config;
+    cfg.validate()?;
+    let start = Instant::now();
+    let mut env = make_task(opts.task, Some(cfg.agents))?;
+    let n = env.n_agents();
+    let n_actions = env.n_actions();
+    if cfg.total_steps <= n * cfg.scope_transitions {
+        bail!(
+            "the budget of {} env steps is smaller than the influence-scope phase \
+             ({} agents x {} transitions)",
+            cfg.total_steps,
+            n,
+            cfg.scope_transitions
+        );
+    }
+    fs::create_dir_all(&opts.out)
+        .with_context(|| format!("creating the run directory {}", opts.out.display()))?;
+    let resolved = toml::to_string_pretty(cfg)?;
+    fs::write(opts.out.join("config.toml"), resolved)
+        .with_context(|| format!("writing {}", opts.out.join("config.toml").display()))?;
+    let mut files = RunFiles::create(&opts.out)?;
+
+    let bar = if opts.progress {
+        let bar = ProgressBar::new(cfg.total_steps as u64);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{prefix:>7} [{elapsed_precise}] {wide_bar} {pos}/{len} steps {per_sec} ETA {eta} {msg}",
+            )
+            .expect("a valid progress template")
+            .progress_chars("=> "),
+        );
+        bar
+    } else {
+        ProgressBar::hidden()
+    };
+
+    // ---- A) influence scope ---------------------------------------------------------------
+    bar.set_prefix(Phase::Scope.name());
+    let t_scope = Instant::now();
+    let scope_cfg = ScopeConfig {
+        task: opts.task,
+        agents: n,
+        seed: opts.seed,
+        delta: cfg.delta,
+        transitions: cfg.scope_transitions,
+        episodes_per_draw: cfg.scope_episodes_per_draw,
+        scoring: Scoring::Conditioned,
+        w_bin: cfg.w_bin,
+        windows: cfg.window,
+    };
+    let data = scope::collect(&mut env, &scope_cfg)?;
+    let report: ScopeReport = scope::analyse(&data, &scope_cfg)?;
+    let mut steps: usize = data.agents.iter().map(|a| a.transitions).sum();
+    if steps >= cfg.total_steps {
+        bail!(
+            "the budget of {} env steps is used up by the influence-scope phase ({steps} steps)",
+            cfg.total_steps
+        );
+    }
+    serde_json::to_writer_pretty(
+        fs::File::create(opts.out.join("scope.json")).context("creating scope.json")?,
+        &report,
+    )?;
+    let mut time = TimeShares {
+        influence_scope: t_scope.elapsed().as_secs_f64(),
+        ..TimeShares::default()
+    };
+    bar.set_position(steps as u64);
+    let scopes = &*report.scopes;
+    if !report.dummy_agents.is_empty() {
+        bar.println(format!(
+            "warning: dummy agents (empty influence scope, no goal reward): {:?}",
+            report.dummy_agents
+        ));
+    }
+
+    // ---- B) and C) --------------------------------------------------------------------------
+    let mut rng = Rng::with_stream(opts.seed, 1_000);
+    let mut test_rng = Rng::with_stream(opts.seed, 1_001);
+    let features = Features {
+        n_agents: n,
+        n_actions,
+        obs_dim: env.obs_dim(),
+        goal_len: scopes.goal_len(),
+    };
+    let ppo = PpoParams {
+        gamma: cfg.gamma,
+        gae_lambda: cfg.gae_lambda,
+        clip_coef: cfg.clip_coef,
+        vf_coef: cfg.vf_coef,
+        ent_coef: cfg.ent_coef,
+        max_grad_norm: cfg.max_grad_norm,
+        update_epochs: cfg.update_epochs,
+    };
+    let new_trainee = |with_goal: bool, rng: &mut Rng| -> Result<Trainee> {
+        Ok(Trainee {
+            learner: Learner::new(
+                features.width(with_goal),
+                cfg.hidden,
+                n_actions,
+                cfg.learning_rate,
+                cfg.adam_eps,
+                rng,
+            )?,
+            with_goal,
+            episodes: VecDeque::new(),
+            new_episodes: 0,
+            last: UpdateStats::default(),
+        })
+    };
+    let mut trainee = new_trainee(false, &mut rng)?;
+    let mut phase = Phase::Explore;
+    let mut isa = Isa {
+        cfg,
+        scopes,
+        common_counter: Box::new(Counter::new()),
+        special_counters: (0..n).map(|_| Box::new(Counter::new())).collect(),
+        goals: Box::new(Goals::new(env.state_dim()).map_err(|e| anyhow::anyhow!("{e}"))?),
+        scratch: vec![0; env.state_dim().max(1)],
+        proj: Vec::new(),
+    };
+    let mut slots: Vec<Slot> = (0..cfg.num_envs)
+        .map(|_| -> Result<Slot> {
+            Ok(Slot {
+                env: make_task(opts.task, Some(n))?,
+                seqs: vec![Sequence::default(); n],
+                prev: vec![n_actions; n],
+                goal: None,
+                team_return: 0.0,
+            })
+        })
+        .collect::<Result<_>>()?;
+    for s in &mut slots {
+        s.env.reset(rng.next_u64());
+    }
+    let rows = cfg.num_envs * n;
+    let mut h_actor = trainee.learner.actor.zero_hidden(rows)?;
+    let mut h_critic = trainee.learner.critic.zero_hidden(rows)?;
+    let mut train_success = Rolling::default();
+    let mut next_test = steps;
+    let mut summary = Summary {
+        final_success_rate: 0.0,
+        first_step_at_0_5: None,
+        first_step_at_0_9: None,
+        env_steps: 0,
+        wall_seconds: 0.0,
+        time,
+    };
+    let dims = env.state_dim();
+    let mut state = vec![0.0f32; dims];
+    let mut next_state = vec![0.0f32; dims];
+    let mut rewards = vec![0.0f32; n];
+
+    loop {
+        // Greedy test (not counted in the budget).
+        if steps >= next_test {
+            let t = Instant::now();
+            let test = evaluate(&trainee, &isa, &features, opts.task, cfg, &mut test_rng)?;
+            time.evaluation += t.elapsed().as_secs_f64();
+            let row = MetricsRow {
+                env_step: steps,
+                phase,
+                test_success_rate: test.0,
+                test_return: test.1,
+                test_length: test.2,
+                train_success_rate: train_success.rate(),
+                policy_loss: trainee.last.policy_loss,
+                value_loss: trainee.last.value_loss,
+                entropy: trainee.last.entropy,
+                sps: steps as f32 / start.elapsed().as_secs_f32().max(1e-6),
+                goals: isa.goals.len(),
+            };
+            files.write(&row)?;
+            summary.final_success_rate = row.test_success_rate;
+            if row.test_success_rate >= 0.5 && summary.first_step_at_0_5.is_none() {
+                summary.first_step_at_0_5 = Some(steps);
+            }
+            if row.test_success_rate >= 0.9 && summary.first_step_at_0_9.is_none() {
+                summary.first_step_at_0_9 = Some(steps);
+            }
+            bar.set_message(format!(
+                "test success {:.2}, goals {}",
+                row.test_success_rate,
+                isa.goals.len()
+            ));
+            next_test += cfg.test_interval;
+        }
+        if steps >= cfg.total_steps {
+            break;
+        }
+
+        // Act in every environment at once.
+        let t = Instant::now();
+        let mut x = Vec::with_capacity(rows * features.width(trainee.with_goal));
+        let mut avail = Vec::with_capacity(rows * n_actions);
+        for s in &slots {
+            for i in 0..n {
+                let goal = s.goal.as_ref().map(|g| g.padded[i].as_slice());
+                features.write(&s.env, i, s.prev[i], goal, &mut x)?;
+                let m = s.env.avail_actions(i);
+                avail.extend((0..n_actions).map(|a| m.contains(a as u8) as u8 as f32));
+            }
+        }
+        let width = features.width(trainee.with_goal);
+        let xt = Tensor::from_vec(x.clone(), (rows, width), trainee.learner.device())?;
+        let (logits, h_a) = trainee.learner.actor.step(&xt, &h_actor)?;
+        let (values, h_c) = trainee.learner.critic.step(&xt, &h_critic)?;
+        let values = values.flatten_all()?.to_vec1::<f32>()?;
+        let (actions, log_probs) = choose(&logits, &avail, n_actions, false, &mut rng)?;
+        h_actor = h_a;
+        h_critic = h_c;
+        time.data_collection += t.elapsed().as_secs_f64();
+
+        let mut keep = vec![1.0f32; rows];
+        let mut timeouts: Vec<usize> = Vec::new();
+        for (e, s) in slots.iter_mut().enumerate() {
+            let t = Instant::now();
+            let acts: Vec<u8> = actions[e * n..(e + 1) * n]
+                .iter()
+                .map(|&a| a as u8)
+                .collect();
+            s.env.write_state(&mut state)?;
+            let out = s.env.step(&acts)?;
+            s.env.write_state(&mut next_state)?;
+            steps += 1;
+            time.data_collection += t.elapsed().as_secs_f64();
+
+            let t = Instant::now();
+            let acts_usize = &actions[e * n..(e + 1) * n];
+            match (&s.goal, phase) {
+                (Some(goal), _) => isa.goal_rewards(
+                    &state,
+                    &next_state,
+                    goal,
+                    acts_usize,
+                    out.reward,
+                    &mut rewards,
+                )?,
+                (None, _) => {
+                    isa.exploration_rewards(&next_state, acts_usize, out.reward, &mut rewards)?
+                }
+            }
+            time.credit_assignment += t.elapsed().as_secs_f64();
+
+            s.team_return += out.reward;
+            for i in 0..n {
+                let r = e * n + i;
+                let seq = &mut s.seqs[i];
+                seq.inputs.extend_from_slice(&x[r * width..(r + 1) * width]);
+                seq.actions.push(acts_usize[i] as u32);
+                seq.avail
+                    .extend_from_slice(&avail[r * n_actions..(r + 1) * n_actions]);
+                seq.log_probs.push(log_probs[r]);
+                seq.values.push(values[r]);
+                seq.rewards.push(rewards[i]);
+                s.prev[i] = acts_usize[i];
+            }
+            if out.done {
+                if out.success {
+                    isa.goals
+                        .insert(&next_state)
+                        .map_err(|e| anyhow::anyhow!("goal buffer: {e}"))?;
+                }
+                train_success.push(out.success);
+                if out.terminal {
+                    for seq in &mut s.seqs {
+                        seq.terminal = true;
+                    }
+                } else {
+                    timeouts.push(e);
+                }
+            }
+        }
+        // Time-outs bootstrap from the critic's value of the final state.
+        if !timeouts.is_empty() {
+            let t = Instant::now();
+            let mut xb = Vec::new();
+            for &e in &timeouts {
+                let s = &slots[e];
+                for i in 0..n {
+                    let goal = s.goal.as_ref().map(|g| g.padded[i].as_slice());
+                    features.write(&s.env, i, s.prev[i], goal, &mut xb)?;
+                }
+            }
+            let idx: Vec<u32> = timeouts
+                .iter()
+                .flat_map(|&e| (0..n).map(move |i| (e * n + i) as u32))
+                .collect();
+            let idx = Tensor::new(idx.as_slice(), trainee.learner.device())?;
+            let hb = h_critic.index_select(&idx, 0)?;
+            let xb = Tensor::from_vec(xb, (timeouts.len() * n, width), trainee.learner.device())?;
+            let (vb, _) = trainee.learner.critic.step(&xb, &hb)?;
+            let vb = vb.flatten_all()?.to_vec1::<f32>()?;
+            for (k, &e) in timeouts.iter().enumerate() {
+                for i in 0..n {
+                    slots[e].seqs[i].bootstrap = vb[k * n + i];
+                }
+            }
+            time.data_collection += t.elapsed().as_secs_f64();
+        }
+        // Finished episodes go to the buffer; their environments start anew.
+        for (e, s) in slots.iter_mut().enumerate() {
+            if !s.env.is_done() {
+                continue;
+            }
+            let episode = std::mem::replace(&mut s.seqs, vec![Sequence::default(); n]);
+            trainee.push(episode, cfg);
+            s.env.reset(rng.next_u64());
+            s.prev.fill(n_actions);
+            s.team_return = 0.0;
+            s.goal = if phase == Phase::Goal {
+                Some(isa.draw_goal(&mut rng, features.goal_len)?)
+            } else {
+                None
+            };
+            keep[e * n..(e + 1) * n].fill(0.0);
+        }
+        if keep.contains(&0.0) {
+            let keep = Tensor::from_vec(keep, (rows, 1), trainee.learner.device())?;
+            h_actor = h_actor.broadcast_mul(&keep)?;
+            h_critic = h_critic.broadcast_mul(&keep)?;
+        }
+
+        // Update on the latest episodes.
+        let t = Instant::now();
+        trainee
+            .maybe_update(&ppo, cfg)
+            .with_context(|| format!("PPO update at env step {steps}"))?;
+        time.training += t.elapsed().as_secs_f64();
+
+        // B -> C once the buffer holds enough goals: a fresh goal-conditioned learner, and
+        // every environment restarts with a goal (their partial episodes are dropped; their
+        // steps stay counted).
+        if phase == Phase::Explore && isa.goals.len() >= cfg.goals_to_start {
+            phase = Phase::Goal;
+            bar.set_prefix(Phase::Goal.name());
+            trainee = new_trainee(true, &mut rng)?;
+            for s in &mut slots {
+                s.env.reset(rng.next_u64());
+                s.seqs = vec![Sequence::default(); n];
+                s.prev.fill(n_actions);
+                s.team_return = 0.0;
+                s.goal = Some(isa.draw_goal(&mut rng, features.goal_len)?);
+            }
+            h_actor = trainee.learner.actor.zero_hidden(rows)?;
+            h_critic = trainee.learner.critic.zero_hidden(rows)?;
+        }
+        bar.set_position(steps as u64);
+    }
+    bar.finish_and_clear();
+
+    // The goal buffer at the end.
+    let goals: Vec<Vec<f32>> = isa.goals.iter().map(|g| g.to_vec()).collect();
+    fs::write(
+        opts.out.join("goals.json"),
+        serde_json::to_string_pretty(&goals)?,
+    )
+    .context("writing goals.json")?;
+    summary.env_steps = steps;
+    summary.wall_seconds = start.elapsed().as_secs_f64();
+    summary.time = time;
+    fs::write(
+        opts.out.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?,
+    )
+    .context("writing summary.json")?;
+    Ok(summary)
+}
+
+/// `test_episodes` greedy episodes of the current policy: (success rate, mean team return,
+/// mean length).
+fn evaluate(
+    trainee: &Trainee,
+    isa: &Isa<'_>,
+    features: &Features,
+    task: TaskName,
+    cfg: &TrainConfig,
+    rng: &mut Rng,
+) -> Result<(f32, f32, f32)> {
+    let n = features.n_agents;
+    let a_n = features.n_actions;
+    let width = features.width(trainee.with_goal);
+    let learner = &trainee.learner;
+    let (mut successes, mut total_return, mut total_len) = (0usize, 0.0f32, 0usize);
+    let mut done = 0;
+    while done < cfg.test_episodes {
+        let batch = (cfg.test_episodes - done).min(cfg.num_envs);
+        let mut envs: Vec<GridTask> = (0..batch)
+            .map(|_| make_task(task, Some(n)))
+            .collect::<Result<_>>()?;
+        let goals: Vec<Option<EpisodeGoal>> = (0..batch)
+            .map(|_| {
+                if trainee.with_goal {
+                    isa.draw_goal(rng, features.goal_len).map(Some)
+                } else {
+                    Ok(None)
+                }
+            })
+            .collect::<Result<_>>()?;
+        let mut prev = vec![a_n; batch * n];
+        let mut h = learner.actor.zero_hidden(batch * n)?;
+        let mut finished = vec![false; batch];
+        while finished.iter().any(|f| !f) {
+            let mut x = Vec::with_capacity(batch * n * width);
+            let mut avail = Vec::with_capacity(batch * n * a_n);
+            for (e, env) in envs.iter().enumerate() {
+                for i in 0..n {
+                    let goal = goals[e].as_ref().map(|g| g.padded[i].as_slice());
+                    features.write(env, i, prev[e * n + i], goal, &mut x)?;
+                    let m = env.avail_actions(i);
+                    avail.extend((0..a_n).map(|a| m.contains(a as u8) as u8 as f32));
+                }
+            }
+            let xt = Tensor::from_vec(x, (batch * n, width), learner.device())?;
+            let (logits, h_new) = learner.actor.step(&xt, &h)?;
+            h = h_new;
+            let (actions, _) = choose(&logits, &avail, a_n, true, rng)?;
+            for (e, env) in envs.iter_mut().enumerate() {
+                if finished[e] {
+                    continue;
+                }
+                let acts: Vec<u8> = actions[e * n..(e + 1) * n]
+                    .iter()
+                    .map(|&a| a as u8)
+                    .collect();
+                let out = env.step(&acts)?;
+                prev[e * n..(e + 1) * n].copy_from_slice(&actions[e * n..(e + 1) * n]);
+                total_return += out.reward;
+                if out.done {
+                    finished[e] = true;
+                    successes += out.success as usize;
+                    total_len += env.steps();
+                }
+            }
+        }
+        done += batch;
+    }
+    let k = cfg.test_episodes as f32;
+    Ok((successes as f32 / k, total_return / k, total_len as f32 / k))
+}
+
+/// The default run directory, `runs/{task}__isa__{seed}__{unix_time}` (CleanRL's naming).
+pub fn default_run_dir(task: TaskName, seed: u64) -> PathBuf {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap_or(Duration::ZERO)
+        .as_secs();
+    PathBuf::from("runs").join(format!("{}__isa__{seed}__{secs}", task.name()))
+}

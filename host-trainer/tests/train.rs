@@ -1,0 +1,71 @@
+//! `isa train` end to end on a tiny configuration: every phase runs and every file is written.
+
+use host_trainer::config::TrainConfig;
+use host_trainer::task::TaskName;
+use host_trainer::train::{train, TrainOptions};
+
+fn tiny(task: TaskName, agents: usize, steps: usize) -> TrainConfig {
+    let mut cfg = TrainConfig::preset(task);
+    cfg.agents = agents;
+    cfg.scope_transitions = 300;
+    cfg.scope_episodes_per_draw = 1;
+    cfg.num_envs = 2;
+    cfg.buffer_episodes = 4;
+    cfg.episodes_per_update = 2;
+    cfg.update_epochs = 1;
+    cfg.hidden = 4;
+    cfg.test_interval = 300;
+    cfg.test_episodes = 2;
+    cfg.total_steps = steps;
+    cfg
+}
+
+#[test]
+fn a_short_run_writes_its_directory() {
+    let dir = std::env::temp_dir().join(format!("isa-train-{}", std::process::id()));
+    let opts = TrainOptions {
+        task: TaskName::Navigation,
+        seed: 1,
+        config: tiny(TaskName::Navigation, 2, 1_200),
+        out: dir.clone(),
+        progress: false,
+    };
+    let summary = train(&opts).unwrap();
+    assert!(summary.env_steps >= 1_200);
+    for f in [
+        "config.toml",
+        "scope.json",
+        "metrics.csv",
+        "metrics.jsonl",
+        "goals.json",
+        "summary.json",
+    ] {
+        assert!(dir.join(f).exists(), "{f} is written");
+    }
+    let csv = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    assert!(csv.starts_with("env_step,phase,test_success_rate"));
+    assert!(csv.lines().count() >= 3, "{csv}");
+    // The resolved configuration reads back as the one the run used.
+    let back: TrainConfig =
+        toml::from_str(&std::fs::read_to_string(dir.join("config.toml")).unwrap()).unwrap();
+    assert_eq!(back, opts.config);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_budget_below_the_scope_phase_is_refused() {
+    let dir = std::env::temp_dir().join(format!("isa-train-small-{}", std::process::id()));
+    let opts = TrainOptions {
+        task: TaskName::Shooting,
+        seed: 0,
+        config: tiny(TaskName::Shooting, 3, 500),
+        out: dir.clone(),
+        progress: false,
+    };
+    let err = train(&opts).unwrap_err().to_string();
+    assert!(
+        err.contains("smaller than the influence-scope phase"),
+        "{err}"
+    );
+    assert!(!dir.exists(), "nothing is written for a refused run");
+}
