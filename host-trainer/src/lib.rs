@@ -7,6 +7,7 @@
 //! - [`replay`]: stepping a task from JSON lines.
 
 pub mod config;
+pub mod gru_seq;
 pub mod heatmap;
 pub mod net;
 pub mod ppo;

@@ -10,8 +10,9 @@
 
 use anyhow::{bail, Result};
 use candle_core::D;
+
+use crate::gru_seq::gru_sequence;
 use candle_core::{DType, Device, Tensor};
-use candle_nn::rnn::{GRUConfig, GRUState, GRU, RNN};
 use candle_nn::{Init, Linear, Module, VarBuilder, VarMap};
 use isa_core::rng::Rng;
 
@@ -72,7 +73,11 @@ pub struct NetShape {
 pub struct RecurrentNet {
     shape: NetShape,
     fc: Linear,
-    gru: GRU,
+    /// GRU weights in PyTorch's layout and gate order (r, z, n).
+    w_ih: Tensor,
+    w_hh: Tensor,
+    b_ih: Tensor,
+    b_hh: Tensor,
     norm_weight: Tensor,
     norm_bias: Tensor,
     head: Linear,
@@ -109,17 +114,11 @@ impl RecurrentNet {
             vb.pp("fc").get_with_hints((h, i), "weight", zero)?,
             Some(vb.pp("fc").get_with_hints(h, "bias", zero)?),
         );
-        let gru = candle_nn::rnn::gru(
-            h,
-            h,
-            GRUConfig {
-                w_ih_init: zero,
-                w_hh_init: zero,
-                b_ih_init: Some(zero),
-                b_hh_init: Some(zero),
-            },
-            vb.pp("gru"),
-        )?;
+        let g = vb.pp("gru");
+        let w_ih = g.get_with_hints((3 * h, h), "weight_ih_l0", zero)?;
+        let w_hh = g.get_with_hints((3 * h, h), "weight_hh_l0", zero)?;
+        let b_ih = g.get_with_hints(3 * h, "bias_ih_l0", zero)?;
+        let b_hh = g.get_with_hints(3 * h, "bias_hh_l0", zero)?;
         let norm_weight = vb
             .pp("norm")
             .get_with_hints(h, "weight", Init::Const(1.0))?;
@@ -140,7 +139,10 @@ impl RecurrentNet {
         Ok(RecurrentNet {
             shape,
             fc,
-            gru,
+            w_ih,
+            w_hh,
+            b_ih,
+            b_hh,
             norm_weight,
             norm_bias,
             head,
@@ -154,23 +156,58 @@ impl RecurrentNet {
 
     /// A zero hidden state for `batch` rows, `(batch, H)`.
     pub fn zero_hidden(&self, batch: usize) -> Result<Tensor> {
-        Ok(self.gru.zero_state(batch)?.h)
+        Ok(Tensor::zeros(
+            (batch, self.shape.hidden),
+            DType::F32,
+            self.w_hh.device(),
+        )?)
+    }
+
+    /// One GRU step from candle primitives (PyTorch's GRUCell).
+    fn gru_step(&self, z: &Tensor, h: &Tensor) -> Result<Tensor> {
+        let n = self.shape.hidden;
+        let xp = z.matmul(&self.w_ih.t()?)?.broadcast_add(&self.b_ih)?;
+        let hp = h.matmul(&self.w_hh.t()?)?.broadcast_add(&self.b_hh)?;
+        let r = candle_nn::ops::sigmoid(&(xp.narrow(1, 0, n)? + hp.narrow(1, 0, n)?)?)?;
+        let u = candle_nn::ops::sigmoid(&(xp.narrow(1, n, n)? + hp.narrow(1, n, n)?)?)?;
+        let c = (xp.narrow(1, 2 * n, n)? + (r * hp.narrow(1, 2 * n, n)?)?)?.tanh()?;
+        // h' = (1 - u) * c + u * h = c + u * (h - c)
+        Ok((&c + (u * (h - &c)?)?)?)
     }
 
     /// One step: `x` `(batch, input)` and `h` `(batch, H)` give the head's output
     /// `(batch, output)` and the new hidden state `(batch, H)` (the raw GRU output).
     pub fn step(&self, x: &Tensor, h: &Tensor) -> Result<(Tensor, Tensor)> {
         let z = self.fc.forward(x)?.relu()?;
-        let h_new = self.gru.step(&z, &GRUState { h: h.clone() })?.h;
+        let h_new = self.gru_step(&z, h)?;
         let normed = layer_norm(&h_new, &self.norm_weight, &self.norm_bias)?;
         let out = self.head.forward(&normed)?;
         Ok((out, h_new))
     }
 
     /// Runs whole episodes from a zero hidden state: `x` `(batch, T, input)` gives
-    /// `(batch, T, output)`. (Steps after an episode's end are computed and must be masked by
-    /// the caller.)
+    /// `(batch, T, output)`. The feed-forward parts run once over all `batch * T` rows and the
+    /// recurrence is one fused op ([`gru_sequence`]). (Steps after an episode's end are computed
+    /// and must be masked by the caller.)
     pub fn unroll(&self, x: &Tensor) -> Result<Tensor> {
+        let (batch, steps, input) = x.dims3()?;
+        let h = self.shape.hidden;
+        let rows = x.reshape((batch * steps, input))?;
+        let z = self.fc.forward(&rows)?.relu()?;
+        let xp = z.matmul(&self.w_ih.t()?)?.broadcast_add(&self.b_ih)?;
+        let hs = gru_sequence(&xp.reshape((batch, steps, 3 * h))?, &self.w_hh, &self.b_hh)?;
+        let normed = layer_norm(
+            &hs.reshape((batch * steps, h))?,
+            &self.norm_weight,
+            &self.norm_bias,
+        )?;
+        let out = self.head.forward(&normed)?;
+        Ok(out.reshape((batch, steps, self.shape.output))?)
+    }
+
+    /// [`unroll`](Self::unroll) as a loop of [`step`](Self::step)s: the reference the fused
+    /// path is tested against.
+    pub fn unroll_stepwise(&self, x: &Tensor) -> Result<Tensor> {
         let (batch, steps, _) = x.dims3()?;
         let mut h = self.zero_hidden(batch)?;
         let mut outs = Vec::with_capacity(steps);

@@ -662,8 +662,11 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
         let (values, h_c) = trainee.learner.critic.step(&xt, &h_critic)?;
         let values = values.flatten_all()?.to_vec1::<f32>()?;
         let (actions, log_probs) = choose(&logits, &avail, n_actions, false, &mut rng)?;
-        h_actor = h_a;
-        h_critic = h_c;
+        // Detached: acting builds no gradient graph, and a carried hidden state that kept its
+        // graph would chain every step of the run together (memory, and a stack overflow when
+        // the chain is finally dropped).
+        h_actor = h_a.detach();
+        h_critic = h_c.detach();
         time.data_collection += t.elapsed().as_secs_f64();
 
         let mut keep = vec![1.0f32; rows];
@@ -868,7 +871,7 @@ fn evaluate(
             }
             let xt = Tensor::from_vec(x, (batch * n, width), learner.device())?;
             let (logits, h_new) = learner.actor.step(&xt, &h)?;
-            h = h_new;
+            h = h_new.detach();
             let (actions, _) = choose(&logits, &avail, a_n, true, rng)?;
             for (e, env) in envs.iter_mut().enumerate() {
                 if finished[e] {

@@ -190,3 +190,63 @@ fn differentiable_layer_norm_matches_candles_fused_kernel() -> Result<()> {
     assert!(diff < 1e-5, "{diff}");
     Ok(())
 }
+
+/// The fused recurrence (one op, hand-written back-propagation through time) gives the same
+/// outputs and the same gradients for every parameter as candle's autograd through a loop of
+/// primitive GRU steps.
+#[test]
+fn fused_unroll_matches_autograd_through_steps() -> Result<()> {
+    let mut varmap = VarMap::new();
+    let shape = NetShape {
+        input: 6,
+        hidden: 5,
+        output: 3,
+    };
+    let net = RecurrentNet::new(
+        &mut varmap,
+        "critic",
+        shape,
+        1.0,
+        &mut Rng::new(8),
+        &Device::Cpu,
+    )?;
+    // Make the biases non-zero so that every gradient path is exercised.
+    let mut rng = Rng::new(2);
+    for name in [
+        "critic.gru.bias_ih_l0",
+        "critic.gru.bias_hh_l0",
+        "critic.fc.bias",
+    ] {
+        let len = varmap.data().lock().unwrap()[name].as_tensor().elem_count();
+        let v: Vec<f32> = (0..len).map(|_| rng.next_f32() - 0.5).collect();
+        varmap.set_one(name, Tensor::from_vec(v, len, &Device::Cpu)?)?;
+    }
+    let data: Vec<f32> = (0..4 * 7 * 6).map(|_| rng.next_f32() * 4.0 - 2.0).collect();
+    let x = Tensor::from_vec(data, (4, 7, 6), &Device::Cpu)?;
+    let weights: Vec<f32> = (0..4 * 7 * 3).map(|_| rng.next_f32() - 0.5).collect();
+    let weights = Tensor::from_vec(weights, (4, 7, 3), &Device::Cpu)?;
+    let fused = net.unroll(&x)?;
+    let reference = net.unroll_stepwise(&x)?;
+    let diff = (&fused - &reference)?
+        .abs()?
+        .max_all()?
+        .to_scalar::<f32>()?;
+    assert!(diff < 1e-5, "outputs differ by {diff}");
+    let g_fused = (fused * &weights)?.sum_all()?.backward()?;
+    let g_ref = (reference * &weights)?.sum_all()?.backward()?;
+    for (name, var) in varmap.data().lock().unwrap().iter() {
+        let a = g_fused
+            .get(var.as_tensor())
+            .unwrap_or_else(|| panic!("{name}: no fused gradient"));
+        let b = g_ref
+            .get(var.as_tensor())
+            .unwrap_or_else(|| panic!("{name}: no reference gradient"));
+        let scale = b.abs()?.max_all()?.to_scalar::<f32>()?.max(1e-3);
+        let diff = (a - b)?.abs()?.max_all()?.to_scalar::<f32>()?;
+        assert!(
+            diff <= 1e-4 * scale.max(1.0),
+            "{name}: gradients differ by {diff} (scale {scale})"
+        );
+    }
+    Ok(())
+}
