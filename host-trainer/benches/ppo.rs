@@ -6,6 +6,10 @@
 //! Run: `RAYON_NUM_THREADS=1 cargo bench -p host-trainer --bench ppo`
 
 use criterion::{criterion_group, criterion_main, Criterion};
+
+/// The allocator of the `isa` binary, so that the figures are the binary's.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use host_trainer::ppo::{Learner, PpoParams, Sequence};
 use isa_core::rng::Rng;
 

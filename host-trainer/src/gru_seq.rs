@@ -44,52 +44,174 @@ fn contiguous<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> candle_core::Res
     }
 }
 
-/// Activations of the forward pass kept for the backward pass.
+/// Activations of the forward pass kept for the backward pass, all time-major with the batch
+/// innermost (`[t][k][b]`), so that every inner loop runs over the batch and vectorises.
 struct Trace {
-    /// Hidden states h_1..h_T, `(b, t, h)`.
+    b: usize,
+    t: usize,
+    h: usize,
+    /// Hidden states h_1..h_T.
     hs: Vec<f32>,
-    /// Gates r, z, n and the recurrent n-projection hp_n, each `(b, t, h)`.
+    /// Gates r, z, n and the recurrent n-projection hp_n.
     r: Vec<f32>,
     z: Vec<f32>,
     n: Vec<f32>,
     hp_n: Vec<f32>,
 }
 
+impl Trace {
+    /// The hidden states in the op's output layout `(b, t, h)`.
+    fn output(&self) -> Vec<f32> {
+        let (b, t, h) = (self.b, self.t, self.h);
+        let mut out = vec![0.0f32; b * t * h];
+        for ti in 0..t {
+            for k in 0..h {
+                let src = &self.hs[(ti * h + k) * b..][..b];
+                for (bi, &v) in src.iter().enumerate() {
+                    out[(bi * t + ti) * h + k] = v;
+                }
+            }
+        }
+        out
+    }
+}
+
 fn forward(xp: &[f32], w: &[f32], bias: &[f32], b: usize, t: usize, h: usize) -> Trace {
     let cells = b * t * h;
     let mut tr = Trace {
+        b,
+        t,
+        h,
         hs: vec![0.0; cells],
         r: vec![0.0; cells],
         z: vec![0.0; cells],
         n: vec![0.0; cells],
         hp_n: vec![0.0; cells],
     };
-    let mut hp = vec![0.0f32; 3 * h];
-    let mut prev = vec![0.0f32; h];
-    for bi in 0..b {
-        prev.fill(0.0);
-        for ti in 0..t {
-            for (g, out) in hp.iter_mut().enumerate() {
-                let row = &w[g * h..(g + 1) * h];
-                *out = bias[g] + row.iter().zip(&prev).map(|(a, c)| a * c).sum::<f32>();
+    // x_t and hp, `[g][b]` for g in 0..3H.
+    let mut x = vec![0.0f32; 3 * h * b];
+    let mut hp = vec![0.0f32; 3 * h * b];
+    let mut prev = vec![0.0f32; h * b];
+    for ti in 0..t {
+        for bi in 0..b {
+            let src = &xp[(bi * t + ti) * 3 * h..][..3 * h];
+            for (g, &v) in src.iter().enumerate() {
+                x[g * b + bi] = v;
             }
-            let x = &xp[(bi * t + ti) * 3 * h..][..3 * h];
-            let base = (bi * t + ti) * h;
-            for k in 0..h {
-                let r = sigmoid(x[k] + hp[k]);
-                let z = sigmoid(x[h + k] + hp[h + k]);
-                let n = tanh(x[2 * h + k] + r * hp[2 * h + k]);
-                let next = (1.0 - z) * n + z * prev[k];
-                tr.r[base + k] = r;
-                tr.z[base + k] = z;
-                tr.n[base + k] = n;
-                tr.hp_n[base + k] = hp[2 * h + k];
-                tr.hs[base + k] = next;
-            }
-            prev.copy_from_slice(&tr.hs[base..base + h]);
         }
+        for g in 0..3 * h {
+            let row = &mut hp[g * b..(g + 1) * b];
+            row.fill(bias[g]);
+            for k in 0..h {
+                let wk = w[g * h + k];
+                for (o, &p) in row.iter_mut().zip(&prev[k * b..(k + 1) * b]) {
+                    *o += wk * p;
+                }
+            }
+        }
+        let base = ti * h * b;
+        for k in 0..h {
+            for bi in 0..b {
+                let (kr, kz, kn) = (k * b + bi, (h + k) * b + bi, (2 * h + k) * b + bi);
+                let r = sigmoid(x[kr] + hp[kr]);
+                let z = sigmoid(x[kz] + hp[kz]);
+                let n = tanh(x[kn] + r * hp[kn]);
+                let c = base + k * b + bi;
+                tr.r[c] = r;
+                tr.z[c] = z;
+                tr.n[c] = n;
+                tr.hp_n[c] = hp[kn];
+                tr.hs[c] = (1.0 - z) * n + z * prev[k * b + bi];
+            }
+        }
+        prev.copy_from_slice(&tr.hs[base..base + h * b]);
     }
     tr
+}
+
+/// Sum with 8 independent accumulators, so that the compiler can vectorise it (a plain
+/// `f32` sum is a sequential dependency chain).
+fn lanes_sum(a: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let chunks = a.chunks_exact(8);
+    let rest: f32 = chunks.remainder().iter().sum();
+    for c in chunks {
+        for (s, &v) in acc.iter_mut().zip(c) {
+            *s += v;
+        }
+    }
+    acc.iter().sum::<f32>() + rest
+}
+
+/// Dot product with 8 independent accumulators (see [`lanes_sum`]).
+fn lanes_dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let rest: f32 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    for (x, y) in ca.zip(cb) {
+        for ((s, &p), &q) in acc.iter_mut().zip(x).zip(y) {
+            *s += p * q;
+        }
+    }
+    acc.iter().sum::<f32>() + rest
+}
+
+/// Back-propagation through time: from the gradient of the output `(b, t, h)` to those of
+/// `xp` `(b, t, 3h)`, `w_hh` and `b_hh`.
+fn backward(tr: &Trace, w: &[f32], grad: &[f32]) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let (b, t, h) = (tr.b, tr.t, tr.h);
+    let mut dxp = vec![0.0f32; b * t * 3 * h];
+    let mut dw = vec![0.0f32; 3 * h * h];
+    let mut db = vec![0.0f32; 3 * h];
+    let mut dh_next = vec![0.0f32; h * b];
+    let mut dh = vec![0.0f32; h * b];
+    let mut dhp = vec![0.0f32; 3 * h * b];
+    let zeros = vec![0.0f32; h * b];
+    for ti in (0..t).rev() {
+        let base = ti * h * b;
+        let prev = if ti == 0 {
+            &zeros[..]
+        } else {
+            &tr.hs[base - h * b..base]
+        };
+        for k in 0..h {
+            for bi in 0..b {
+                let c = base + k * b + bi;
+                let d = grad[(bi * t + ti) * h + k] + dh_next[k * b + bi];
+                let (r, z, n, hpn) = (tr.r[c], tr.z[c], tr.n[c], tr.hp_n[c]);
+                let dn_pre = d * (1.0 - z) * (1.0 - n * n);
+                let dz_pre = d * (prev[k * b + bi] - n) * z * (1.0 - z);
+                let dr_pre = dn_pre * hpn * r * (1.0 - r);
+                dhp[k * b + bi] = dr_pre;
+                dhp[(h + k) * b + bi] = dz_pre;
+                dhp[(2 * h + k) * b + bi] = dn_pre * r;
+                let dx = &mut dxp[(bi * t + ti) * 3 * h..][..3 * h];
+                dx[k] = dr_pre;
+                dx[h + k] = dz_pre;
+                dx[2 * h + k] = dn_pre;
+                dh[k * b + bi] = d * z;
+            }
+        }
+        for g in 0..3 * h {
+            let dg = &dhp[g * b..(g + 1) * b];
+            db[g] += lanes_sum(dg);
+            for k in 0..h {
+                let pk = &prev[k * b..(k + 1) * b];
+                dw[g * h + k] += lanes_dot(dg, pk);
+                let wk = w[g * h + k];
+                for (o, &v) in dh[k * b..(k + 1) * b].iter_mut().zip(dg) {
+                    *o += wk * v;
+                }
+            }
+        }
+        std::mem::swap(&mut dh_next, &mut dh);
+    }
+    (dxp, dw, db)
 }
 
 impl CustomOp3 for GruSequence {
@@ -124,7 +246,7 @@ impl CustomOp3 for GruSequence {
             t,
             h,
         );
-        let hs = tr.hs.clone();
+        let hs = tr.output();
         if let Ok(mut slot) = self.trace.lock() {
             *slot = Some(tr);
         }
@@ -154,55 +276,7 @@ impl CustomOp3 for GruSequence {
                 forward(&xp_v, &w, &bias, b, t, h)
             }
         };
-        let mut dxp = vec![0.0f32; b * t * 3 * h];
-        let mut dw = vec![0.0f32; 3 * h * h];
-        let mut db = vec![0.0f32; 3 * h];
-        let mut dh_next = vec![0.0f32; h];
-        let mut dhp = vec![0.0f32; 3 * h];
-        let zeros = vec![0.0f32; h];
-        for bi in 0..b {
-            dh_next.fill(0.0);
-            for ti in (0..t).rev() {
-                let base = (bi * t + ti) * h;
-                let prev = if ti == 0 {
-                    &zeros[..]
-                } else {
-                    &tr.hs[base - h..base]
-                };
-                let dx = &mut dxp[(bi * t + ti) * 3 * h..][..3 * h];
-                for k in 0..h {
-                    let dh = g[base + k] + dh_next[k];
-                    let (r, z, n, hpn) = (
-                        tr.r[base + k],
-                        tr.z[base + k],
-                        tr.n[base + k],
-                        tr.hp_n[base + k],
-                    );
-                    let dn_pre = dh * (1.0 - z) * (1.0 - n * n);
-                    let dz_pre = dh * (prev[k] - n) * z * (1.0 - z);
-                    let dr_pre = dn_pre * hpn * r * (1.0 - r);
-                    dx[k] = dr_pre;
-                    dx[h + k] = dz_pre;
-                    dx[2 * h + k] = dn_pre;
-                    dhp[k] = dr_pre;
-                    dhp[h + k] = dz_pre;
-                    dhp[2 * h + k] = dn_pre * r;
-                    dh_next[k] = dh * z;
-                }
-                for gi in 0..3 * h {
-                    let d = dhp[gi];
-                    db[gi] += d;
-                    let row = &mut dw[gi * h..(gi + 1) * h];
-                    for (wk, &p) in row.iter_mut().zip(prev) {
-                        *wk += d * p;
-                    }
-                    let wrow = &w[gi * h..(gi + 1) * h];
-                    for (dn, &wk) in dh_next.iter_mut().zip(wrow) {
-                        *dn += wk * d;
-                    }
-                }
-            }
-        }
+        let (dxp, dw, db) = backward(&tr, &w, &g);
         let dev = xp.device();
         Ok((
             Some(Tensor::from_vec(dxp, (b, t, 3 * h), dev)?),
@@ -216,6 +290,9 @@ impl CustomOp3 for GruSequence {
 /// `xp` `(batch, T, 3H)`, with recurrent weights `w_hh` `(3H, H)` and bias `b_hh` `(3H,)`.
 /// Differentiable in all three inputs.
 pub fn gru_sequence(xp: &Tensor, w_hh: &Tensor, b_hh: &Tensor) -> candle_core::Result<Tensor> {
-    xp.contiguous()?
-        .apply_op3(&w_hh.contiguous()?, &b_hh.contiguous()?, GruSequence::default())
+    xp.contiguous()?.apply_op3(
+        &w_hh.contiguous()?,
+        &b_hh.contiguous()?,
+        GruSequence::default(),
+    )
 }

@@ -14,6 +14,12 @@ use host_trainer::task::{make_task, TaskName};
 use host_trainer::train::{self, TrainOptions};
 use host_trainer::{heatmap, replay};
 
+/// mimalloc keeps the trainer's many short-lived tensor buffers in process: with glibc's
+/// allocator each buffer above the mmap threshold costs fresh pages (about 15% of an update's
+/// time in page faults and zeroing, measured with perf).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// ISA (Influence Scope of Agents) for sparse-reward multi-agent reinforcement learning.
 #[derive(Parser, Debug)]
 #[command(name = "isa", version, about)]
