@@ -206,6 +206,11 @@ fn run_train(args: TrainArgs) -> Result<()> {
 }
 
 fn main() -> ExitCode {
+    // candle on tensors this small is several times slower on two threads than on one (see
+    // the README); make one thread the default. Set before any thread exists.
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+    }
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Scope(args) => run_scope(args),
