@@ -153,3 +153,56 @@ fn clipped_losses() -> Result<()> {
     close(&[vl.to_scalar::<f32>()?], &[0.09833333333333334], 1e-6);
     Ok(())
 }
+
+fn sequence(reward: f32) -> host_trainer::ppo::Sequence {
+    host_trainer::ppo::Sequence {
+        inputs: vec![0.5; 3 * 4],
+        actions: vec![0, 1, 2],
+        avail: vec![1.0; 3 * 3],
+        log_probs: vec![-(3.0f32).ln(); 3],
+        values: vec![0.0; 3],
+        rewards: vec![0.0, reward, 1.0],
+        bootstrap: 0.0,
+        terminal: true,
+    }
+}
+
+fn params() -> host_trainer::ppo::PpoParams {
+    host_trainer::ppo::PpoParams {
+        gamma: 0.9,
+        gae_lambda: 0.95,
+        clip_coef: 0.2,
+        vf_coef: 0.5,
+        ent_coef: 0.001,
+        max_grad_norm: 10.0,
+        update_epochs: 2,
+    }
+}
+
+#[test]
+fn an_update_moves_the_policy_towards_the_advantage() -> Result<()> {
+    use host_trainer::ppo::Learner;
+    let mut rng = isa_core::rng::Rng::new(0);
+    let mut learner = Learner::new(4, 8, 3, 1e-2, 1e-5, &mut rng)?;
+    // Action 2 at the last step is paid 1, the others nothing: its probability must grow.
+    let x = Tensor::new(&[[[0.5f32; 4]; 3]], learner.device())?;
+    let before = learner.actor.unroll(&x)?.to_vec3::<f32>()?;
+    let stats = learner.update(&[sequence(0.0), sequence(0.0)], &params())?;
+    assert!(stats.entropy > 0.0 && stats.value_loss.is_finite());
+    let after = learner.actor.unroll(&x)?.to_vec3::<f32>()?;
+    let margin = |l: &Vec<f32>| l[2] - l[0].max(l[1]);
+    assert!(margin(&after[0][2]) > margin(&before[0][2]));
+    Ok(())
+}
+
+#[test]
+fn a_nan_in_the_loss_stops_the_update() -> Result<()> {
+    use host_trainer::ppo::Learner;
+    let mut learner = Learner::new(4, 8, 3, 1e-3, 1e-5, &mut isa_core::rng::Rng::new(0))?;
+    let err = learner
+        .update(&[sequence(f32::NAN)], &params())
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("NaN") && err.contains("stopping"), "{err}");
+    Ok(())
+}
