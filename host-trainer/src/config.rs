@@ -131,7 +131,7 @@ impl TrainConfig {
         }
         let cfg: TrainConfig = toml::Value::Table(merged)
             .try_into()
-            .map_err(|e: toml::de::Error| anyhow::anyhow!("{}", e.message()))?;
+            .map_err(|e: toml::de::Error| anyhow::anyhow!("{}", e.to_string().trim()))?;
         cfg.validate()?;
         Ok(cfg)
     }

@@ -313,11 +313,11 @@ pub struct Sequence {
     pub avail: Vec<f32>,
     /// `log pi(a)` when acting.
     pub log_probs: Vec<f32>,
-    /// Critic outputs when acting (normalised units).
+    /// Critic values when acting, denormalised (in return units).
     pub values: Vec<f32>,
     /// Rewards the agent is trained on.
     pub rewards: Vec<f32>,
-    /// Critic output at the state after the last step (normalised), used on a time-out.
+    /// Critic value (denormalised) of the state after the last step, used on a time-out.
     pub bootstrap: f32,
     /// Whether the episode ended on a true terminal state (then the bootstrap is 0).
     pub terminal: bool,
@@ -441,7 +441,7 @@ impl Learner {
         &self.device
     }
 
-    /// One PPO update on `sequences` (each one agent's episode): GAE on denormalised values,
+    /// One PPO update on `sequences` (each one agent's episode): GAE on the stored values,
     /// advantage normalisation over real steps, value-target normalisation, then
     /// `update_epochs` full-batch epochs of the clipped losses with Adam and a gradient-norm
     /// clip per network. A NaN in a loss stops with an error.
@@ -474,19 +474,10 @@ impl Learner {
             old_logp[base..base + len].copy_from_slice(&s.log_probs);
             old_values[base..base + len].copy_from_slice(&s.values);
             valid[base..base + len].fill(true);
-            let values: Vec<f32> = s
-                .values
-                .iter()
-                .map(|&v| self.value_norm.denormalize(v))
-                .collect();
-            let bootstrap = if s.terminal {
-                0.0
-            } else {
-                self.value_norm.denormalize(s.bootstrap)
-            };
+            let bootstrap = if s.terminal { 0.0 } else { s.bootstrap };
             gae(
                 &s.rewards,
-                &values,
+                &s.values,
                 bootstrap,
                 p.gamma,
                 p.gae_lambda,
@@ -502,8 +493,12 @@ impl Learner {
             .map(|(&r, _)| r)
             .collect();
         self.value_norm.update(&real_returns);
+        // Targets and the clip's reference values in the current normalised units.
         for r in returns.iter_mut() {
             *r = self.value_norm.normalize(*r);
+        }
+        for v in old_values.iter_mut() {
+            *v = self.value_norm.normalize(*v);
         }
 
         let dev = &self.device;

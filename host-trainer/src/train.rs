@@ -329,6 +329,9 @@ fn choose(
         let max = masked.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
         let exp: Vec<f64> = masked.iter().map(|&l| (l - max).exp()).collect();
         let z: f64 = exp.iter().sum();
+        if !(z.is_finite() && z > 0.0) {
+            bail!("the actor's logits are not finite (row {r}): {row:?}");
+        }
         let a = if greedy {
             (0..n_actions)
                 .filter(|&a| mask[a] > 0.0)
@@ -468,12 +471,6 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
             cfg.scope_transitions
         );
     }
-    fs::create_dir_all(&opts.out)
-        .with_context(|| format!("creating the run directory {}", opts.out.display()))?;
-    let resolved = toml::to_string_pretty(cfg)?;
-    fs::write(opts.out.join("config.toml"), resolved)
-        .with_context(|| format!("writing {}", opts.out.join("config.toml").display()))?;
-    let mut files = RunFiles::create(&opts.out)?;
 
     let bar = if opts.progress {
         let bar = ProgressBar::new(cfg.total_steps as u64);
@@ -512,6 +509,13 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
             cfg.total_steps
         );
     }
+    // Nothing is written for a run refused above.
+    fs::create_dir_all(&opts.out)
+        .with_context(|| format!("creating the run directory {}", opts.out.display()))?;
+    let resolved = toml::to_string_pretty(cfg)?;
+    fs::write(opts.out.join("config.toml"), resolved)
+        .with_context(|| format!("writing {}", opts.out.join("config.toml").display()))?;
+    let mut files = RunFiles::create(&opts.out)?;
     serde_json::to_writer_pretty(
         fs::File::create(opts.out.join("scope.json")).context("creating scope.json")?,
         &report,
@@ -593,6 +597,7 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
     let mut h_critic = trainee.learner.critic.zero_hidden(rows)?;
     let mut train_success = Rolling::default();
     let mut next_test = steps;
+    let mut last_test = None;
     let mut summary = Summary {
         final_success_rate: 0.0,
         first_step_at_0_5: None,
@@ -626,6 +631,7 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
                 goals: isa.goals.len(),
             };
             files.write(&row)?;
+            last_test = Some(steps);
             summary.final_success_rate = row.test_success_rate;
             if row.test_success_rate >= 0.5 && summary.first_step_at_0_5.is_none() {
                 summary.first_step_at_0_5 = Some(steps);
@@ -660,7 +666,15 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
         let xt = Tensor::from_vec(x.clone(), (rows, width), trainee.learner.device())?;
         let (logits, h_a) = trainee.learner.actor.step(&xt, &h_actor)?;
         let (values, h_c) = trainee.learner.critic.step(&xt, &h_critic)?;
-        let values = values.flatten_all()?.to_vec1::<f32>()?;
+        // Stored denormalised: an episode is trained on in several updates, and the value
+        // statistics move between them.
+        let vn = trainee.learner.value_norm;
+        let values: Vec<f32> = values
+            .flatten_all()?
+            .to_vec1::<f32>()?
+            .into_iter()
+            .map(|v| vn.denormalize(v))
+            .collect();
         let (actions, log_probs) = choose(&logits, &avail, n_actions, false, &mut rng)?;
         // Detached: acting builds no gradient graph, and a carried hidden state that kept its
         // graph would chain every step of the run together (memory, and a stack overflow when
@@ -749,9 +763,10 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
             let xb = Tensor::from_vec(xb, (timeouts.len() * n, width), trainee.learner.device())?;
             let (vb, _) = trainee.learner.critic.step(&xb, &hb)?;
             let vb = vb.flatten_all()?.to_vec1::<f32>()?;
+            let vn = trainee.learner.value_norm;
             for (k, &e) in timeouts.iter().enumerate() {
                 for i in 0..n {
-                    slots[e].seqs[i].bootstrap = vb[k * n + i];
+                    slots[e].seqs[i].bootstrap = vn.denormalize(vb[k * n + i]);
                 }
             }
             time.data_collection += t.elapsed().as_secs_f64();
@@ -806,6 +821,35 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
         bar.set_position(steps as u64);
     }
     bar.finish_and_clear();
+    // A last greedy test at the end of the budget, if the grid did not just hold one.
+    if last_test != Some(steps) {
+        let t = Instant::now();
+        let test = evaluate(&trainee, &isa, &features, opts.task, cfg, &mut test_rng)?;
+        time.evaluation += t.elapsed().as_secs_f64();
+        let row = MetricsRow {
+            env_step: steps,
+            phase,
+            test_success_rate: test.0,
+            test_return: test.1,
+            test_length: test.2,
+            train_success_rate: train_success.rate(),
+            policy_loss: trainee.last.policy_loss,
+            value_loss: trainee.last.value_loss,
+            entropy: trainee.last.entropy,
+            sps: steps as f32 / start.elapsed().as_secs_f32().max(1e-6),
+            goals: isa.goals.len(),
+        };
+        files.write(&row)?;
+        summary.final_success_rate = row.test_success_rate;
+        for (threshold, slot) in [
+            (0.5, &mut summary.first_step_at_0_5),
+            (0.9, &mut summary.first_step_at_0_9),
+        ] {
+            if row.test_success_rate >= threshold && slot.is_none() {
+                *slot = Some(steps);
+            }
+        }
+    }
 
     // The goal buffer at the end.
     let goals: Vec<Vec<f32>> = isa.goals.iter().map(|g| g.to_vec()).collect();
