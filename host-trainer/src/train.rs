@@ -88,6 +88,32 @@ pub struct MetricsRow {
     pub goals: usize,
 }
 
+impl MetricsRow {
+    fn new(
+        steps: usize,
+        phase: Phase,
+        (success, ret, len): (f32, f32, f32),
+        train_success: &Rolling,
+        trainee: &Trainee,
+        isa: &Isa<'_>,
+        start: Instant,
+    ) -> Self {
+        MetricsRow {
+            env_step: steps,
+            phase,
+            test_success_rate: success,
+            test_return: ret,
+            test_length: len,
+            train_success_rate: train_success.rate(),
+            policy_loss: trainee.last.policy_loss,
+            value_loss: trainee.last.value_loss,
+            entropy: trainee.last.entropy,
+            sps: steps as f32 / start.elapsed().as_secs_f32().max(1e-6),
+            goals: isa.goals.len(),
+        }
+    }
+}
+
 /// Where the wall time went (the paper's overhead table).
 #[derive(Debug, Clone, Copy, Default, Serialize)]
 pub struct TimeShares {
@@ -120,6 +146,21 @@ pub struct Summary {
     pub time: TimeShares,
 }
 
+impl Summary {
+    /// Folds one test into the final success rate and the first steps at 0.5 and 0.9.
+    fn record(&mut self, row: &MetricsRow) {
+        self.final_success_rate = row.test_success_rate;
+        for (threshold, slot) in [
+            (0.5, &mut self.first_step_at_0_5),
+            (0.9, &mut self.first_step_at_0_9),
+        ] {
+            if row.test_success_rate >= threshold && slot.is_none() {
+                *slot = Some(row.env_step);
+            }
+        }
+    }
+}
+
 /// What a user asks of `isa train`.
 #[derive(Debug, Clone)]
 pub struct TrainOptions {
@@ -144,7 +185,6 @@ struct Slot {
     prev: Vec<usize>,
     /// The global goal of this episode (phase C) and each agent's individual goal and segments.
     goal: Option<EpisodeGoal>,
-    team_return: f32,
 }
 
 #[derive(Clone)]
@@ -168,6 +208,28 @@ struct Features {
 impl Features {
     fn width(&self, with_goal: bool) -> usize {
         self.obs_dim + self.n_actions + self.n_agents + if with_goal { self.goal_len } else { 0 }
+    }
+
+    /// Every agent's input of one environment into `x` (agent-major), and, when asked, its
+    /// availability (0/1 per action) into `avail`. `prevs` holds each agent's previous action.
+    fn write_env(
+        &self,
+        env: &GridTask,
+        prevs: &[usize],
+        goal: Option<&EpisodeGoal>,
+        x: &mut Vec<f32>,
+        avail: Option<&mut Vec<f32>>,
+    ) -> Result<()> {
+        for (i, &prev) in prevs.iter().enumerate().take(self.n_agents) {
+            self.write(env, i, prev, goal.map(|g| g.padded[i].as_slice()), x)?;
+        }
+        if let Some(avail) = avail {
+            for i in 0..self.n_agents {
+                let m = env.avail_actions(i);
+                avail.extend((0..self.n_actions).map(|a| m.contains(a as u8) as u8 as f32));
+            }
+        }
+        Ok(())
     }
 
     /// `[obs_i, onehot(prev action), onehot(i), g_i]` into `out`.
@@ -585,7 +647,6 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
                 seqs: vec![Sequence::default(); n],
                 prev: vec![n_actions; n],
                 goal: None,
-                team_return: 0.0,
             })
         })
         .collect::<Result<_>>()?;
@@ -617,28 +678,10 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
             let t = Instant::now();
             let test = evaluate(&trainee, &isa, &features, opts.task, cfg, &mut test_rng)?;
             time.evaluation += t.elapsed().as_secs_f64();
-            let row = MetricsRow {
-                env_step: steps,
-                phase,
-                test_success_rate: test.0,
-                test_return: test.1,
-                test_length: test.2,
-                train_success_rate: train_success.rate(),
-                policy_loss: trainee.last.policy_loss,
-                value_loss: trainee.last.value_loss,
-                entropy: trainee.last.entropy,
-                sps: steps as f32 / start.elapsed().as_secs_f32().max(1e-6),
-                goals: isa.goals.len(),
-            };
+            let row = MetricsRow::new(steps, phase, test, &train_success, &trainee, &isa, start);
             files.write(&row)?;
             last_test = Some(steps);
-            summary.final_success_rate = row.test_success_rate;
-            if row.test_success_rate >= 0.5 && summary.first_step_at_0_5.is_none() {
-                summary.first_step_at_0_5 = Some(steps);
-            }
-            if row.test_success_rate >= 0.9 && summary.first_step_at_0_9.is_none() {
-                summary.first_step_at_0_9 = Some(steps);
-            }
+            summary.record(&row);
             bar.set_message(format!(
                 "test success {:.2}, goals {}",
                 row.test_success_rate,
@@ -655,15 +698,10 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
         let mut x = Vec::with_capacity(rows * features.width(trainee.with_goal));
         let mut avail = Vec::with_capacity(rows * n_actions);
         for s in &slots {
-            for i in 0..n {
-                let goal = s.goal.as_ref().map(|g| g.padded[i].as_slice());
-                features.write(&s.env, i, s.prev[i], goal, &mut x)?;
-                let m = s.env.avail_actions(i);
-                avail.extend((0..n_actions).map(|a| m.contains(a as u8) as u8 as f32));
-            }
+            features.write_env(&s.env, &s.prev, s.goal.as_ref(), &mut x, Some(&mut avail))?;
         }
         let width = features.width(trainee.with_goal);
-        let xt = Tensor::from_vec(x.clone(), (rows, width), trainee.learner.device())?;
+        let xt = Tensor::from_slice(&x, (rows, width), trainee.learner.device())?;
         let (logits, h_a) = trainee.learner.actor.step(&xt, &h_actor)?;
         let (values, h_c) = trainee.learner.critic.step(&xt, &h_critic)?;
         // Stored denormalised: an episode is trained on in several updates, and the value
@@ -699,8 +737,8 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
 
             let t = Instant::now();
             let acts_usize = &actions[e * n..(e + 1) * n];
-            match (&s.goal, phase) {
-                (Some(goal), _) => isa.goal_rewards(
+            match &s.goal {
+                Some(goal) => isa.goal_rewards(
                     &state,
                     &next_state,
                     goal,
@@ -708,13 +746,12 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
                     out.reward,
                     &mut rewards,
                 )?,
-                (None, _) => {
+                None => {
                     isa.exploration_rewards(&next_state, acts_usize, out.reward, &mut rewards)?
                 }
             }
             time.credit_assignment += t.elapsed().as_secs_f64();
 
-            s.team_return += out.reward;
             for i in 0..n {
                 let r = e * n + i;
                 let seq = &mut s.seqs[i];
@@ -749,10 +786,7 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
             let mut xb = Vec::new();
             for &e in &timeouts {
                 let s = &slots[e];
-                for i in 0..n {
-                    let goal = s.goal.as_ref().map(|g| g.padded[i].as_slice());
-                    features.write(&s.env, i, s.prev[i], goal, &mut xb)?;
-                }
+                features.write_env(&s.env, &s.prev, s.goal.as_ref(), &mut xb, None)?;
             }
             let idx: Vec<u32> = timeouts
                 .iter()
@@ -780,7 +814,6 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
             trainee.push(episode, cfg);
             s.env.reset(rng.next_u64());
             s.prev.fill(n_actions);
-            s.team_return = 0.0;
             s.goal = if phase == Phase::Goal {
                 Some(isa.draw_goal(&mut rng, features.goal_len)?)
             } else {
@@ -812,7 +845,6 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
                 s.env.reset(rng.next_u64());
                 s.seqs = vec![Sequence::default(); n];
                 s.prev.fill(n_actions);
-                s.team_return = 0.0;
                 s.goal = Some(isa.draw_goal(&mut rng, features.goal_len)?);
             }
             h_actor = trainee.learner.actor.zero_hidden(rows)?;
@@ -826,29 +858,9 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
         let t = Instant::now();
         let test = evaluate(&trainee, &isa, &features, opts.task, cfg, &mut test_rng)?;
         time.evaluation += t.elapsed().as_secs_f64();
-        let row = MetricsRow {
-            env_step: steps,
-            phase,
-            test_success_rate: test.0,
-            test_return: test.1,
-            test_length: test.2,
-            train_success_rate: train_success.rate(),
-            policy_loss: trainee.last.policy_loss,
-            value_loss: trainee.last.value_loss,
-            entropy: trainee.last.entropy,
-            sps: steps as f32 / start.elapsed().as_secs_f32().max(1e-6),
-            goals: isa.goals.len(),
-        };
+        let row = MetricsRow::new(steps, phase, test, &train_success, &trainee, &isa, start);
         files.write(&row)?;
-        summary.final_success_rate = row.test_success_rate;
-        for (threshold, slot) in [
-            (0.5, &mut summary.first_step_at_0_5),
-            (0.9, &mut summary.first_step_at_0_9),
-        ] {
-            if row.test_success_rate >= threshold && slot.is_none() {
-                *slot = Some(steps);
-            }
-        }
+        summary.record(&row);
     }
 
     // The goal buffer at the end.
@@ -906,12 +918,8 @@ fn evaluate(
             let mut x = Vec::with_capacity(batch * n * width);
             let mut avail = Vec::with_capacity(batch * n * a_n);
             for (e, env) in envs.iter().enumerate() {
-                for i in 0..n {
-                    let goal = goals[e].as_ref().map(|g| g.padded[i].as_slice());
-                    features.write(env, i, prev[e * n + i], goal, &mut x)?;
-                    let m = env.avail_actions(i);
-                    avail.extend((0..a_n).map(|a| m.contains(a as u8) as u8 as f32));
-                }
+                let prevs = &prev[e * n..(e + 1) * n];
+                features.write_env(env, prevs, goals[e].as_ref(), &mut x, Some(&mut avail))?;
             }
             let xt = Tensor::from_vec(x, (batch * n, width), learner.device())?;
             let (logits, h_new) = learner.actor.step(&xt, &h)?;
