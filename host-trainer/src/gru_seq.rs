@@ -296,3 +296,137 @@ pub fn gru_sequence(xp: &Tensor, w_hh: &Tensor, b_hh: &Tensor) -> candle_core::R
         GruSequence::default(),
     )
 }
+
+// ---------------------------------------------------------------------------------------------
+// LayerNorm as one op
+// ---------------------------------------------------------------------------------------------
+
+/// Activations of a LayerNorm forward pass: the normalised rows and each row's 1 / sigma.
+struct NormTrace {
+    xhat: Vec<f32>,
+    inv_std: Vec<f32>,
+}
+
+/// LayerNorm over the last dimension as one op with its own backward pass (candle-nn's fused
+/// kernel has none, and the primitive version costs about 10 tensor passes forward and 20
+/// backward).
+#[derive(Default)]
+struct LayerNormOp {
+    trace: Mutex<Option<NormTrace>>,
+}
+
+const LN_EPS: f32 = 1e-5;
+
+fn ln_forward(x: &[f32], w: &[f32], bias: &[f32], h: usize) -> (Vec<f32>, NormTrace) {
+    let rows = x.len() / h;
+    let mut y = vec![0.0f32; x.len()];
+    let mut xhat = vec![0.0f32; x.len()];
+    let mut inv_std = vec![0.0f32; rows];
+    for r in 0..rows {
+        let row = &x[r * h..(r + 1) * h];
+        let mean = row.iter().sum::<f32>() / h as f32;
+        let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / h as f32;
+        let inv = 1.0 / (var + LN_EPS).sqrt();
+        inv_std[r] = inv;
+        for k in 0..h {
+            let xh = (row[k] - mean) * inv;
+            xhat[r * h + k] = xh;
+            y[r * h + k] = xh * w[k] + bias[k];
+        }
+    }
+    (y, NormTrace { xhat, inv_std })
+}
+
+impl CustomOp3 for LayerNormOp {
+    fn name(&self) -> &'static str {
+        "layer-norm"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let h = l1.shape().dims().last().copied().unwrap_or(0);
+        if h == 0 || l2.shape().elem_count() != h || l3.shape().elem_count() != h {
+            candle_core::bail!(
+                "layer_norm: x {:?}, weight {:?}, bias {:?} do not fit",
+                l1.shape(),
+                l2.shape(),
+                l3.shape()
+            );
+        }
+        let (y, tr) = ln_forward(
+            contiguous(s1, l1, "x")?,
+            contiguous(s2, l2, "weight")?,
+            contiguous(s3, l3, "bias")?,
+            h,
+        );
+        if let Ok(mut slot) = self.trace.lock() {
+            *slot = Some(tr);
+        }
+        Ok((CpuStorage::F32(y), l1.shape().clone()))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        b: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let h = w.elem_count();
+        let wv = w.flatten_all()?.to_vec1::<f32>()?;
+        let g = grad.flatten_all()?.to_vec1::<f32>()?;
+        let stashed = self.trace.lock().ok().and_then(|mut slot| slot.take());
+        let tr = match stashed {
+            Some(tr) => tr,
+            None => {
+                let xv = x.flatten_all()?.to_vec1::<f32>()?;
+                let bv = b.flatten_all()?.to_vec1::<f32>()?;
+                ln_forward(&xv, &wv, &bv, h).1
+            }
+        };
+        let rows = g.len() / h;
+        let mut dx = vec![0.0f32; g.len()];
+        let mut dw = vec![0.0f32; h];
+        let mut db = vec![0.0f32; h];
+        let mut dxhat = vec![0.0f32; h];
+        for r in 0..rows {
+            let gr = &g[r * h..(r + 1) * h];
+            let xr = &tr.xhat[r * h..(r + 1) * h];
+            let (mut m1, mut m2) = (0.0f32, 0.0f32);
+            for k in 0..h {
+                dw[k] += gr[k] * xr[k];
+                db[k] += gr[k];
+                dxhat[k] = gr[k] * wv[k];
+                m1 += dxhat[k];
+                m2 += dxhat[k] * xr[k];
+            }
+            m1 /= h as f32;
+            m2 /= h as f32;
+            let inv = tr.inv_std[r];
+            for k in 0..h {
+                dx[r * h + k] = inv * (dxhat[k] - m1 - xr[k] * m2);
+            }
+        }
+        let dev = x.device();
+        Ok((
+            Some(Tensor::from_vec(dx, x.shape(), dev)?),
+            Some(Tensor::from_vec(dw, w.shape(), dev)?),
+            Some(Tensor::from_vec(db, b.shape(), dev)?),
+        ))
+    }
+}
+
+/// LayerNorm over the last dimension, `(x - mean) / sqrt(var + 1e-5) * weight + bias`, as one
+/// differentiable op.
+pub fn layer_norm_fused(x: &Tensor, w: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
+    x.contiguous()?
+        .apply_op3(&w.contiguous()?, &b.contiguous()?, LayerNormOp::default())
+}

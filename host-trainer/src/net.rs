@@ -11,7 +11,7 @@
 use anyhow::{bail, Result};
 use candle_core::D;
 
-use crate::gru_seq::gru_sequence;
+use crate::gru_seq::{gru_sequence, layer_norm_fused};
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{Init, Linear, Module, VarBuilder, VarMap};
 use isa_core::rng::Rng;
@@ -196,7 +196,7 @@ impl RecurrentNet {
         let z = self.fc.forward(&rows)?.relu()?;
         let xp = z.matmul(&self.w_ih.t()?)?.broadcast_add(&self.b_ih)?;
         let hs = gru_sequence(&xp.reshape((batch, steps, 3 * h))?, &self.w_hh, &self.b_hh)?;
-        let normed = layer_norm(
+        let normed = layer_norm_fused(
             &hs.reshape((batch * steps, h))?,
             &self.norm_weight,
             &self.norm_bias,

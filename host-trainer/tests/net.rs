@@ -185,8 +185,11 @@ fn differentiable_layer_norm_matches_candles_fused_kernel() -> Result<()> {
     let w = Tensor::new(&[1.0f32, 2.0, 0.5, -1.0], &dev)?;
     let b = Tensor::new(&[0.0f32, 0.1, -0.2, 0.3], &dev)?;
     let ours = host_trainer::net::layer_norm(&x, &w, &b)?;
-    let fused = candle_nn::LayerNorm::new(w, b, 1e-5).forward(&x)?;
-    let diff = (ours - fused)?.abs()?.max_all()?.to_scalar::<f32>()?;
+    let fused = candle_nn::LayerNorm::new(w.clone(), b.clone(), 1e-5).forward(&x)?;
+    let diff = (&ours - &fused)?.abs()?.max_all()?.to_scalar::<f32>()?;
+    assert!(diff < 1e-5, "{diff}");
+    let op = host_trainer::gru_seq::layer_norm_fused(&x, &w, &b)?;
+    let diff = (&ours - &op)?.abs()?.max_all()?.to_scalar::<f32>()?;
     assert!(diff < 1e-5, "{diff}");
     Ok(())
 }
