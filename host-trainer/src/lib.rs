@@ -7,7 +7,7 @@
 //! - [`replay`]: stepping a task from JSON lines.
 
 pub mod config;
-pub mod gru_seq;
+pub mod fused;
 pub mod heatmap;
 pub mod net;
 pub mod ppo;

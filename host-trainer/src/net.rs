@@ -11,7 +11,7 @@
 use anyhow::{bail, Result};
 use candle_core::D;
 
-use crate::gru_seq::{gru_sequence, layer_norm_fused};
+use crate::fused::{gru_sequence, layer_norm_fused};
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{Init, Linear, Module, VarBuilder, VarMap};
 use isa_core::rng::Rng;

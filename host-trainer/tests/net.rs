@@ -188,7 +188,7 @@ fn differentiable_layer_norm_matches_candles_fused_kernel() -> Result<()> {
     let fused = candle_nn::LayerNorm::new(w.clone(), b.clone(), 1e-5).forward(&x)?;
     let diff = (&ours - &fused)?.abs()?.max_all()?.to_scalar::<f32>()?;
     assert!(diff < 1e-5, "{diff}");
-    let op = host_trainer::gru_seq::layer_norm_fused(&x, &w, &b)?;
+    let op = host_trainer::fused::layer_norm_fused(&x, &w, &b)?;
     let diff = (&ours - &op)?.abs()?.max_all()?.to_scalar::<f32>()?;
     assert!(diff < 1e-5, "{diff}");
     Ok(())

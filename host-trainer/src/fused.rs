@@ -1,9 +1,12 @@
-//! The GRU recurrence over whole sequences as one candle op with its own backward pass.
+//! Fused ops with their own backward passes: the GRU recurrence over whole sequences
+//! ([`gru_sequence`]) and LayerNorm ([`layer_norm_fused`]).
 //!
 //! Unrolled with candle's primitives, a GRU costs about a dozen tensor operations per time step
-//! forward and twice that backward; on ISA's tiny networks (H = 12, 60 steps) the per-operation
-//! overhead, not the arithmetic, is the cost. [`gru_sequence`] does the recurrence in plain loops:
-//! one op forward, one op backward (back-propagation through time), from a zero initial state.
+//! forward and twice that backward, each allocating its result. [`gru_sequence`] does the
+//! recurrence in plain loops, time-major with the batch innermost so that they vectorise: one
+//! op forward, one op backward (back-propagation through time), from a zero initial state. At
+//! navigation's shapes the network's forward and backward pass takes about half the time of
+//! candle's autograd through primitive steps (`cargo bench -p host-trainer --bench ppo`).
 //!
 //! Inputs: `xp` `(batch, T, 3H)`, the input projections `W_ih x_t + b_ih` for every step (one
 //! matmul outside the loop); `w_hh` `(3H, H)` and `b_hh` `(3H,)`, in PyTorch's gate order
@@ -40,7 +43,7 @@ fn contiguous<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> candle_core::Res
     let all = s.as_slice::<f32>()?;
     match l.contiguous_offsets() {
         Some((start, end)) => Ok(&all[start..end]),
-        None => candle_core::bail!("gru_sequence: {what} must be contiguous"),
+        None => candle_core::bail!("fused op: {what} must be contiguous"),
     }
 }
 
