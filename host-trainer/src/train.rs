@@ -144,6 +144,8 @@ pub struct Summary {
     pub wall_seconds: f64,
     /// Where it went.
     pub time: TimeShares,
+    /// Why the run stopped early, if it did.
+    pub error: Option<String>,
 }
 
 impl Summary {
@@ -666,202 +668,210 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
         env_steps: 0,
         wall_seconds: 0.0,
         time,
+        error: None,
     };
     let dims = env.state_dim();
     let mut state = vec![0.0f32; dims];
     let mut next_state = vec![0.0f32; dims];
     let mut rewards = vec![0.0f32; n];
 
-    loop {
-        // Greedy test (not counted in the budget).
-        if steps >= next_test {
+    // The loop and the last test run in a closure, so that a failure still leaves the goal
+    // buffer and a summary naming the error beside the metrics already written.
+    let outcome = (|| -> Result<()> {
+        loop {
+            // Greedy test (not counted in the budget).
+            if steps >= next_test {
+                let t = Instant::now();
+                let test = evaluate(&trainee, &isa, &features, opts.task, cfg, &mut test_rng)?;
+                time.evaluation += t.elapsed().as_secs_f64();
+                let row =
+                    MetricsRow::new(steps, phase, test, &train_success, &trainee, &isa, start);
+                files.write(&row)?;
+                last_test = Some(steps);
+                summary.record(&row);
+                bar.set_message(format!(
+                    "test success {:.2}, goals {}",
+                    row.test_success_rate,
+                    isa.goals.len()
+                ));
+                next_test += cfg.test_interval;
+            }
+            if steps >= cfg.total_steps {
+                break;
+            }
+
+            // Act in every environment at once.
+            let t = Instant::now();
+            let mut x = Vec::with_capacity(rows * features.width(trainee.with_goal));
+            let mut avail = Vec::with_capacity(rows * n_actions);
+            for s in &slots {
+                features.write_env(&s.env, &s.prev, s.goal.as_ref(), &mut x, Some(&mut avail))?;
+            }
+            let width = features.width(trainee.with_goal);
+            let xt = Tensor::from_slice(&x, (rows, width), trainee.learner.device())?;
+            let (logits, h_a) = trainee.learner.actor.step(&xt, &h_actor)?;
+            let (values, h_c) = trainee.learner.critic.step(&xt, &h_critic)?;
+            // Stored denormalised: an episode is trained on in several updates, and the value
+            // statistics move between them.
+            let vn = trainee.learner.value_norm;
+            let values: Vec<f32> = values
+                .flatten_all()?
+                .to_vec1::<f32>()?
+                .into_iter()
+                .map(|v| vn.denormalize(v))
+                .collect();
+            let (actions, log_probs) = choose(&logits, &avail, n_actions, false, &mut rng)?;
+            // Detached: acting builds no gradient graph, and a carried hidden state that kept its
+            // graph would chain every step of the run together (memory, and a stack overflow when
+            // the chain is finally dropped).
+            h_actor = h_a.detach();
+            h_critic = h_c.detach();
+            time.data_collection += t.elapsed().as_secs_f64();
+
+            let mut keep = vec![1.0f32; rows];
+            let mut timeouts: Vec<usize> = Vec::new();
+            for (e, s) in slots.iter_mut().enumerate() {
+                let t = Instant::now();
+                let acts: Vec<u8> = actions[e * n..(e + 1) * n]
+                    .iter()
+                    .map(|&a| a as u8)
+                    .collect();
+                s.env.write_state(&mut state)?;
+                let out = s.env.step(&acts)?;
+                s.env.write_state(&mut next_state)?;
+                steps += 1;
+                time.data_collection += t.elapsed().as_secs_f64();
+
+                let t = Instant::now();
+                let acts_usize = &actions[e * n..(e + 1) * n];
+                match &s.goal {
+                    Some(goal) => isa.goal_rewards(
+                        &state,
+                        &next_state,
+                        goal,
+                        acts_usize,
+                        out.reward,
+                        &mut rewards,
+                    )?,
+                    None => {
+                        isa.exploration_rewards(&next_state, acts_usize, out.reward, &mut rewards)?
+                    }
+                }
+                time.credit_assignment += t.elapsed().as_secs_f64();
+
+                for i in 0..n {
+                    let r = e * n + i;
+                    let seq = &mut s.seqs[i];
+                    seq.inputs.extend_from_slice(&x[r * width..(r + 1) * width]);
+                    seq.actions.push(acts_usize[i] as u32);
+                    seq.avail
+                        .extend_from_slice(&avail[r * n_actions..(r + 1) * n_actions]);
+                    seq.log_probs.push(log_probs[r]);
+                    seq.values.push(values[r]);
+                    seq.rewards.push(rewards[i]);
+                    s.prev[i] = acts_usize[i];
+                }
+                if out.done {
+                    if out.success {
+                        isa.goals
+                            .insert(&next_state)
+                            .map_err(|e| anyhow::anyhow!("goal buffer: {e}"))?;
+                    }
+                    train_success.push(out.success);
+                    if out.terminal {
+                        for seq in &mut s.seqs {
+                            seq.terminal = true;
+                        }
+                    } else {
+                        timeouts.push(e);
+                    }
+                }
+            }
+            // Time-outs bootstrap from the critic's value of the final state.
+            if !timeouts.is_empty() {
+                let t = Instant::now();
+                let mut xb = Vec::new();
+                for &e in &timeouts {
+                    let s = &slots[e];
+                    features.write_env(&s.env, &s.prev, s.goal.as_ref(), &mut xb, None)?;
+                }
+                let idx: Vec<u32> = timeouts
+                    .iter()
+                    .flat_map(|&e| (0..n).map(move |i| (e * n + i) as u32))
+                    .collect();
+                let idx = Tensor::new(idx.as_slice(), trainee.learner.device())?;
+                let hb = h_critic.index_select(&idx, 0)?;
+                let xb =
+                    Tensor::from_vec(xb, (timeouts.len() * n, width), trainee.learner.device())?;
+                let (vb, _) = trainee.learner.critic.step(&xb, &hb)?;
+                let vb = vb.flatten_all()?.to_vec1::<f32>()?;
+                let vn = trainee.learner.value_norm;
+                for (k, &e) in timeouts.iter().enumerate() {
+                    for i in 0..n {
+                        slots[e].seqs[i].bootstrap = vn.denormalize(vb[k * n + i]);
+                    }
+                }
+                time.data_collection += t.elapsed().as_secs_f64();
+            }
+            // Finished episodes go to the buffer; their environments start anew.
+            for (e, s) in slots.iter_mut().enumerate() {
+                if !s.env.is_done() {
+                    continue;
+                }
+                let episode = std::mem::replace(&mut s.seqs, vec![Sequence::default(); n]);
+                trainee.push(episode, cfg);
+                s.env.reset(rng.next_u64());
+                s.prev.fill(n_actions);
+                s.goal = if phase == Phase::Goal {
+                    Some(isa.draw_goal(&mut rng, features.goal_len)?)
+                } else {
+                    None
+                };
+                keep[e * n..(e + 1) * n].fill(0.0);
+            }
+            if keep.contains(&0.0) {
+                let keep = Tensor::from_vec(keep, (rows, 1), trainee.learner.device())?;
+                h_actor = h_actor.broadcast_mul(&keep)?;
+                h_critic = h_critic.broadcast_mul(&keep)?;
+            }
+
+            // Update on the latest episodes.
+            let t = Instant::now();
+            trainee
+                .maybe_update(&ppo, cfg)
+                .with_context(|| format!("PPO update at env step {steps}"))?;
+            time.training += t.elapsed().as_secs_f64();
+
+            // B -> C once the buffer holds enough goals: a fresh goal-conditioned learner, and
+            // every environment restarts with a goal (their partial episodes are dropped; their
+            // steps stay counted).
+            if phase == Phase::Explore && isa.goals.len() >= cfg.goals_to_start {
+                phase = Phase::Goal;
+                bar.set_prefix(Phase::Goal.name());
+                trainee = new_trainee(true, &mut rng)?;
+                for s in &mut slots {
+                    s.env.reset(rng.next_u64());
+                    s.seqs = vec![Sequence::default(); n];
+                    s.prev.fill(n_actions);
+                    s.goal = Some(isa.draw_goal(&mut rng, features.goal_len)?);
+                }
+                h_actor = trainee.learner.actor.zero_hidden(rows)?;
+                h_critic = trainee.learner.critic.zero_hidden(rows)?;
+            }
+            bar.set_position(steps as u64);
+        }
+        // A last greedy test at the end of the budget, if the grid did not just hold one.
+        if last_test != Some(steps) {
             let t = Instant::now();
             let test = evaluate(&trainee, &isa, &features, opts.task, cfg, &mut test_rng)?;
             time.evaluation += t.elapsed().as_secs_f64();
             let row = MetricsRow::new(steps, phase, test, &train_success, &trainee, &isa, start);
             files.write(&row)?;
-            last_test = Some(steps);
             summary.record(&row);
-            bar.set_message(format!(
-                "test success {:.2}, goals {}",
-                row.test_success_rate,
-                isa.goals.len()
-            ));
-            next_test += cfg.test_interval;
         }
-        if steps >= cfg.total_steps {
-            break;
-        }
-
-        // Act in every environment at once.
-        let t = Instant::now();
-        let mut x = Vec::with_capacity(rows * features.width(trainee.with_goal));
-        let mut avail = Vec::with_capacity(rows * n_actions);
-        for s in &slots {
-            features.write_env(&s.env, &s.prev, s.goal.as_ref(), &mut x, Some(&mut avail))?;
-        }
-        let width = features.width(trainee.with_goal);
-        let xt = Tensor::from_slice(&x, (rows, width), trainee.learner.device())?;
-        let (logits, h_a) = trainee.learner.actor.step(&xt, &h_actor)?;
-        let (values, h_c) = trainee.learner.critic.step(&xt, &h_critic)?;
-        // Stored denormalised: an episode is trained on in several updates, and the value
-        // statistics move between them.
-        let vn = trainee.learner.value_norm;
-        let values: Vec<f32> = values
-            .flatten_all()?
-            .to_vec1::<f32>()?
-            .into_iter()
-            .map(|v| vn.denormalize(v))
-            .collect();
-        let (actions, log_probs) = choose(&logits, &avail, n_actions, false, &mut rng)?;
-        // Detached: acting builds no gradient graph, and a carried hidden state that kept its
-        // graph would chain every step of the run together (memory, and a stack overflow when
-        // the chain is finally dropped).
-        h_actor = h_a.detach();
-        h_critic = h_c.detach();
-        time.data_collection += t.elapsed().as_secs_f64();
-
-        let mut keep = vec![1.0f32; rows];
-        let mut timeouts: Vec<usize> = Vec::new();
-        for (e, s) in slots.iter_mut().enumerate() {
-            let t = Instant::now();
-            let acts: Vec<u8> = actions[e * n..(e + 1) * n]
-                .iter()
-                .map(|&a| a as u8)
-                .collect();
-            s.env.write_state(&mut state)?;
-            let out = s.env.step(&acts)?;
-            s.env.write_state(&mut next_state)?;
-            steps += 1;
-            time.data_collection += t.elapsed().as_secs_f64();
-
-            let t = Instant::now();
-            let acts_usize = &actions[e * n..(e + 1) * n];
-            match &s.goal {
-                Some(goal) => isa.goal_rewards(
-                    &state,
-                    &next_state,
-                    goal,
-                    acts_usize,
-                    out.reward,
-                    &mut rewards,
-                )?,
-                None => {
-                    isa.exploration_rewards(&next_state, acts_usize, out.reward, &mut rewards)?
-                }
-            }
-            time.credit_assignment += t.elapsed().as_secs_f64();
-
-            for i in 0..n {
-                let r = e * n + i;
-                let seq = &mut s.seqs[i];
-                seq.inputs.extend_from_slice(&x[r * width..(r + 1) * width]);
-                seq.actions.push(acts_usize[i] as u32);
-                seq.avail
-                    .extend_from_slice(&avail[r * n_actions..(r + 1) * n_actions]);
-                seq.log_probs.push(log_probs[r]);
-                seq.values.push(values[r]);
-                seq.rewards.push(rewards[i]);
-                s.prev[i] = acts_usize[i];
-            }
-            if out.done {
-                if out.success {
-                    isa.goals
-                        .insert(&next_state)
-                        .map_err(|e| anyhow::anyhow!("goal buffer: {e}"))?;
-                }
-                train_success.push(out.success);
-                if out.terminal {
-                    for seq in &mut s.seqs {
-                        seq.terminal = true;
-                    }
-                } else {
-                    timeouts.push(e);
-                }
-            }
-        }
-        // Time-outs bootstrap from the critic's value of the final state.
-        if !timeouts.is_empty() {
-            let t = Instant::now();
-            let mut xb = Vec::new();
-            for &e in &timeouts {
-                let s = &slots[e];
-                features.write_env(&s.env, &s.prev, s.goal.as_ref(), &mut xb, None)?;
-            }
-            let idx: Vec<u32> = timeouts
-                .iter()
-                .flat_map(|&e| (0..n).map(move |i| (e * n + i) as u32))
-                .collect();
-            let idx = Tensor::new(idx.as_slice(), trainee.learner.device())?;
-            let hb = h_critic.index_select(&idx, 0)?;
-            let xb = Tensor::from_vec(xb, (timeouts.len() * n, width), trainee.learner.device())?;
-            let (vb, _) = trainee.learner.critic.step(&xb, &hb)?;
-            let vb = vb.flatten_all()?.to_vec1::<f32>()?;
-            let vn = trainee.learner.value_norm;
-            for (k, &e) in timeouts.iter().enumerate() {
-                for i in 0..n {
-                    slots[e].seqs[i].bootstrap = vn.denormalize(vb[k * n + i]);
-                }
-            }
-            time.data_collection += t.elapsed().as_secs_f64();
-        }
-        // Finished episodes go to the buffer; their environments start anew.
-        for (e, s) in slots.iter_mut().enumerate() {
-            if !s.env.is_done() {
-                continue;
-            }
-            let episode = std::mem::replace(&mut s.seqs, vec![Sequence::default(); n]);
-            trainee.push(episode, cfg);
-            s.env.reset(rng.next_u64());
-            s.prev.fill(n_actions);
-            s.goal = if phase == Phase::Goal {
-                Some(isa.draw_goal(&mut rng, features.goal_len)?)
-            } else {
-                None
-            };
-            keep[e * n..(e + 1) * n].fill(0.0);
-        }
-        if keep.contains(&0.0) {
-            let keep = Tensor::from_vec(keep, (rows, 1), trainee.learner.device())?;
-            h_actor = h_actor.broadcast_mul(&keep)?;
-            h_critic = h_critic.broadcast_mul(&keep)?;
-        }
-
-        // Update on the latest episodes.
-        let t = Instant::now();
-        trainee
-            .maybe_update(&ppo, cfg)
-            .with_context(|| format!("PPO update at env step {steps}"))?;
-        time.training += t.elapsed().as_secs_f64();
-
-        // B -> C once the buffer holds enough goals: a fresh goal-conditioned learner, and
-        // every environment restarts with a goal (their partial episodes are dropped; their
-        // steps stay counted).
-        if phase == Phase::Explore && isa.goals.len() >= cfg.goals_to_start {
-            phase = Phase::Goal;
-            bar.set_prefix(Phase::Goal.name());
-            trainee = new_trainee(true, &mut rng)?;
-            for s in &mut slots {
-                s.env.reset(rng.next_u64());
-                s.seqs = vec![Sequence::default(); n];
-                s.prev.fill(n_actions);
-                s.goal = Some(isa.draw_goal(&mut rng, features.goal_len)?);
-            }
-            h_actor = trainee.learner.actor.zero_hidden(rows)?;
-            h_critic = trainee.learner.critic.zero_hidden(rows)?;
-        }
-        bar.set_position(steps as u64);
-    }
+        Ok(())
+    })();
     bar.finish_and_clear();
-    // A last greedy test at the end of the budget, if the grid did not just hold one.
-    if last_test != Some(steps) {
-        let t = Instant::now();
-        let test = evaluate(&trainee, &isa, &features, opts.task, cfg, &mut test_rng)?;
-        time.evaluation += t.elapsed().as_secs_f64();
-        let row = MetricsRow::new(steps, phase, test, &train_success, &trainee, &isa, start);
-        files.write(&row)?;
-        summary.record(&row);
-    }
 
     // The goal buffer at the end.
     let goals: Vec<Vec<f32>> = isa.goals.iter().map(|g| g.to_vec()).collect();
@@ -873,11 +883,13 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
     summary.env_steps = steps;
     summary.wall_seconds = start.elapsed().as_secs_f64();
     summary.time = time;
+    summary.error = outcome.as_ref().err().map(|e| format!("{e:#}"));
     fs::write(
         opts.out.join("summary.json"),
         serde_json::to_string_pretty(&summary)?,
     )
     .context("writing summary.json")?;
+    outcome?;
     Ok(summary)
 }
 

@@ -69,3 +69,28 @@ fn a_budget_below_the_scope_phase_is_refused() {
     );
     assert!(!dir.exists(), "nothing is written for a refused run");
 }
+
+#[test]
+fn a_failing_run_leaves_its_metrics_goals_and_a_summary_naming_the_error() {
+    let dir = std::env::temp_dir().join(format!("isa-train-fail-{}", std::process::id()));
+    // A count scale this large overflows the counters' i32 quantisation at the first
+    // exploration step.
+    let mut config = tiny(TaskName::Navigation, 2, 1_200);
+    config.count_scale = 1e12;
+    let opts = TrainOptions {
+        task: TaskName::Navigation,
+        seed: 0,
+        config,
+        out: dir.clone(),
+        progress: false,
+    };
+    let err = format!("{:#}", train(&opts).unwrap_err());
+    assert!(err.contains("visit counter"), "{err}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert!(summary["error"].as_str().unwrap().contains("visit counter"));
+    assert!(dir.join("goals.json").exists());
+    let csv = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    assert!(csv.lines().count() >= 2, "the first test row stays: {csv}");
+    std::fs::remove_dir_all(&dir).ok();
+}
