@@ -29,6 +29,18 @@ struct GruSequence {
     trace: Mutex<Option<Trace>>,
 }
 
+/// The activations a forward pass stashed in `slot`, or (if an earlier backward pass through
+/// the same node took them) `recompute()`d.
+fn stashed_or<T>(
+    slot: &Mutex<Option<T>>,
+    recompute: impl FnOnce() -> candle_core::Result<T>,
+) -> candle_core::Result<T> {
+    match slot.lock().ok().and_then(|mut s| s.take()) {
+        Some(trace) => Ok(trace),
+        None => recompute(),
+    }
+}
+
 fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + (-x).exp())
 }
@@ -268,17 +280,11 @@ impl CustomOp3 for GruSequence {
         let h = h3 / 3;
         let w = w_hh.flatten_all()?.to_vec1::<f32>()?;
         let g = grad.flatten_all()?.to_vec1::<f32>()?;
-        // The activations of this application's forward pass, or (if they were taken by an
-        // earlier backward pass through the same node) recomputed.
-        let stashed = self.trace.lock().ok().and_then(|mut slot| slot.take());
-        let tr = match stashed {
-            Some(tr) => tr,
-            None => {
-                let xp_v = xp.flatten_all()?.to_vec1::<f32>()?;
-                let bias = b_hh.flatten_all()?.to_vec1::<f32>()?;
-                forward(&xp_v, &w, &bias, b, t, h)
-            }
-        };
+        let tr = stashed_or(&self.trace, || {
+            let xp_v = xp.flatten_all()?.to_vec1::<f32>()?;
+            let bias = b_hh.flatten_all()?.to_vec1::<f32>()?;
+            Ok(forward(&xp_v, &w, &bias, b, t, h))
+        })?;
         let (dxp, dw, db) = backward(&tr, &w, &g);
         let dev = xp.device();
         Ok((
@@ -386,15 +392,11 @@ impl CustomOp3 for LayerNormOp {
         let h = w.elem_count();
         let wv = w.flatten_all()?.to_vec1::<f32>()?;
         let g = grad.flatten_all()?.to_vec1::<f32>()?;
-        let stashed = self.trace.lock().ok().and_then(|mut slot| slot.take());
-        let tr = match stashed {
-            Some(tr) => tr,
-            None => {
-                let xv = x.flatten_all()?.to_vec1::<f32>()?;
-                let bv = b.flatten_all()?.to_vec1::<f32>()?;
-                ln_forward(&xv, &wv, &bv, h).1
-            }
-        };
+        let tr = stashed_or(&self.trace, || {
+            let xv = x.flatten_all()?.to_vec1::<f32>()?;
+            let bv = b.flatten_all()?.to_vec1::<f32>()?;
+            Ok(ln_forward(&xv, &wv, &bv, h).1)
+        })?;
         let rows = g.len() / h;
         let mut dx = vec![0.0f32; g.len()];
         let mut dw = vec![0.0f32; h];

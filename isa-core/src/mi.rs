@@ -1390,6 +1390,16 @@ mod tests {
             assert_eq!(xl.get(n).to_bits(), XLogX::DIRECT.get(n).to_bits());
         }
     }
+    /// (context, bin, action, count) of the two-context fixture: context 0 has X and Y
+    /// dependent, context 1 never sees action 1.
+    const TWO_CONTEXTS: &[(usize, i32, u8, usize)] = &[
+        (0, 0, 0, 3),
+        (0, 0, 1, 1),
+        (0, 1, 0, 1),
+        (0, 1, 1, 3),
+        (1, 0, 0, 2),
+        (1, 1, 0, 2),
+    ];
 
     /// Two contexts, X in {0, 1}, two actions; scores for Y = 1[action == 1], by hand.
     ///
@@ -1413,14 +1423,7 @@ mod tests {
     #[test]
     fn conditional_score_two_contexts() {
         let mut h = JointHistogram::<2, 4, 2>::new();
-        for &(c, x, a, n) in &[
-            (0, 0, 0, 3),
-            (0, 0, 1, 1),
-            (0, 1, 0, 1),
-            (0, 1, 1, 3),
-            (1, 0, 0, 2),
-            (1, 1, 0, 2),
-        ] {
+        for &(c, x, a, n) in TWO_CONTEXTS {
             for _ in 0..n {
                 h.add(c, x, a).unwrap();
             }
@@ -1465,14 +1468,7 @@ mod tests {
         let mut h = JointHistogram::<2, 4, 2>::new();
         let mut c0 = JointHistogram::<1, 4, 2>::new();
         let mut c1 = JointHistogram::<1, 4, 2>::new();
-        for &(c, x, a, n) in &[
-            (0, 0, 0, 3),
-            (0, 0, 1, 1),
-            (0, 1, 0, 1),
-            (0, 1, 1, 3),
-            (1, 0, 0, 2),
-            (1, 1, 0, 2),
-        ] {
+        for &(c, x, a, n) in TWO_CONTEXTS {
             for _ in 0..n {
                 h.add(c, x, a).unwrap();
                 if c == 0 { &mut c0 } else { &mut c1 }.add(0, x, a).unwrap();
