@@ -1390,6 +1390,7 @@ mod tests {
             assert_eq!(xl.get(n).to_bits(), XLogX::DIRECT.get(n).to_bits());
         }
     }
+
     /// (context, bin, action, count) of the two-context fixture: context 0 has X and Y
     /// dependent, context 1 never sees action 1.
     const TWO_CONTEXTS: &[(usize, i32, u8, usize)] = &[
