@@ -1,7 +1,7 @@
 //! One PPO update and the recurrent unroll it is made of, at navigation's shapes: 32 episodes
 //! x 7 agents = 224 sequences of 60 steps, 28 input features (30 with the goal), H = 12,
-//! 5 actions. `unroll/*` compares the fused recurrence with candle's autograd through a loop
-//! of primitive steps, in the same run.
+//! 5 actions. `unroll/*` compares the fused kernel's forward and backward pass with candle's
+//! autograd through a loop of primitive steps, in the same run.
 //!
 //! Run: `RAYON_NUM_THREADS=1 cargo bench -p host-trainer --bench ppo`
 
@@ -10,6 +10,7 @@ use criterion::{criterion_group, criterion_main, Criterion};
 /// The allocator of the `isa` binary, so that the figures are the binary's.
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+use host_trainer::kernel::{self, Batch, Tape};
 use host_trainer::ppo::{Learner, PpoParams, Sequence};
 use isa_core::rng::Rng;
 
@@ -57,13 +58,24 @@ fn ppo(c: &mut Criterion) {
     let flat: Vec<f32> = data.iter().flat_map(|s| s.inputs.iter().copied()).collect();
     let x = candle_core::Tensor::from_vec(flat, (SEQS, STEPS, INPUT), learner.device())
         .expect("a tensor");
-    group.bench_function("unroll/fused-forward-backward", |b| {
+    // The same network's forward and backward pass over the batch: the fused kernel against
+    // candle's autograd through a loop of primitive steps.
+    let inputs: Vec<&[f32]> = data.iter().map(|s| s.inputs.as_slice()).collect();
+    let batch = Batch::new(INPUT, &inputs).expect("a batch");
+    let dims = learner.actor.dims();
+    let params = learner
+        .actor
+        .flat_parameters()
+        .and_then(|p| Ok(p.to_vec1::<f32>()?))
+        .expect("parameters");
+    let mut tape = Tape::default();
+    let mut grad = vec![0.0f32; dims.param_count()];
+    group.bench_function("unroll/kernel-forward-backward", |b| {
         b.iter(|| {
-            let y = learner.actor.unroll(&x).expect("unroll");
-            y.sqr()
-                .and_then(|y| y.sum_all())
-                .and_then(|l| l.backward())
-                .expect("backward")
+            kernel::forward(dims, &params, &batch, &mut tape);
+            tape.dout.clear();
+            tape.dout.extend(tape.out.iter().map(|&y| 2.0 * y));
+            kernel::backward(dims, &params, &batch, &mut tape, &mut grad);
         })
     });
     group.bench_function("unroll/stepwise-forward-backward", |b| {

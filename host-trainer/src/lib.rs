@@ -9,6 +9,7 @@
 pub mod config;
 pub mod fused;
 pub mod heatmap;
+pub mod kernel;
 pub mod net;
 pub mod ppo;
 pub mod replay;

@@ -11,7 +11,7 @@
 use anyhow::{bail, Result};
 use candle_core::D;
 
-use crate::fused::{gru_sequence, layer_norm_fused};
+use crate::kernel::Dims;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{Init, Linear, Module, VarBuilder, VarMap};
 use isa_core::rng::Rng;
@@ -73,6 +73,7 @@ pub struct NetShape {
 pub struct RecurrentNet {
     shape: NetShape,
     fc: Linear,
+    fc_bias: Tensor,
     /// GRU weights in PyTorch's layout and gate order (r, z, n).
     w_ih: Tensor,
     w_hh: Tensor,
@@ -81,6 +82,7 @@ pub struct RecurrentNet {
     norm_weight: Tensor,
     norm_bias: Tensor,
     head: Linear,
+    head_bias: Tensor,
 }
 
 /// LayerNorm over the last dimension, `(x - mean) / sqrt(var + 1e-5) * weight + bias`, from
@@ -110,9 +112,10 @@ impl RecurrentNet {
         let vb = VarBuilder::from_varmap(varmap, DType::F32, device).pp(role);
         let zero = Init::Const(0.0);
         let (i, h, o) = (shape.input, shape.hidden, shape.output);
+        let fc_bias = vb.pp("fc").get_with_hints(h, "bias", zero)?;
         let fc = Linear::new(
             vb.pp("fc").get_with_hints((h, i), "weight", zero)?,
-            Some(vb.pp("fc").get_with_hints(h, "bias", zero)?),
+            Some(fc_bias.clone()),
         );
         let g = vb.pp("gru");
         let w_ih = g.get_with_hints((3 * h, h), "weight_ih_l0", zero)?;
@@ -123,9 +126,10 @@ impl RecurrentNet {
             .pp("norm")
             .get_with_hints(h, "weight", Init::Const(1.0))?;
         let norm_bias = vb.pp("norm").get_with_hints(h, "bias", zero)?;
+        let head_bias = vb.pp("head").get_with_hints(o, "bias", zero)?;
         let head = Linear::new(
             vb.pp("head").get_with_hints((o, h), "weight", zero)?,
-            Some(vb.pp("head").get_with_hints(o, "bias", zero)?),
+            Some(head_bias.clone()),
         );
         let mut set = |name: &str, rows: usize, cols: usize, gain: f32| -> Result<()> {
             let w = Tensor::from_vec(orthogonal(rows, cols, gain, rng), (rows, cols), device)?;
@@ -139,6 +143,7 @@ impl RecurrentNet {
         Ok(RecurrentNet {
             shape,
             fc,
+            fc_bias,
             w_ih,
             w_hh,
             b_ih,
@@ -146,6 +151,7 @@ impl RecurrentNet {
             norm_weight,
             norm_bias,
             head,
+            head_bias,
         })
     }
 
@@ -185,28 +191,45 @@ impl RecurrentNet {
         Ok((out, h_new))
     }
 
-    /// Runs whole episodes from a zero hidden state: `x` `(batch, T, input)` gives
-    /// `(batch, T, output)`. The feed-forward parts run once over all `batch * T` rows and the
-    /// recurrence is one fused op ([`gru_sequence`]). (Steps after an episode's end are computed
-    /// and must be masked by the caller.)
-    pub fn unroll(&self, x: &Tensor) -> Result<Tensor> {
-        let (batch, steps, input) = x.dims3()?;
-        let h = self.shape.hidden;
-        let rows = x.reshape((batch * steps, input))?;
-        let z = self.fc.forward(&rows)?.relu()?;
-        let xp = z.matmul(&self.w_ih.t()?)?.broadcast_add(&self.b_ih)?;
-        let hs = gru_sequence(&xp.reshape((batch, steps, 3 * h))?, &self.w_hh, &self.b_hh)?;
-        let normed = layer_norm_fused(
-            &hs.reshape((batch * steps, h))?,
+    /// The parameters in the order of [`Dims::params`].
+    pub fn parameters(&self) -> [&Tensor; 10] {
+        [
+            self.fc.weight(),
+            &self.fc_bias,
+            &self.w_ih,
+            &self.w_hh,
+            &self.b_ih,
+            &self.b_hh,
             &self.norm_weight,
             &self.norm_bias,
-        )?;
-        let out = self.head.forward(&normed)?;
-        Ok(out.reshape((batch, steps, self.shape.output))?)
+            self.head.weight(),
+            &self.head_bias,
+        ]
     }
 
-    /// [`unroll`](Self::unroll) as a loop of [`step`](Self::step)s: the reference the fused
-    /// path is tested against.
+    /// The shape as the fused kernel names it.
+    pub fn dims(&self) -> Dims {
+        Dims {
+            input: self.shape.input,
+            hidden: self.shape.hidden,
+            output: self.shape.output,
+        }
+    }
+
+    /// Every parameter flattened and concatenated in the order of [`Dims::params`]: the input
+    /// of [`crate::fused::objective`] (gradients flow back to each parameter).
+    pub fn flat_parameters(&self) -> Result<Tensor> {
+        let flat = self
+            .parameters()
+            .iter()
+            .map(|t| t.flatten_all())
+            .collect::<candle_core::Result<Vec<_>>>()?;
+        Ok(Tensor::cat(&flat, 0)?)
+    }
+
+    /// Runs whole episodes from a zero hidden state as a loop of [`step`](Self::step)s: `x`
+    /// `(batch, T, input)` gives `(batch, T, output)`. Differentiable through candle's
+    /// primitives: the reference the fused objective ([`crate::fused`]) is tested against.
     pub fn unroll_stepwise(&self, x: &Tensor) -> Result<Tensor> {
         let (batch, steps, _) = x.dims3()?;
         let mut h = self.zero_hidden(batch)?;

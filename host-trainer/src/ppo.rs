@@ -15,6 +15,11 @@ use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarMap};
 use isa_core::rng::Rng;
 use serde::Serialize;
 
+use std::borrow::Borrow;
+use std::sync::{Arc, Mutex};
+
+use crate::fused::{objective, Loss, UpdateBatch, Workspace};
+use crate::kernel::{Batch, Targets};
 use crate::net::{NetShape, RecurrentNet};
 
 // ---------------------------------------------------------------------------------------------
@@ -365,6 +370,8 @@ pub struct Learner {
     critic_opt: AdamW,
     /// Running statistics of the value targets.
     pub value_norm: ValueNorm,
+    actor_work: Arc<Mutex<Workspace>>,
+    critic_work: Arc<Mutex<Workspace>>,
     n_actions: usize,
     device: Device,
 }
@@ -431,6 +438,8 @@ impl Learner {
             actor,
             critic,
             value_norm: ValueNorm::default(),
+            actor_work: Arc::default(),
+            critic_work: Arc::default(),
             n_actions,
             device,
         })
@@ -444,36 +453,49 @@ impl Learner {
     /// One PPO update on `sequences` (each one agent's episode): GAE on the stored values,
     /// advantage normalisation over real steps, value-target normalisation, then
     /// `update_epochs` full-batch epochs of the clipped losses with Adam and a gradient-norm
-    /// clip per network. A NaN in a loss stops with an error.
-    pub fn update(&mut self, sequences: &[Sequence], p: &PpoParams) -> Result<UpdateStats> {
-        let b = sequences.len();
-        let t_max = sequences.iter().map(Sequence::len).max().unwrap_or(0);
-        if b == 0 || t_max == 0 {
-            bail!("update: no steps to train on");
-        }
+    /// clip per network. Each network's loss is one fused op ([`crate::fused::objective`]).
+    /// A NaN in a loss stops with an error.
+    pub fn update<S: Borrow<Sequence>>(
+        &mut self,
+        sequences: &[S],
+        p: &PpoParams,
+    ) -> Result<UpdateStats> {
         let input = self.actor.shape().input;
         let a_n = self.n_actions;
-        let cells = b * t_max;
-        let mut inputs = vec![0.0f32; cells * input];
-        let mut actions = vec![0u32; cells];
-        let mut avail = vec![1.0f32; cells * a_n];
-        let mut old_logp = vec![0.0f32; cells];
-        let mut old_values = vec![0.0f32; cells];
-        let mut advantages = vec![0.0f32; cells];
-        let mut returns = vec![0.0f32; cells];
-        let mut valid = vec![false; cells];
         for (k, s) in sequences.iter().enumerate() {
+            let s = s.borrow();
             let len = s.len();
-            let base = k * t_max;
-            if s.inputs.len() != len * input || s.avail.len() != len * a_n {
+            if s.inputs.len() != len * input
+                || s.avail.len() != len * a_n
+                || s.log_probs.len() != len
+                || s.values.len() != len
+                || s.rewards.len() != len
+            {
                 bail!("update: sequence {k} has inconsistent lengths");
             }
-            inputs[base * input..(base + len) * input].copy_from_slice(&s.inputs);
-            actions[base..base + len].copy_from_slice(&s.actions);
-            avail[base * a_n..(base + len) * a_n].copy_from_slice(&s.avail);
-            old_logp[base..base + len].copy_from_slice(&s.log_probs);
-            old_values[base..base + len].copy_from_slice(&s.values);
-            valid[base..base + len].fill(true);
+            if let Some(&a) = s.actions.iter().find(|&&a| a as usize >= a_n) {
+                bail!("update: sequence {k} holds action {a}, the policy has {a_n}");
+            }
+        }
+        // Longest first, empty sequences left out: the kernel's layout.
+        let mut order: Vec<&Sequence> = sequences
+            .iter()
+            .map(Borrow::borrow)
+            .filter(|s| !s.is_empty())
+            .collect();
+        order.sort_by_key(|s| std::cmp::Reverse(s.len()));
+        if order.is_empty() {
+            bail!("update: no steps to train on");
+        }
+        let inputs: Vec<&[f32]> = order.iter().map(|s| s.inputs.as_slice()).collect();
+        let batch = Batch::new(input, &inputs).map_err(anyhow::Error::msg)?;
+
+        // GAE per sequence, then advantages normalised over every real step.
+        let mut advantages: Vec<Vec<f32>> = Vec::with_capacity(order.len());
+        let mut returns: Vec<Vec<f32>> = Vec::with_capacity(order.len());
+        for s in &order {
+            let len = s.len();
+            let (mut adv, mut ret) = (vec![0.0f32; len], vec![0.0f32; len]);
             let bootstrap = if s.terminal { 0.0 } else { s.bootstrap };
             gae(
                 &s.rewards,
@@ -481,70 +503,102 @@ impl Learner {
                 bootstrap,
                 p.gamma,
                 p.gae_lambda,
-                &mut advantages[base..base + len],
-                &mut returns[base..base + len],
+                &mut adv,
+                &mut ret,
             )?;
+            advantages.push(adv);
+            returns.push(ret);
         }
-        normalize_advantages(&mut advantages, &valid)?;
-        let real_returns: Vec<f32> = returns
-            .iter()
-            .zip(&valid)
-            .filter(|(_, &v)| v)
-            .map(|(&r, _)| r)
-            .collect();
-        self.value_norm.update(&real_returns);
-        // Targets and the clip's reference values in the current normalised units.
-        for r in returns.iter_mut() {
-            *r = self.value_norm.normalize(*r);
-        }
-        for v in old_values.iter_mut() {
-            *v = self.value_norm.normalize(*v);
-        }
+        let mut flat_adv: Vec<f32> = advantages.iter().flatten().copied().collect();
+        let all_real = vec![true; flat_adv.len()];
+        normalize_advantages(&mut flat_adv, &all_real)?;
+        let flat_ret: Vec<f32> = returns.iter().flatten().copied().collect();
+        self.value_norm.update(&flat_ret);
 
-        let dev = &self.device;
-        let x = Tensor::from_vec(inputs, (b, t_max, input), dev)?;
-        let actions = Tensor::from_vec(actions, cells, dev)?;
-        let avail = Tensor::from_vec(avail, (cells, a_n), dev)?;
-        let old_logp = Tensor::from_vec(old_logp, cells, dev)?;
-        let old_values = Tensor::from_vec(old_values, cells, dev)?;
-        let advantages = Tensor::from_vec(advantages, cells, dev)?;
-        let returns = Tensor::from_vec(returns, cells, dev)?;
-        let valid_f: Vec<f32> = valid.iter().map(|&v| v as u8 as f32).collect();
-        let valid = Tensor::from_vec(valid_f, cells, dev)?;
+        // Scatter into the kernel's `[t][b]` layout; targets and the clip's reference values
+        // in the current normalised units.
+        let (b, cells) = (batch.b, batch.b * batch.t);
+        let mut tg = Targets {
+            actions: vec![0; cells],
+            avail: vec![1.0; cells * a_n],
+            old_log_prob: vec![0.0; cells],
+            advantages: vec![0.0; cells],
+            old_values: vec![0.0; cells],
+            returns: vec![0.0; cells],
+        };
+        let mut at = 0;
+        for (k, s) in order.iter().enumerate() {
+            for t in 0..s.len() {
+                let c = batch.cell(t, k);
+                tg.actions[c] = s.actions[t];
+                for a in 0..a_n {
+                    tg.avail[(t * a_n + a) * b + k] = s.avail[t * a_n + a];
+                }
+                tg.old_log_prob[c] = s.log_probs[t];
+                tg.advantages[c] = flat_adv[at];
+                tg.old_values[c] = self.value_norm.normalize(s.values[t]);
+                tg.returns[c] = self.value_norm.normalize(flat_ret[at]);
+                at += 1;
+            }
+        }
+        let data = Arc::new(UpdateBatch { batch, targets: tg });
+        let actor_loss = Loss::Actor {
+            n_actions: a_n,
+            clip: p.clip_coef as f32,
+            ent_coef: p.ent_coef as f32,
+        };
+        let critic_loss = Loss::Critic {
+            clip: p.clip_coef as f32,
+        };
 
         let mut stats = UpdateStats::default();
         for _ in 0..p.update_epochs {
-            let logits = self.actor.unroll(&x)?.reshape((cells, a_n))?;
-            let log_probs = masked_log_softmax(&logits, &avail)?;
-            let new_logp = log_prob_of(&log_probs, &actions)?;
-            let ent = masked_mean(&entropy(&log_probs, &avail)?, &valid)?;
-            let pl = policy_loss(&new_logp, &old_logp, &advantages, &valid, p.clip_coef)?;
-            let values = self.critic.unroll(&x)?.reshape(cells)?;
-            let vl = value_loss(&values, &old_values, &returns, &valid, p.clip_coef)?;
-            let loss = ((&pl.loss - (&ent * p.ent_coef)?)? + (&vl * p.vf_coef)?)?;
-            let loss_value = loss.to_scalar::<f32>()?;
-            if !loss_value.is_finite() {
+            let la = objective(
+                &self.actor.flat_parameters()?,
+                self.actor.dims(),
+                actor_loss,
+                &data,
+                &self.actor_work,
+            )?;
+            let lc = objective(
+                &self.critic.flat_parameters()?,
+                self.critic.dims(),
+                critic_loss,
+                &data,
+                &self.critic_work,
+            )?;
+            let (actor, value_loss) = {
+                let a = lock(&self.actor_work)?;
+                (a.actor, lock(&self.critic_work)?.loss)
+            };
+            let total = actor.policy_loss - p.ent_coef * actor.entropy + p.vf_coef * value_loss;
+            if !total.is_finite() {
                 bail!(
-                    "the PPO loss is {loss_value} (policy {}, value {}): stopping",
-                    pl.loss.to_scalar::<f32>()?,
-                    vl.to_scalar::<f32>()?
+                    "the PPO loss is {total} (policy {}, value {value_loss}): stopping",
+                    actor.policy_loss
                 );
             }
+            let loss = (la + (lc * p.vf_coef)?)?;
             let mut grads = loss.backward()?;
             clip_grad_norm(&mut grads, &self.actor_vars.all_vars(), p.max_grad_norm)?;
             clip_grad_norm(&mut grads, &self.critic_vars.all_vars(), p.max_grad_norm)?;
             self.actor_opt.step(&grads)?;
             self.critic_opt.step(&grads)?;
             stats = UpdateStats {
-                policy_loss: pl.loss.to_scalar::<f32>()?,
-                value_loss: vl.to_scalar::<f32>()?,
-                entropy: ent.to_scalar::<f32>()?,
-                approx_kl: pl.approx_kl,
-                clipfrac: pl.clipfrac,
+                policy_loss: actor.policy_loss as f32,
+                value_loss: value_loss as f32,
+                entropy: actor.entropy as f32,
+                approx_kl: actor.approx_kl as f32,
+                clipfrac: actor.clipfrac as f32,
             };
         }
         Ok(stats)
     }
+}
+
+fn lock(work: &Mutex<Workspace>) -> Result<std::sync::MutexGuard<'_, Workspace>> {
+    work.lock()
+        .map_err(|_| anyhow::anyhow!("a PPO workspace lock was poisoned"))
 }
 
 /// Scales the gradients of `vars` in `grads` so that their joint L2 norm is at most

@@ -1,5 +1,5 @@
 //! The recurrent network: orthogonal initialisation statistics, parameter names, the
-//! LayerNorm on the head path only, unrolling and gradients.
+//! LayerNorm on the head path only. (The fused objective is checked in `fused.rs`.)
 
 use anyhow::Result;
 use candle_core::{Device, Tensor};
@@ -144,40 +144,6 @@ fn layer_norm_feeds_the_head_only() -> Result<()> {
 }
 
 #[test]
-fn unroll_matches_steps_and_gradients_reach_every_parameter() -> Result<()> {
-    let mut varmap = VarMap::new();
-    let net = net(&mut varmap, 1.0)?;
-    let dev = Device::Cpu;
-    let mut rng = Rng::new(4);
-    let data: Vec<f32> = (0..2 * 3 * 7).map(|_| rng.next_f32() * 2.0 - 1.0).collect();
-    let x = Tensor::from_vec(data, (2, 3, 7), &dev)?;
-    let all = net.unroll(&x)?;
-    assert_eq!(all.dims(), [2, 3, 5]);
-    let mut h = net.zero_hidden(2)?;
-    for t in 0..3 {
-        let (out, h_new) = net.step(&x.narrow(1, t, 1)?.squeeze(1)?, &h)?;
-        let unrolled = all.narrow(1, t, 1)?.squeeze(1)?;
-        let diff = (out - unrolled)?.abs()?.max_all()?.to_scalar::<f32>()?;
-        assert!(diff < 1e-6);
-        h = h_new;
-    }
-    let grads = all.sqr()?.sum_all()?.backward()?;
-    let mut missing = Vec::new();
-    for (name, var) in varmap.data().lock().unwrap().iter() {
-        match grads.get(var.as_tensor()) {
-            None => missing.push(name.clone()),
-            Some(g) => {
-                let norm = g.sqr()?.sum_all()?.to_scalar::<f32>()?;
-                assert!(norm > 0.0, "{name} got a zero gradient");
-            }
-        }
-    }
-    missing.sort();
-    assert!(missing.is_empty(), "no gradient for {missing:?}");
-    Ok(())
-}
-
-#[test]
 fn differentiable_layer_norm_matches_candles_fused_kernel() -> Result<()> {
     use candle_nn::Module;
     let dev = Device::Cpu;
@@ -188,68 +154,5 @@ fn differentiable_layer_norm_matches_candles_fused_kernel() -> Result<()> {
     let fused = candle_nn::LayerNorm::new(w.clone(), b.clone(), 1e-5).forward(&x)?;
     let diff = (&ours - &fused)?.abs()?.max_all()?.to_scalar::<f32>()?;
     assert!(diff < 1e-5, "{diff}");
-    let op = host_trainer::fused::layer_norm_fused(&x, &w, &b)?;
-    let diff = (&ours - &op)?.abs()?.max_all()?.to_scalar::<f32>()?;
-    assert!(diff < 1e-5, "{diff}");
-    Ok(())
-}
-
-/// The fused recurrence (one op, hand-written back-propagation through time) gives the same
-/// outputs and the same gradients for every parameter as candle's autograd through a loop of
-/// primitive GRU steps.
-#[test]
-fn fused_unroll_matches_autograd_through_steps() -> Result<()> {
-    let mut varmap = VarMap::new();
-    let shape = NetShape {
-        input: 6,
-        hidden: 5,
-        output: 3,
-    };
-    let net = RecurrentNet::new(
-        &mut varmap,
-        "critic",
-        shape,
-        1.0,
-        &mut Rng::new(8),
-        &Device::Cpu,
-    )?;
-    // Make the biases non-zero so that every gradient path is exercised.
-    let mut rng = Rng::new(2);
-    for name in [
-        "critic.gru.bias_ih_l0",
-        "critic.gru.bias_hh_l0",
-        "critic.fc.bias",
-    ] {
-        let len = varmap.data().lock().unwrap()[name].as_tensor().elem_count();
-        let v: Vec<f32> = (0..len).map(|_| rng.next_f32() - 0.5).collect();
-        varmap.set_one(name, Tensor::from_vec(v, len, &Device::Cpu)?)?;
-    }
-    let data: Vec<f32> = (0..4 * 7 * 6).map(|_| rng.next_f32() * 4.0 - 2.0).collect();
-    let x = Tensor::from_vec(data, (4, 7, 6), &Device::Cpu)?;
-    let weights: Vec<f32> = (0..4 * 7 * 3).map(|_| rng.next_f32() - 0.5).collect();
-    let weights = Tensor::from_vec(weights, (4, 7, 3), &Device::Cpu)?;
-    let fused = net.unroll(&x)?;
-    let reference = net.unroll_stepwise(&x)?;
-    let diff = (&fused - &reference)?
-        .abs()?
-        .max_all()?
-        .to_scalar::<f32>()?;
-    assert!(diff < 1e-5, "outputs differ by {diff}");
-    let g_fused = (fused * &weights)?.sum_all()?.backward()?;
-    let g_ref = (reference * &weights)?.sum_all()?.backward()?;
-    for (name, var) in varmap.data().lock().unwrap().iter() {
-        let a = g_fused
-            .get(var.as_tensor())
-            .unwrap_or_else(|| panic!("{name}: no fused gradient"));
-        let b = g_ref
-            .get(var.as_tensor())
-            .unwrap_or_else(|| panic!("{name}: no reference gradient"));
-        let scale = b.abs()?.max_all()?.to_scalar::<f32>()?.max(1e-3);
-        let diff = (a - b)?.abs()?.max_all()?.to_scalar::<f32>()?;
-        assert!(
-            diff <= 1e-4 * scale.max(1.0),
-            "{name}: gradients differ by {diff} (scale {scale})"
-        );
-    }
     Ok(())
 }

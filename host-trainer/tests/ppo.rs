@@ -186,10 +186,10 @@ fn an_update_moves_the_policy_towards_the_advantage() -> Result<()> {
     let mut learner = Learner::new(4, 8, 3, 1e-2, 1e-5, &mut rng)?;
     // Action 2 at the last step is paid 1, the others nothing: its probability must grow.
     let x = Tensor::new(&[[[0.5f32; 4]; 3]], learner.device())?;
-    let before = learner.actor.unroll(&x)?.to_vec3::<f32>()?;
+    let before = learner.actor.unroll_stepwise(&x)?.to_vec3::<f32>()?;
     let stats = learner.update(&[sequence(0.0), sequence(0.0)], &params())?;
     assert!(stats.entropy > 0.0 && stats.value_loss.is_finite());
-    let after = learner.actor.unroll(&x)?.to_vec3::<f32>()?;
+    let after = learner.actor.unroll_stepwise(&x)?.to_vec3::<f32>()?;
     let margin = |l: &Vec<f32>| l[2] - l[0].max(l[1]);
     assert!(margin(&after[0][2]) > margin(&before[0][2]));
     Ok(())

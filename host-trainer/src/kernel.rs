@@ -1,0 +1,732 @@
+//! The PPO objective of one network over a whole batch of episodes, forward and backward, in
+//! plain loops: the compute kernel of [`crate::fused`].
+//!
+//! At ISA's shapes (H = 12, a few dozen inputs, 5 actions) every tensor of an update is tiny,
+//! and candle's cost per operation (allocating and zeroing each result, walking its layout)
+//! outweighs the arithmetic many times over. So the whole network
+//! (`Linear + ReLU -> GRUCell -> LayerNorm -> Linear`, as [`crate::net::RecurrentNet`]) and the
+//! clipped losses run here as one pass forward and one pass of back-propagation through time,
+//! writing into buffers that are reused from epoch to epoch.
+//!
+//! Layout: time-major, the batch innermost (`[t][unit][b]`), every sequence starting from a
+//! zero hidden state, sequences sorted longest first, so that at step `t` the live sequences
+//! are the first `active[t]` and every inner loop is a contiguous run over them (which the
+//! compiler vectorises; on x86-64 CPUs with AVX2 the same code is compiled a second time for
+//! it, picked at run time). Padded steps after an episode's end are not computed at all.
+//!
+//! Parameters are one flat vector, in the order of [`Dims::params`] (PyTorch's names and
+//! layouts, gate order r, z, n).
+
+// The loops walk several parallel slices of one length; indexing them reads more plainly than
+// zipping six iterators, and the slices are cut to that length so that no bounds check remains.
+#![allow(clippy::needless_range_loop)]
+
+/// The shape of a network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Dims {
+    /// Input features.
+    pub input: usize,
+    /// Hidden size H.
+    pub hidden: usize,
+    /// Outputs (actions for the actor, 1 for the critic).
+    pub output: usize,
+}
+
+/// Where each parameter starts in the flat vector.
+#[derive(Debug, Clone, Copy)]
+struct Offsets {
+    fc_w: usize,
+    fc_b: usize,
+    w_ih: usize,
+    w_hh: usize,
+    b_ih: usize,
+    b_hh: usize,
+    ln_w: usize,
+    ln_b: usize,
+    head_w: usize,
+    head_b: usize,
+}
+
+impl Dims {
+    /// The parameters in flat order: name (as registered by [`crate::net::RecurrentNet`]) and
+    /// number of values.
+    pub fn params(&self) -> [(&'static str, usize); 10] {
+        let (i, h, o) = (self.input, self.hidden, self.output);
+        [
+            ("fc.weight", h * i),
+            ("fc.bias", h),
+            ("gru.weight_ih_l0", 3 * h * h),
+            ("gru.weight_hh_l0", 3 * h * h),
+            ("gru.bias_ih_l0", 3 * h),
+            ("gru.bias_hh_l0", 3 * h),
+            ("norm.weight", h),
+            ("norm.bias", h),
+            ("head.weight", o * h),
+            ("head.bias", o),
+        ]
+    }
+
+    /// Length of the flat parameter vector.
+    pub fn param_count(&self) -> usize {
+        self.params().iter().map(|p| p.1).sum()
+    }
+
+    fn offsets(&self) -> Offsets {
+        let mut at = [0usize; 10];
+        let mut sum = 0;
+        for (k, (_, n)) in self.params().iter().enumerate() {
+            at[k] = sum;
+            sum += n;
+        }
+        Offsets {
+            fc_w: at[0],
+            fc_b: at[1],
+            w_ih: at[2],
+            w_hh: at[3],
+            b_ih: at[4],
+            b_hh: at[5],
+            ln_w: at[6],
+            ln_b: at[7],
+            head_w: at[8],
+            head_b: at[9],
+        }
+    }
+}
+
+/// A batch of episodes, time-major with the batch innermost, longest first.
+#[derive(Debug, Clone)]
+pub struct Batch {
+    /// Sequences.
+    pub b: usize,
+    /// Steps of the longest.
+    pub t: usize,
+    /// Input features.
+    pub input: usize,
+    /// `active[t]`: sequences longer than `t` (non-increasing).
+    pub active: Vec<usize>,
+    /// Inputs, `[t][i][b]`.
+    x: Vec<f32>,
+}
+
+impl Batch {
+    /// Builds a batch from each sequence's inputs (`len * input` values, row-major by step),
+    /// given longest first. Errors on a ragged input or a wrong order.
+    pub fn new(input: usize, seqs: &[&[f32]]) -> Result<Self, String> {
+        if input == 0 {
+            return Err("batch: input width must be at least 1".into());
+        }
+        let b = seqs.len();
+        let mut lens = Vec::with_capacity(b);
+        for (k, s) in seqs.iter().enumerate() {
+            if s.len() % input != 0 {
+                return Err(format!(
+                    "batch: sequence {k} holds {} values, not a multiple of the input width {input}",
+                    s.len()
+                ));
+            }
+            let len = s.len() / input;
+            if lens.last().is_some_and(|&prev| prev < len) {
+                return Err(format!(
+                    "batch: sequence {k} is longer than the one before it"
+                ));
+            }
+            lens.push(len);
+        }
+        let t = lens.first().copied().unwrap_or(0);
+        let active: Vec<usize> = (0..t)
+            .map(|s| lens.iter().filter(|&&l| l > s).count())
+            .collect();
+        let mut x = vec![0.0f32; t * input * b];
+        for (k, s) in seqs.iter().enumerate() {
+            for (step, row) in s.chunks_exact(input).enumerate() {
+                for (i, &v) in row.iter().enumerate() {
+                    x[(step * input + i) * b + k] = v;
+                }
+            }
+        }
+        Ok(Batch {
+            b,
+            t,
+            input,
+            active,
+            x,
+        })
+    }
+
+    /// Valid (step, sequence) cells.
+    pub fn cells(&self) -> usize {
+        self.active.iter().sum()
+    }
+
+    /// Index of cell (step `t`, sequence `k`) in a `[t][b]` array.
+    pub fn cell(&self, t: usize, k: usize) -> usize {
+        t * self.b + k
+    }
+}
+
+/// Activations of a forward pass kept for the backward pass, plus scratch; reused between
+/// passes (sized on first use).
+#[derive(Debug, Default, Clone)]
+pub struct Tape {
+    /// ReLU outputs, `[t][H][b]`.
+    z: Vec<f32>,
+    /// Hidden states h_0 (zero) .. h_T, `[t][H][b]`.
+    h: Vec<f32>,
+    r: Vec<f32>,
+    u: Vec<f32>,
+    n: Vec<f32>,
+    /// The recurrent n-projection `W_hn h + b_hn`.
+    hpn: Vec<f32>,
+    /// LayerNorm's normalised values, `[t][H][b]`, and `1 / std`, `[t][b]`.
+    xhat: Vec<f32>,
+    rstd: Vec<f32>,
+    /// The head's outputs, `[t][O][b]`.
+    pub out: Vec<f32>,
+    /// Gradient of the objective with respect to `out`, `[t][O][b]`.
+    pub dout: Vec<f32>,
+    /// Scratch of a few rows of `b`.
+    xp: Vec<f32>,
+    hp: Vec<f32>,
+    row: Vec<f32>,
+    dh: Vec<f32>,
+    dh_next: Vec<f32>,
+    dy: Vec<f32>,
+    dz: Vec<f32>,
+}
+
+fn sized(v: &mut Vec<f32>, n: usize) {
+    v.clear();
+    v.resize(n, 0.0);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Vectorisable helpers (inlined into both compilations of the passes)
+// ---------------------------------------------------------------------------------------------
+
+/// `e^x` by range reduction and a degree-6 polynomial, branch-free so that loops over it
+/// vectorise; relative error below 2e-7 on the whole range, `e^x` saturating below -87 and
+/// above 88, NaN kept.
+#[inline(always)]
+pub fn exp(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    const ROUND: f32 = 12_582_912.0; // 1.5 * 2^23: adding it rounds to an integer
+    let x = x.clamp(-87.0, 88.0);
+    let k = (x * LOG2E + ROUND) - ROUND;
+    let r = x - k * LN2_HI - k * LN2_LO;
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    p * f32::from_bits(((k as i32 + 127) << 23) as u32)
+}
+
+#[inline(always)]
+fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + exp(-x))
+}
+
+#[inline(always)]
+fn tanh(x: f32) -> f32 {
+    1.0 - 2.0 / (exp(2.0 * x) + 1.0)
+}
+
+/// `y += a * x`.
+#[inline(always)]
+fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
+    for (y, &x) in y.iter_mut().zip(x) {
+        *y += a * x;
+    }
+}
+
+const LANES: usize = 16;
+
+/// `sum(a * b)` over 16 lanes (which vectorises; a plain fold would not reorder).
+#[inline(always)]
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; LANES];
+    let (ac, bc) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
+    let (ar, br) = (ac.remainder(), bc.remainder());
+    for (x, y) in ac.zip(bc) {
+        for l in 0..LANES {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let mut s: f32 = ar.iter().zip(br).map(|(x, y)| x * y).sum();
+    for v in acc {
+        s += v;
+    }
+    s
+}
+
+/// `sum(a)` over 16 lanes.
+#[inline(always)]
+fn sum(a: &[f32]) -> f32 {
+    let mut acc = [0.0f32; LANES];
+    let ac = a.chunks_exact(LANES);
+    let mut s: f32 = ac.remainder().iter().sum();
+    for x in ac {
+        for l in 0..LANES {
+            acc[l] += x[l];
+        }
+    }
+    for v in acc {
+        s += v;
+    }
+    s
+}
+
+// ---------------------------------------------------------------------------------------------
+// The network, forward
+// ---------------------------------------------------------------------------------------------
+
+/// Runs the network over `batch` with parameters `p`; fills `tape` (outputs in `tape.out`).
+pub fn forward(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU was just seen to have the features `forward_avx2` is compiled for.
+        unsafe { forward_avx2(d, p, batch, tape) };
+        return;
+    }
+    forward_impl(d, p, batch, tape)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn forward_avx2(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape) {
+    forward_impl(d, p, batch, tape)
+}
+
+#[inline(always)]
+fn forward_impl(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape) {
+    let (ni, nh, no) = (d.input, d.hidden, d.output);
+    let (b, t) = (batch.b, batch.t);
+    let o = d.offsets();
+    sized(&mut tape.z, t * nh * b);
+    sized(&mut tape.h, (t + 1) * nh * b);
+    for v in [&mut tape.r, &mut tape.u, &mut tape.n, &mut tape.hpn] {
+        sized(v, t * nh * b);
+    }
+    sized(&mut tape.xhat, t * nh * b);
+    sized(&mut tape.rstd, t * b);
+    sized(&mut tape.out, t * no * b);
+    sized(&mut tape.xp, 3 * nh * b);
+    sized(&mut tape.hp, 3 * nh * b);
+    sized(&mut tape.row, 2 * b);
+    let hb = nh * b;
+    for s in 0..t {
+        let bt = batch.active[s];
+        let x = &batch.x[s * ni * b..(s + 1) * ni * b];
+        // z = relu(W_fc x + b_fc)
+        let z = &mut tape.z[s * hb..(s + 1) * hb];
+        for j in 0..nh {
+            let zj = &mut z[j * b..j * b + bt];
+            zj.fill(p[o.fc_b + j]);
+            for i in 0..ni {
+                axpy(zj, p[o.fc_w + j * ni + i], &x[i * b..i * b + bt]);
+            }
+            for v in zj.iter_mut() {
+                *v = v.max(0.0);
+            }
+        }
+        // Gate projections.
+        let (h_prev, h_rest) = tape.h[s * hb..].split_at_mut(hb);
+        for g in 0..3 * nh {
+            let xg = &mut tape.xp[g * b..g * b + bt];
+            xg.fill(p[o.b_ih + g]);
+            for k in 0..nh {
+                axpy(xg, p[o.w_ih + g * nh + k], &z[k * b..k * b + bt]);
+            }
+            let hg = &mut tape.hp[g * b..g * b + bt];
+            hg.fill(p[o.b_hh + g]);
+            for k in 0..nh {
+                axpy(hg, p[o.w_hh + g * nh + k], &h_prev[k * b..k * b + bt]);
+            }
+        }
+        // The GRU cell. (Every slice below has length `bt`, so that the loops carry no
+        // bounds checks and vectorise.)
+        let h_new = &mut h_rest[..hb];
+        for k in 0..nh {
+            let at = s * hb + k * b;
+            let xr = &tape.xp[k * b..][..bt];
+            let xu = &tape.xp[(nh + k) * b..][..bt];
+            let xn = &tape.xp[(2 * nh + k) * b..][..bt];
+            let hr = &tape.hp[k * b..][..bt];
+            let hu = &tape.hp[(nh + k) * b..][..bt];
+            let hn = &tape.hp[(2 * nh + k) * b..][..bt];
+            let hp = &h_prev[k * b..][..bt];
+            let hw = &mut h_new[k * b..][..bt];
+            let rs = &mut tape.r[at..][..bt];
+            let us = &mut tape.u[at..][..bt];
+            let ns = &mut tape.n[at..][..bt];
+            let hpns = &mut tape.hpn[at..][..bt];
+            for q in 0..bt {
+                let r = sigmoid(xr[q] + hr[q]);
+                let u = sigmoid(xu[q] + hu[q]);
+                let n = tanh(xn[q] + r * hn[q]);
+                hw[q] = n + u * (hp[q] - n);
+                rs[q] = r;
+                us[q] = u;
+                ns[q] = n;
+                hpns[q] = hn[q];
+            }
+        }
+        // LayerNorm statistics over the H units, per sequence.
+        let (mean, var) = tape.row.split_at_mut(b);
+        let (mean, var) = (&mut mean[..bt], &mut var[..bt]);
+        mean.fill(0.0);
+        for k in 0..nh {
+            axpy(mean, 1.0 / nh as f32, &h_new[k * b..][..bt]);
+        }
+        var.fill(0.0);
+        for k in 0..nh {
+            let hk = &h_new[k * b..][..bt];
+            for q in 0..bt {
+                let c = hk[q] - mean[q];
+                var[q] += c * c;
+            }
+        }
+        let rstd = &mut tape.rstd[s * b..][..bt];
+        for q in 0..bt {
+            rstd[q] = 1.0 / (var[q] / nh as f32 + 1e-5).sqrt();
+        }
+        let xhat = &mut tape.xhat[s * hb..(s + 1) * hb];
+        for k in 0..nh {
+            let (hk, xk) = (&h_new[k * b..][..bt], &mut xhat[k * b..][..bt]);
+            for q in 0..bt {
+                xk[q] = (hk[q] - mean[q]) * rstd[q];
+            }
+        }
+        // Head: out = W_head (xhat * w_ln + b_ln) + b_head.
+        let out = &mut tape.out[s * no * b..(s + 1) * no * b];
+        for c in 0..no {
+            out[c * b..c * b + bt].fill(p[o.head_b + c]);
+        }
+        let y = var;
+        for k in 0..nh {
+            let (w, bias) = (p[o.ln_w + k], p[o.ln_b + k]);
+            for (y, &x) in y.iter_mut().zip(&xhat[k * b..][..bt]) {
+                *y = x * w + bias;
+            }
+            for c in 0..no {
+                axpy(&mut out[c * b..c * b + bt], p[o.head_w + c * nh + k], y);
+            }
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The network, backward
+// ---------------------------------------------------------------------------------------------
+
+/// Back-propagation through time of `tape.dout` (the objective's gradient with respect to the
+/// outputs of the [`forward`] pass that filled `tape`, which must have run with the same `p`
+/// and `batch`): writes the gradient of every parameter into `grad` (overwritten).
+pub fn backward(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape, grad: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU was just seen to have the features `backward_avx2` is compiled for.
+        unsafe { backward_avx2(d, p, batch, tape, grad) };
+        return;
+    }
+    backward_impl(d, p, batch, tape, grad)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn backward_avx2(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape, grad: &mut [f32]) {
+    backward_impl(d, p, batch, tape, grad)
+}
+
+#[inline(always)]
+fn backward_impl(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape, grad: &mut [f32]) {
+    let (ni, nh, no) = (d.input, d.hidden, d.output);
+    let (b, t) = (batch.b, batch.t);
+    let o = d.offsets();
+    grad.fill(0.0);
+    let hb = nh * b;
+    sized(&mut tape.dh_next, hb);
+    sized(&mut tape.dh, hb);
+    sized(&mut tape.dy, hb);
+    sized(&mut tape.dz, hb);
+    sized(&mut tape.row, 2 * b);
+    // tape.xp / tape.hp hold the gate gradients d(xp) and d(hp) here.
+    sized(&mut tape.xp, 3 * hb);
+    sized(&mut tape.hp, 3 * hb);
+    for s in (0..t).rev() {
+        let bt = batch.active[s];
+        let x = &batch.x[s * ni * b..(s + 1) * ni * b];
+        let dout = &tape.dout[s * no * b..(s + 1) * no * b];
+        let xhat = &tape.xhat[s * hb..(s + 1) * hb];
+        let rstd = &tape.rstd[s * b..s * b + bt];
+        // Head and LayerNorm's affine part.
+        let y = &mut tape.row[..bt];
+        for k in 0..nh {
+            let (w, bias) = (p[o.ln_w + k], p[o.ln_b + k]);
+            let xk = &xhat[k * b..][..bt];
+            for (y, &x) in y.iter_mut().zip(xk) {
+                *y = x * w + bias;
+            }
+            let dy = &mut tape.dy[k * b..][..bt];
+            dy.fill(0.0);
+            for c in 0..no {
+                let dc = &dout[c * b..][..bt];
+                grad[o.head_w + c * nh + k] += dot(dc, y);
+                axpy(dy, p[o.head_w + c * nh + k], dc);
+            }
+            grad[o.ln_w + k] += dot(dy, xk);
+            grad[o.ln_b + k] += sum(dy);
+            for v in dy.iter_mut() {
+                *v *= w; // now d(xhat)
+            }
+        }
+        for c in 0..no {
+            grad[o.head_b + c] += sum(&dout[c * b..][..bt]);
+        }
+        // LayerNorm's normalisation: dh = rstd * (dxhat - mean(dxhat) - xhat * mean(dxhat * xhat)).
+        let (m1, m2) = tape.row.split_at_mut(b);
+        let (m1, m2) = (&mut m1[..bt], &mut m2[..bt]);
+        m1.fill(0.0);
+        m2.fill(0.0);
+        for k in 0..nh {
+            let (gk, xk) = (&tape.dy[k * b..][..bt], &xhat[k * b..][..bt]);
+            for q in 0..bt {
+                m1[q] += gk[q];
+                m2[q] += gk[q] * xk[q];
+            }
+        }
+        let inv = 1.0 / nh as f32;
+        for k in 0..nh {
+            let (gk, xk) = (&tape.dy[k * b..][..bt], &xhat[k * b..][..bt]);
+            let (dh, dn) = (&mut tape.dh[k * b..][..bt], &tape.dh_next[k * b..][..bt]);
+            for q in 0..bt {
+                dh[q] = dn[q] + rstd[q] * (gk[q] - m1[q] * inv - xk[q] * m2[q] * inv);
+            }
+        }
+        // The GRU cell.
+        let h_prev = &tape.h[s * hb..(s + 1) * hb];
+        for k in 0..nh {
+            let at = s * hb + k * b;
+            let (rs, us) = (&tape.r[at..][..bt], &tape.u[at..][..bt]);
+            let (ns, hpns) = (&tape.n[at..][..bt], &tape.hpn[at..][..bt]);
+            let (dhs, hp) = (&tape.dh[k * b..][..bt], &h_prev[k * b..][..bt]);
+            let (xr, rest) = tape.xp[k * b..].split_at_mut(nh * b);
+            let (xu, rest) = rest.split_at_mut(nh * b);
+            let (xr, xu, xn) = (&mut xr[..bt], &mut xu[..bt], &mut rest[..bt]);
+            let (hr, rest) = tape.hp[k * b..].split_at_mut(nh * b);
+            let (hu, rest) = rest.split_at_mut(nh * b);
+            let (hr, hu, hn) = (&mut hr[..bt], &mut hu[..bt], &mut rest[..bt]);
+            let dnext = &mut tape.dh_next[k * b..][..bt];
+            for q in 0..bt {
+                let (r, u, n) = (rs[q], us[q], ns[q]);
+                let dh = dhs[q];
+                let dn = dh * (1.0 - u);
+                let du = dh * (hp[q] - n);
+                let dan = dn * (1.0 - n * n);
+                let dar = dan * hpns[q] * r * (1.0 - r);
+                let dau = du * u * (1.0 - u);
+                xr[q] = dar;
+                hr[q] = dar;
+                xu[q] = dau;
+                hu[q] = dau;
+                xn[q] = dan;
+                hn[q] = dan * r;
+                dnext[q] = dh * u;
+            }
+        }
+        // Recurrent weights, and the gradient carried to h_{t-1}.
+        for g in 0..3 * nh {
+            let dg = &tape.hp[g * b..g * b + bt];
+            grad[o.b_hh + g] += sum(dg);
+            for k in 0..nh {
+                grad[o.w_hh + g * nh + k] += dot(dg, &h_prev[k * b..k * b + bt]);
+                axpy(
+                    &mut tape.dh_next[k * b..k * b + bt],
+                    p[o.w_hh + g * nh + k],
+                    dg,
+                );
+            }
+        }
+        // Input weights, and the gradient at z.
+        let z = &tape.z[s * hb..(s + 1) * hb];
+        for k in 0..nh {
+            tape.dz[k * b..k * b + bt].fill(0.0);
+        }
+        for g in 0..3 * nh {
+            let dg = &tape.xp[g * b..g * b + bt];
+            grad[o.b_ih + g] += sum(dg);
+            for k in 0..nh {
+                grad[o.w_ih + g * nh + k] += dot(dg, &z[k * b..k * b + bt]);
+                axpy(&mut tape.dz[k * b..k * b + bt], p[o.w_ih + g * nh + k], dg);
+            }
+        }
+        // ReLU and the first layer.
+        for j in 0..nh {
+            let dz = &mut tape.dz[j * b..j * b + bt];
+            for (g, &zv) in dz.iter_mut().zip(&z[j * b..j * b + bt]) {
+                if zv <= 0.0 {
+                    *g = 0.0;
+                }
+            }
+            grad[o.fc_b + j] += sum(dz);
+            for i in 0..ni {
+                grad[o.fc_w + j * ni + i] += dot(dz, &x[i * b..i * b + bt]);
+            }
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The clipped losses over the outputs
+// ---------------------------------------------------------------------------------------------
+
+/// What the losses need of every cell, `[t][b]` (`[t][a][b]` for availability), in the
+/// order of a [`Batch`]; entries of padded cells are ignored.
+#[derive(Debug, Clone, Default)]
+pub struct Targets {
+    /// Actions taken.
+    pub actions: Vec<u32>,
+    /// Availability (1.0 / 0.0), `[t][a][b]`.
+    pub avail: Vec<f32>,
+    /// `log pi_old(a)`.
+    pub old_log_prob: Vec<f32>,
+    /// Normalised advantages.
+    pub advantages: Vec<f32>,
+    /// Critic values when acting, normalised.
+    pub old_values: Vec<f32>,
+    /// Value targets, normalised.
+    pub returns: Vec<f32>,
+}
+
+/// Means over the valid cells of one evaluation of the actor's objective.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ActorStats {
+    /// The clipped surrogate loss.
+    pub policy_loss: f64,
+    /// Mean entropy over the available actions.
+    pub entropy: f64,
+    /// `mean((ratio - 1) - log ratio)`.
+    pub approx_kl: f64,
+    /// Share of cells whose ratio left `[1 - clip, 1 + clip]`.
+    pub clipfrac: f64,
+}
+
+/// The actor's objective `policy_loss - ent_coef * entropy` over the logits in `tape.out`
+/// (`[t][A][b]`, A = `n_actions`), and its gradient with respect to them into `tape.dout`.
+/// Unavailable actions get the logit offset [`crate::ppo::MASKED_LOGIT`], as
+/// [`crate::ppo::masked_log_softmax`] does. Returns the objective and its parts.
+pub fn actor_loss(
+    batch: &Batch,
+    n_actions: usize,
+    tg: &Targets,
+    clip: f32,
+    ent_coef: f32,
+    tape: &mut Tape,
+) -> (f64, ActorStats) {
+    let (b, na) = (batch.b, n_actions);
+    let n = batch.cells().max(1) as f32;
+    sized(&mut tape.dout, batch.t * na * b);
+    let mut st = ActorStats::default();
+    let mut logp = [0.0f32; 32];
+    let mut prob = [0.0f32; 32];
+    for s in 0..batch.t {
+        let base = s * na * b;
+        for q in 0..batch.active[s] {
+            let c = batch.cell(s, q);
+            let mut max = f32::NEG_INFINITY;
+            for a in 0..na {
+                let at = base + a * b + q;
+                let l = tape.out[at] + (tg.avail[at] - 1.0) * 1e10;
+                logp[a] = l;
+                max = max.max(l);
+            }
+            let mut z = 0.0f32;
+            for l in &logp[..na] {
+                z += (l - max).exp();
+            }
+            // (l - max) - ln z, in this order: with every action masked, `max + ln z` would
+            // round back to `max` (-1e10) and lose the uniform distribution.
+            let ln_z = z.ln();
+            let (mut ent, mut mass) = (0.0f32, 0.0f32);
+            for a in 0..na {
+                logp[a] = (logp[a] - max) - ln_z;
+                prob[a] = logp[a].exp();
+                let m = tg.avail[base + a * b + q];
+                ent -= m * prob[a] * logp[a];
+                mass += m * prob[a];
+            }
+            let act = tg.actions[c] as usize;
+            let log_ratio = logp[act] - tg.old_log_prob[c];
+            let ratio = log_ratio.exp();
+            let adv = tg.advantages[c];
+            let surr1 = ratio * adv;
+            let inside = (1.0 - clip..=1.0 + clip).contains(&ratio);
+            let surr2 = ratio.clamp(1.0 - clip, 1.0 + clip) * adv;
+            // d min(surr1, surr2) / d log pi(a), ties split as candle's `minimum` does.
+            let d1 = ratio * adv;
+            let d2 = if inside { d1 } else { 0.0 };
+            let dmin = if surr1 < surr2 {
+                d1
+            } else if surr2 < surr1 {
+                d2
+            } else {
+                0.5 * (d1 + d2)
+            };
+            st.policy_loss -= surr1.min(surr2) as f64;
+            st.entropy += ent as f64;
+            st.approx_kl += ((ratio - 1.0) - log_ratio) as f64;
+            st.clipfrac += ((ratio - 1.0).abs() > clip) as u8 as f64;
+            // loss = -mean(min) - ent_coef * mean(entropy)
+            let g_logp = -dmin / n;
+            for a in 0..na {
+                let m = tg.avail[base + a * b + q];
+                let p = prob[a];
+                let d_ent = -m * p * (logp[a] + 1.0) - p * ent + p * mass;
+                let d_logp = if a == act { 1.0 - p } else { -p };
+                tape.dout[base + a * b + q] = g_logp * d_logp - ent_coef / n * d_ent;
+            }
+        }
+    }
+    let n = n as f64;
+    st.policy_loss /= n;
+    st.entropy /= n;
+    st.approx_kl /= n;
+    st.clipfrac /= n;
+    (st.policy_loss - ent_coef as f64 * st.entropy, st)
+}
+
+/// The critic's clipped value loss `0.5 * mean(max((v - R)^2, (v_clip - R)^2))` over the
+/// values in `tape.out` (`[t][1][b]`), and its gradient into `tape.dout`.
+pub fn critic_loss(batch: &Batch, tg: &Targets, clip: f32, tape: &mut Tape) -> f64 {
+    let b = batch.b;
+    let n = batch.cells().max(1) as f32;
+    sized(&mut tape.dout, batch.t * b);
+    let mut total = 0.0f64;
+    for s in 0..batch.t {
+        for q in 0..batch.active[s] {
+            let c = batch.cell(s, q);
+            let (v, old, ret) = (tape.out[c], tg.old_values[c], tg.returns[c]);
+            let delta = v - old;
+            let v_clip = old + delta.clamp(-clip, clip);
+            let (e1, e2) = (v - ret, v_clip - ret);
+            let (l1, l2) = (e1 * e1, e2 * e2);
+            let d1 = 2.0 * e1;
+            let d2 = if (-clip..=clip).contains(&delta) {
+                2.0 * e2
+            } else {
+                0.0
+            };
+            let dmax = if l1 > l2 {
+                d1
+            } else if l2 > l1 {
+                d2
+            } else {
+                0.5 * (d1 + d2)
+            };
+            total += l1.max(l2) as f64;
+            tape.dout[c] = 0.5 * dmax / n;
+        }
+    }
+    0.5 * total / n as f64
+}

@@ -1,0 +1,390 @@
+//! The fused PPO objective (one op per network and epoch, hand-written back-propagation
+//! through time) against candle's autograd through primitive steps and the reference losses
+//! of `ppo.rs`: same outputs, same losses, same gradient for every parameter, on a ragged
+//! batch with masked actions and ratios on both sides of the clip.
+
+use std::sync::{Arc, Mutex};
+
+use anyhow::Result;
+use candle_core::{Device, Tensor, Var};
+use candle_nn::VarMap;
+use host_trainer::fused::{objective, Loss, UpdateBatch, Workspace};
+use host_trainer::kernel::{self, Batch, Dims, Tape, Targets};
+use host_trainer::net::{NetShape, RecurrentNet};
+use host_trainer::ppo::{
+    entropy, log_prob_of, masked_log_softmax, masked_mean, policy_loss, value_loss,
+};
+use isa_core::rng::Rng;
+
+const INPUT: usize = 6;
+const HIDDEN: usize = 5;
+/// Sequence lengths, deliberately not sorted.
+const LENS: [usize; 6] = [3, 7, 1, 7, 5, 2];
+
+/// A network with every parameter (biases, LayerNorm) randomised, so that every gradient path
+/// is exercised.
+fn network(output: usize, role: &str, seed: u64) -> Result<(VarMap, RecurrentNet)> {
+    let mut varmap = VarMap::new();
+    let shape = NetShape {
+        input: INPUT,
+        hidden: HIDDEN,
+        output,
+    };
+    let net = RecurrentNet::new(
+        &mut varmap,
+        role,
+        shape,
+        1.0,
+        &mut Rng::new(seed),
+        &Device::Cpu,
+    )?;
+    let mut rng = Rng::new(seed + 100);
+    let vars: Vec<(String, Var)> = varmap
+        .data()
+        .lock()
+        .unwrap()
+        .iter()
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .collect();
+    for (_, var) in vars {
+        let t = var.as_tensor();
+        let old = t.flatten_all()?.to_vec1::<f32>()?;
+        let new: Vec<f32> = old.iter().map(|&v| v + rng.next_f32() - 0.5).collect();
+        var.set(&Tensor::from_vec(new, t.shape(), &Device::Cpu)?)?;
+    }
+    Ok((varmap, net))
+}
+
+/// The test data of one sequence.
+struct Seq {
+    inputs: Vec<f32>,
+    actions: Vec<u32>,
+    avail: Vec<f32>,
+    old_logp: Vec<f32>,
+    adv: Vec<f32>,
+    old_v: Vec<f32>,
+    ret: Vec<f32>,
+}
+
+fn sequences(n_actions: usize, rng: &mut Rng) -> Vec<Seq> {
+    LENS.iter()
+        .enumerate()
+        .map(|(k, &len)| {
+            let mut avail = vec![1.0f32; len * n_actions];
+            let mut actions = Vec::new();
+            for t in 0..len {
+                let row = &mut avail[t * n_actions..(t + 1) * n_actions];
+                if k == 2 {
+                    // A step with no available action at all (the uniform fallback).
+                    row.fill(0.0);
+                } else {
+                    for a in row.iter_mut() {
+                        if rng.next_f32() < 0.3 {
+                            *a = 0.0;
+                        }
+                    }
+                }
+                let a = rng.below(n_actions as u32);
+                row[a as usize] = if k == 2 { 0.0 } else { 1.0 };
+                actions.push(a);
+            }
+            Seq {
+                inputs: (0..len * INPUT)
+                    .map(|_| rng.next_f32() * 4.0 - 2.0)
+                    .collect(),
+                actions,
+                avail,
+                old_logp: (0..len).map(|_| -1.0 - rng.next_f32()).collect(),
+                adv: (0..len).map(|_| rng.next_f32() * 2.0 - 1.0).collect(),
+                old_v: (0..len).map(|_| rng.next_f32() * 2.0 - 1.0).collect(),
+                ret: (0..len).map(|_| rng.next_f32() * 2.0 - 1.0).collect(),
+            }
+        })
+        .collect()
+}
+
+/// The kernel's batch and targets (longest first).
+fn fused_batch(seqs: &[Seq], n_actions: usize) -> Result<Arc<UpdateBatch>> {
+    let mut order: Vec<&Seq> = seqs.iter().collect();
+    order.sort_by_key(|s| std::cmp::Reverse(s.actions.len()));
+    let inputs: Vec<&[f32]> = order.iter().map(|s| s.inputs.as_slice()).collect();
+    let batch = Batch::new(INPUT, &inputs).map_err(anyhow::Error::msg)?;
+    let (b, cells) = (batch.b, batch.b * batch.t);
+    let mut tg = Targets {
+        actions: vec![0; cells],
+        avail: vec![1.0; cells * n_actions],
+        old_log_prob: vec![0.0; cells],
+        advantages: vec![0.0; cells],
+        old_values: vec![0.0; cells],
+        returns: vec![0.0; cells],
+    };
+    for (k, s) in order.iter().enumerate() {
+        for t in 0..s.actions.len() {
+            let c = batch.cell(t, k);
+            tg.actions[c] = s.actions[t];
+            for a in 0..n_actions {
+                tg.avail[(t * n_actions + a) * b + k] = s.avail[t * n_actions + a];
+            }
+            tg.old_log_prob[c] = s.old_logp[t];
+            tg.advantages[c] = s.adv[t];
+            tg.old_values[c] = s.old_v[t];
+            tg.returns[c] = s.ret[t];
+        }
+    }
+    Ok(Arc::new(UpdateBatch { batch, targets: tg }))
+}
+
+/// Padded `(B, T, ..)` tensors for the reference, in the given order.
+struct Padded {
+    x: Tensor,
+    actions: Tensor,
+    avail: Tensor,
+    old_logp: Tensor,
+    adv: Tensor,
+    old_v: Tensor,
+    ret: Tensor,
+    valid: Tensor,
+}
+
+fn padded(seqs: &[Seq], n_actions: usize) -> Result<Padded> {
+    let (b, t) = (seqs.len(), *LENS.iter().max().unwrap());
+    let cells = b * t;
+    let mut x = vec![0.0f32; cells * INPUT];
+    let mut actions = vec![0u32; cells];
+    let mut avail = vec![1.0f32; cells * n_actions];
+    let (mut old_logp, mut adv, mut old_v, mut ret, mut valid) = (
+        vec![0.0f32; cells],
+        vec![0.0f32; cells],
+        vec![0.0f32; cells],
+        vec![0.0f32; cells],
+        vec![0.0f32; cells],
+    );
+    for (k, s) in seqs.iter().enumerate() {
+        let len = s.actions.len();
+        let base = k * t;
+        x[base * INPUT..(base + len) * INPUT].copy_from_slice(&s.inputs);
+        actions[base..base + len].copy_from_slice(&s.actions);
+        avail[base * n_actions..(base + len) * n_actions].copy_from_slice(&s.avail);
+        old_logp[base..base + len].copy_from_slice(&s.old_logp);
+        adv[base..base + len].copy_from_slice(&s.adv);
+        old_v[base..base + len].copy_from_slice(&s.old_v);
+        ret[base..base + len].copy_from_slice(&s.ret);
+        valid[base..base + len].fill(1.0);
+    }
+    let dev = Device::Cpu;
+    Ok(Padded {
+        x: Tensor::from_vec(x, (b, t, INPUT), &dev)?,
+        actions: Tensor::from_vec(actions, cells, &dev)?,
+        avail: Tensor::from_vec(avail, (cells, n_actions), &dev)?,
+        old_logp: Tensor::from_vec(old_logp, cells, &dev)?,
+        adv: Tensor::from_vec(adv, cells, &dev)?,
+        old_v: Tensor::from_vec(old_v, cells, &dev)?,
+        ret: Tensor::from_vec(ret, cells, &dev)?,
+        valid: Tensor::from_vec(valid, cells, &dev)?,
+    })
+}
+
+/// Every parameter's gradient from the reference and from the fused op agree.
+fn assert_same_gradients(
+    varmap: &VarMap,
+    reference: &candle_core::backprop::GradStore,
+    fused: &candle_core::backprop::GradStore,
+) -> Result<()> {
+    for (name, var) in varmap.data().lock().unwrap().iter() {
+        let a = fused
+            .get(var.as_tensor())
+            .unwrap_or_else(|| panic!("{name}: no fused gradient"));
+        let b = reference
+            .get(var.as_tensor())
+            .unwrap_or_else(|| panic!("{name}: no reference gradient"));
+        let scale = b.abs()?.max_all()?.to_scalar::<f32>()?;
+        assert!(scale > 1e-6, "{name}: the reference gradient vanishes");
+        let diff = (a - b)?.abs()?.max_all()?.to_scalar::<f32>()?;
+        assert!(
+            diff <= 2e-4 * scale.max(1.0),
+            "{name}: gradients differ by {diff} (scale {scale})"
+        );
+    }
+    Ok(())
+}
+
+#[test]
+fn actor_objective_matches_autograd_through_steps() -> Result<()> {
+    let n_actions = 4;
+    let (varmap, net) = network(n_actions, "actor", 3)?;
+    let mut rng = Rng::new(5);
+    let mut seqs = sequences(n_actions, &mut rng);
+    let (clip, ent_coef) = (0.2, 0.05);
+    // Old log-probabilities within +-0.4 of the current ones, so that ratios fall inside
+    // the clip range and outside it on either side.
+    let p = padded(&seqs, n_actions)?;
+    let cells = p.valid.elem_count();
+    let t_max = cells / seqs.len();
+    let current = log_prob_of(
+        &masked_log_softmax(
+            &net.unroll_stepwise(&p.x)?.reshape((cells, n_actions))?,
+            &p.avail,
+        )?,
+        &p.actions,
+    )?
+    .to_vec1::<f32>()?;
+    for (k, s) in seqs.iter_mut().enumerate() {
+        for (t, old) in s.old_logp.iter_mut().enumerate() {
+            *old = current[k * t_max + t] + 0.8 * rng.next_f32() - 0.4;
+        }
+    }
+    let p = padded(&seqs, n_actions)?;
+    let logits = net.unroll_stepwise(&p.x)?.reshape((cells, n_actions))?;
+    let log_probs = masked_log_softmax(&logits, &p.avail)?;
+    let new_logp = log_prob_of(&log_probs, &p.actions)?;
+    let ent = masked_mean(&entropy(&log_probs, &p.avail)?, &p.valid)?;
+    let pl = policy_loss(&new_logp, &p.old_logp, &p.adv, &p.valid, clip)?;
+    let reference = (&pl.loss - (&ent * ent_coef)?)?;
+    let g_ref = reference.backward()?;
+
+    let data = fused_batch(&seqs, n_actions)?;
+    let work = Arc::new(Mutex::new(Workspace::default()));
+    let loss = Loss::Actor {
+        n_actions,
+        clip: clip as f32,
+        ent_coef: ent_coef as f32,
+    };
+    let fused = objective(&net.flat_parameters()?, net.dims(), loss, &data, &work)?;
+    let g_fused = fused.backward()?;
+
+    let (r, f) = (reference.to_scalar::<f32>()?, fused.to_scalar::<f32>()?);
+    assert!((r - f).abs() < 1e-5, "loss {f}, reference {r}");
+    let stats = work.lock().unwrap().actor;
+    let clipfrac = stats.clipfrac as f32;
+    assert!((clipfrac - pl.clipfrac).abs() < 1e-6, "clipfrac {clipfrac}");
+    assert!(
+        clipfrac > 0.1 && clipfrac < 0.9,
+        "both sides of the clip: {clipfrac}"
+    );
+    assert!(
+        (stats.approx_kl as f32 - pl.approx_kl).abs() < 1e-5,
+        "approx_kl {} vs {}",
+        stats.approx_kl,
+        pl.approx_kl
+    );
+    assert!((stats.entropy as f32 - ent.to_scalar::<f32>()?).abs() < 1e-5);
+    assert_same_gradients(&varmap, &g_ref, &g_fused)
+}
+
+#[test]
+fn critic_objective_matches_autograd_through_steps() -> Result<()> {
+    let (varmap, net) = network(1, "critic", 4)?;
+    let mut rng = Rng::new(6);
+    let seqs = sequences(3, &mut rng);
+    let clip = 0.2;
+
+    let p = padded(&seqs, 3)?;
+    let values = net.unroll_stepwise(&p.x)?.flatten_all()?;
+    let reference = value_loss(&values, &p.old_v, &p.ret, &p.valid, clip)?;
+    let g_ref = reference.backward()?;
+
+    let data = fused_batch(&seqs, 3)?;
+    let work = Arc::new(Mutex::new(Workspace::default()));
+    let loss = Loss::Critic { clip: clip as f32 };
+    let fused = objective(&net.flat_parameters()?, net.dims(), loss, &data, &work)?;
+    let g_fused = fused.backward()?;
+    let (r, f) = (reference.to_scalar::<f32>()?, fused.to_scalar::<f32>()?);
+    assert!(
+        (r - f).abs() < 1e-5 * r.abs().max(1.0),
+        "loss {f}, reference {r}"
+    );
+    assert_same_gradients(&varmap, &g_ref, &g_fused)
+}
+
+#[test]
+fn kernel_outputs_match_the_stepwise_network() -> Result<()> {
+    let (_varmap, net) = network(3, "actor", 7)?;
+    let mut rng = Rng::new(8);
+    let seqs = sequences(3, &mut rng);
+    let data = fused_batch(&seqs, 3)?;
+    let params = net.flat_parameters()?.to_vec1::<f32>()?;
+    let mut tape = Tape::default();
+    kernel::forward(net.dims(), &params, &data.batch, &mut tape);
+    let reference = net
+        .unroll_stepwise(&padded(&seqs, 3)?.x)?
+        .to_vec3::<f32>()?;
+    // The kernel's sequence k is the k-th longest (a stable sort).
+    let mut order: Vec<usize> = (0..LENS.len()).collect();
+    order.sort_by_key(|&k| std::cmp::Reverse(LENS[k]));
+    let b = data.batch.b;
+    for (k, &orig) in order.iter().enumerate() {
+        for (t, want) in reference[orig].iter().take(LENS[orig]).enumerate() {
+            for (o, &want) in want.iter().enumerate() {
+                let got = tape.out[(t * 3 + o) * b + k];
+                assert!(
+                    (got - want).abs() < 1e-5,
+                    "seq {orig} step {t}: {got} vs {want}"
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+#[test]
+fn objective_refuses_mismatched_shapes() -> Result<()> {
+    let (_varmap, net) = network(3, "actor", 9)?;
+    let seqs = sequences(3, &mut Rng::new(1));
+    let data = fused_batch(&seqs, 3)?;
+    let work = Arc::new(Mutex::new(Workspace::default()));
+    let wrong = Loss::Actor {
+        n_actions: 4,
+        clip: 0.2,
+        ent_coef: 0.0,
+    };
+    let err = objective(&net.flat_parameters()?, net.dims(), wrong, &data, &work).unwrap_err();
+    assert!(err.to_string().contains("4 actions"), "{err}");
+    let critic = Loss::Critic { clip: 0.2 };
+    let err = objective(&net.flat_parameters()?, net.dims(), critic, &data, &work).unwrap_err();
+    assert!(err.to_string().contains("1 output"), "{err}");
+    let short = Dims {
+        input: INPUT,
+        hidden: HIDDEN + 1,
+        output: 3,
+    };
+    let ok = Loss::Actor {
+        n_actions: 3,
+        clip: 0.2,
+        ent_coef: 0.0,
+    };
+    let err = objective(&net.flat_parameters()?, short, ok, &data, &work).unwrap_err();
+    assert!(err.to_string().contains("parameters given"), "{err}");
+    Ok(())
+}
+
+#[test]
+fn batches_refuse_ragged_or_unsorted_sequences() {
+    let long = [0.0f32; 6];
+    let short = [0.0f32; 3];
+    let err = Batch::new(3, &[&short, &long]).unwrap_err();
+    assert!(err.contains("longer than the one before"), "{err}");
+    let err = Batch::new(4, &[&long]).unwrap_err();
+    assert!(err.contains("not a multiple"), "{err}");
+    let b = Batch::new(3, &[&long, &short, &short]).unwrap();
+    assert_eq!(
+        (b.b, b.t, b.active.clone(), b.cells()),
+        (3, 2, vec![3, 1], 4)
+    );
+}
+
+#[test]
+fn fast_exp_is_accurate_over_the_whole_range() {
+    let mut worst = 0.0f64;
+    let mut x = -87.0f32;
+    while x < 88.0 {
+        let want = (x as f64).exp();
+        let got = kernel::exp(x) as f64;
+        worst = worst.max(((got - want) / want).abs());
+        x += 0.0137;
+    }
+    assert!(worst < 3e-7, "relative error {worst}");
+    assert_eq!(kernel::exp(0.0), 1.0);
+    assert!(kernel::exp(-200.0) < 1e-37 && kernel::exp(-200.0) >= 0.0);
+    assert!(kernel::exp(200.0) > 1e38 && kernel::exp(200.0).is_finite());
+    assert!(kernel::exp(f32::NAN).is_nan());
+}
