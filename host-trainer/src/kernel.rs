@@ -232,11 +232,21 @@ fn tanh(x: f32) -> f32 {
     1.0 - 2.0 / (exp(2.0 * x) + 1.0)
 }
 
+/// `a * b + c`, fused when compiled for FMA.
+#[inline(always)]
+fn madd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
+    if FMA {
+        a.mul_add(b, c)
+    } else {
+        a * b + c
+    }
+}
+
 /// `y += a * x`.
 #[inline(always)]
-fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
+fn axpy<const FMA: bool>(y: &mut [f32], a: f32, x: &[f32]) {
     for (y, &x) in y.iter_mut().zip(x) {
-        *y += a * x;
+        *y = madd::<FMA>(a, x, *y);
     }
 }
 
@@ -244,13 +254,13 @@ const LANES: usize = 16;
 
 /// `sum(a * b)` over 16 lanes (which vectorises; a plain fold would not reorder).
 #[inline(always)]
-fn dot(a: &[f32], b: &[f32]) -> f32 {
+fn dot<const FMA: bool>(a: &[f32], b: &[f32]) -> f32 {
     let mut acc = [0.0f32; LANES];
     let (ac, bc) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
     let (ar, br) = (ac.remainder(), bc.remainder());
     for (x, y) in ac.zip(bc) {
         for l in 0..LANES {
-            acc[l] += x[l] * y[l];
+            acc[l] = madd::<FMA>(x[l], y[l], acc[l]);
         }
     }
     let mut s: f32 = ar.iter().zip(br).map(|(x, y)| x * y).sum();
@@ -289,17 +299,22 @@ pub fn forward(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape) {
         unsafe { forward_avx2(d, p, batch, tape) };
         return;
     }
-    forward_impl(d, p, batch, tape)
+    forward_impl::<false>(d, p, batch, tape)
+}
+
+/// [`forward`] as compiled for any CPU, whatever this one has (for tests and comparisons).
+pub fn forward_portable(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape) {
+    forward_impl::<false>(d, p, batch, tape)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn forward_avx2(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape) {
-    forward_impl(d, p, batch, tape)
+    forward_impl::<true>(d, p, batch, tape)
 }
 
 #[inline(always)]
-fn forward_impl(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape) {
+fn forward_impl<const FMA: bool>(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape) {
     let (ni, nh, no) = (d.input, d.hidden, d.output);
     let (b, t) = (batch.b, batch.t);
     let o = d.offsets();
@@ -324,7 +339,7 @@ fn forward_impl(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape) {
             let zj = &mut z[j * b..j * b + bt];
             zj.fill(p[o.fc_b + j]);
             for i in 0..ni {
-                axpy(zj, p[o.fc_w + j * ni + i], &x[i * b..i * b + bt]);
+                axpy::<FMA>(zj, p[o.fc_w + j * ni + i], &x[i * b..i * b + bt]);
             }
             for v in zj.iter_mut() {
                 *v = v.max(0.0);
@@ -336,12 +351,12 @@ fn forward_impl(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape) {
             let xg = &mut tape.xp[g * b..g * b + bt];
             xg.fill(p[o.b_ih + g]);
             for k in 0..nh {
-                axpy(xg, p[o.w_ih + g * nh + k], &z[k * b..k * b + bt]);
+                axpy::<FMA>(xg, p[o.w_ih + g * nh + k], &z[k * b..k * b + bt]);
             }
             let hg = &mut tape.hp[g * b..g * b + bt];
             hg.fill(p[o.b_hh + g]);
             for k in 0..nh {
-                axpy(hg, p[o.w_hh + g * nh + k], &h_prev[k * b..k * b + bt]);
+                axpy::<FMA>(hg, p[o.w_hh + g * nh + k], &h_prev[k * b..k * b + bt]);
             }
         }
         // The GRU cell. (Every slice below has length `bt`, so that the loops carry no
@@ -377,7 +392,7 @@ fn forward_impl(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape) {
         let (mean, var) = (&mut mean[..bt], &mut var[..bt]);
         mean.fill(0.0);
         for k in 0..nh {
-            axpy(mean, 1.0 / nh as f32, &h_new[k * b..][..bt]);
+            axpy::<FMA>(mean, 1.0 / nh as f32, &h_new[k * b..][..bt]);
         }
         var.fill(0.0);
         for k in 0..nh {
@@ -410,7 +425,7 @@ fn forward_impl(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape) {
                 *y = x * w + bias;
             }
             for c in 0..no {
-                axpy(&mut out[c * b..c * b + bt], p[o.head_w + c * nh + k], y);
+                axpy::<FMA>(&mut out[c * b..c * b + bt], p[o.head_w + c * nh + k], y);
             }
         }
     }
@@ -430,17 +445,28 @@ pub fn backward(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape, grad: &mut [
         unsafe { backward_avx2(d, p, batch, tape, grad) };
         return;
     }
-    backward_impl(d, p, batch, tape, grad)
+    backward_impl::<false>(d, p, batch, tape, grad)
+}
+
+/// [`backward`] as compiled for any CPU, whatever this one has (for tests and comparisons).
+pub fn backward_portable(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape, grad: &mut [f32]) {
+    backward_impl::<false>(d, p, batch, tape, grad)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn backward_avx2(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape, grad: &mut [f32]) {
-    backward_impl(d, p, batch, tape, grad)
+    backward_impl::<true>(d, p, batch, tape, grad)
 }
 
 #[inline(always)]
-fn backward_impl(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape, grad: &mut [f32]) {
+fn backward_impl<const FMA: bool>(
+    d: Dims,
+    p: &[f32],
+    batch: &Batch,
+    tape: &mut Tape,
+    grad: &mut [f32],
+) {
     let (ni, nh, no) = (d.input, d.hidden, d.output);
     let (b, t) = (batch.b, batch.t);
     let o = d.offsets();
@@ -472,10 +498,10 @@ fn backward_impl(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape, grad: &mut 
             dy.fill(0.0);
             for c in 0..no {
                 let dc = &dout[c * b..][..bt];
-                grad[o.head_w + c * nh + k] += dot(dc, y);
-                axpy(dy, p[o.head_w + c * nh + k], dc);
+                grad[o.head_w + c * nh + k] += dot::<FMA>(dc, y);
+                axpy::<FMA>(dy, p[o.head_w + c * nh + k], dc);
             }
-            grad[o.ln_w + k] += dot(dy, xk);
+            grad[o.ln_w + k] += dot::<FMA>(dy, xk);
             grad[o.ln_b + k] += sum(dy);
             for v in dy.iter_mut() {
                 *v *= w; // now d(xhat)
@@ -540,8 +566,8 @@ fn backward_impl(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape, grad: &mut 
             let dg = &tape.hp[g * b..g * b + bt];
             grad[o.b_hh + g] += sum(dg);
             for k in 0..nh {
-                grad[o.w_hh + g * nh + k] += dot(dg, &h_prev[k * b..k * b + bt]);
-                axpy(
+                grad[o.w_hh + g * nh + k] += dot::<FMA>(dg, &h_prev[k * b..k * b + bt]);
+                axpy::<FMA>(
                     &mut tape.dh_next[k * b..k * b + bt],
                     p[o.w_hh + g * nh + k],
                     dg,
@@ -557,8 +583,8 @@ fn backward_impl(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape, grad: &mut 
             let dg = &tape.xp[g * b..g * b + bt];
             grad[o.b_ih + g] += sum(dg);
             for k in 0..nh {
-                grad[o.w_ih + g * nh + k] += dot(dg, &z[k * b..k * b + bt]);
-                axpy(&mut tape.dz[k * b..k * b + bt], p[o.w_ih + g * nh + k], dg);
+                grad[o.w_ih + g * nh + k] += dot::<FMA>(dg, &z[k * b..k * b + bt]);
+                axpy::<FMA>(&mut tape.dz[k * b..k * b + bt], p[o.w_ih + g * nh + k], dg);
             }
         }
         // ReLU and the first layer.
@@ -571,7 +597,7 @@ fn backward_impl(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape, grad: &mut 
             }
             grad[o.fc_b + j] += sum(dz);
             for i in 0..ni {
-                grad[o.fc_w + j * ni + i] += dot(dz, &x[i * b..i * b + bt]);
+                grad[o.fc_w + j * ni + i] += dot::<FMA>(dz, &x[i * b..i * b + bt]);
             }
         }
     }

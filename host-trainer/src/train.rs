@@ -463,7 +463,7 @@ impl Trainee {
         if self.new_episodes < cfg.episodes_per_update {
             return Ok(false);
         }
-        let seqs: Vec<Sequence> = self.episodes.iter().flatten().cloned().collect();
+        let seqs: Vec<&Sequence> = self.episodes.iter().flatten().collect();
         self.last = self.learner.update(&seqs, p)?;
         self.new_episodes = 0;
         Ok(true)

@@ -326,6 +326,44 @@ fn kernel_outputs_match_the_stepwise_network() -> Result<()> {
     Ok(())
 }
 
+/// The portable compilation (the only one on CPUs without AVX2 and FMA) and the one this CPU
+/// dispatches to agree.
+#[test]
+fn portable_and_dispatched_passes_agree() -> Result<()> {
+    let (_varmap, net) = network(3, "actor", 11)?;
+    let seqs = sequences(3, &mut Rng::new(12));
+    let data = fused_batch(&seqs, 3)?;
+    let (dims, params) = (net.dims(), net.flat_parameters()?.to_vec1::<f32>()?);
+    let mut grads = Vec::new();
+    let mut outs = Vec::new();
+    for portable in [false, true] {
+        let mut tape = Tape::default();
+        let mut grad = vec![0.0f32; dims.param_count()];
+        if portable {
+            kernel::forward_portable(dims, &params, &data.batch, &mut tape);
+        } else {
+            kernel::forward(dims, &params, &data.batch, &mut tape);
+        }
+        tape.dout = tape.out.iter().map(|&y| y - 0.3).collect();
+        if portable {
+            kernel::backward_portable(dims, &params, &data.batch, &mut tape, &mut grad);
+        } else {
+            kernel::backward(dims, &params, &data.batch, &mut tape, &mut grad);
+        }
+        outs.push(tape.out.clone());
+        grads.push(grad);
+    }
+    for (a, b) in outs[0].iter().zip(&outs[1]) {
+        assert!((a - b).abs() < 1e-5, "outputs {a} vs {b}");
+    }
+    let scale = grads[1].iter().fold(0.0f32, |m, g| m.max(g.abs()));
+    assert!(scale > 1e-3);
+    for (a, b) in grads[0].iter().zip(&grads[1]) {
+        assert!((a - b).abs() < 1e-4 * scale, "gradients {a} vs {b}");
+    }
+    Ok(())
+}
+
 #[test]
 fn objective_refuses_mismatched_shapes() -> Result<()> {
     let (_varmap, net) = network(3, "actor", 9)?;
