@@ -56,12 +56,13 @@ fi
 step "docs"
 RUSTDOCFLAGS="-D warnings --cfg docsrs" cargo doc --workspace --no-deps
 
-step "smoke: isa scope and a short isa train"
+step "smoke: isa scope, a short isa train, isa bench"
 cargo run --release -q -p host-trainer --bin isa -- scope --task navigation >/dev/null
 rm -rf target/smoke-train
 RAYON_NUM_THREADS=1 cargo run --release -q -p host-trainer --bin isa -- \
     train --task shooting --steps 12000 --out target/smoke-train --no-progress
 test "$(wc -l < target/smoke-train/metrics.csv)" -ge 3
+cargo run --release -q -p host-trainer --bin isa -- bench --task navigation --repeats 3
 
 echo
 echo "ci.sh: all checks passed"

@@ -36,6 +36,27 @@ enum Command {
     Replay(ReplayArgs),
     /// Train ISA (influence scope, focused exploration, goal-conditioned credit) on a task.
     Train(TrainArgs),
+    /// Time one rollout batch and one PPO update with a task's training settings.
+    Bench(BenchArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct BenchArgs {
+    /// The task.
+    #[arg(long, value_enum, default_value_t = TaskName::Navigation)]
+    task: TaskName,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Rounds to measure (the figures are medians).
+    #[arg(long, default_value_t = 20)]
+    repeats: usize,
+    /// TOML file whose keys override the task's preset.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Print the figures as JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(clap::Args, Debug)]
@@ -205,6 +226,41 @@ fn run_train(args: TrainArgs) -> Result<()> {
     Ok(())
 }
 
+fn run_bench(args: BenchArgs) -> Result<()> {
+    let config = match &args.config {
+        Some(path) => TrainConfig::from_file(args.task, path)?,
+        None => TrainConfig::preset(args.task),
+    };
+    let r = train::bench(args.task, args.seed, &config, args.repeats)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(());
+    }
+    println!(
+        "bench {} ({} agents, {} envs, hidden {}), medians of {} rounds:",
+        r.task, r.agents, config.num_envs, config.hidden, r.repeats
+    );
+    println!(
+        "  rollout batch: {} episodes, {} env steps in {:.1} ms",
+        config.episodes_per_update,
+        r.rollout_batch_steps,
+        r.rollout_batch_seconds * 1e3
+    );
+    println!(
+        "  PPO update:    {} episodes x {} epochs in {:.1} ms",
+        config.buffer_episodes,
+        config.update_epochs,
+        r.update_seconds * 1e3
+    );
+    println!(
+        "  => {:.0} env steps/s: {} steps in about {:.1} min",
+        r.steps_per_second,
+        config.total_steps,
+        config.total_steps as f64 / r.steps_per_second / 60.0
+    );
+    Ok(())
+}
+
 fn main() -> ExitCode {
     // candle on tensors this small is several times slower on two threads than on one (see
     // the README); make one thread the default. Set before any thread exists.
@@ -216,6 +272,7 @@ fn main() -> ExitCode {
         Command::Scope(args) => run_scope(args),
         Command::Replay(args) => run_replay(args),
         Command::Train(args) => run_train(args),
+        Command::Bench(args) => run_bench(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -270,7 +270,25 @@ struct Isa<'a> {
     proj: Vec<f32>,
 }
 
-impl Isa<'_> {
+impl<'a> Isa<'a> {
+    /// Empty visit counters and goal buffer for a state of `state_dim` values and `n` agents.
+    fn new(
+        cfg: &'a TrainConfig,
+        scopes: &'a TeamScopes,
+        state_dim: usize,
+        n: usize,
+    ) -> Result<Self> {
+        Ok(Isa {
+            cfg,
+            scopes,
+            common_counter: Box::new(Counter::new()),
+            special_counters: (0..n).map(|_| Box::new(Counter::new())).collect(),
+            goals: Box::new(Goals::new(state_dim).map_err(|e| anyhow::anyhow!("{e}"))?),
+            scratch: vec![0; state_dim.max(1)],
+            proj: Vec::new(),
+        })
+    }
+
     fn project(&mut self, dims: &isa_core::scope::DimSet, state: &[f32]) -> Result<usize> {
         self.proj.resize(state.len().max(1), 0.0);
         Ok(dims.project(state, &mut self.proj)?)
@@ -372,6 +390,233 @@ impl Isa<'_> {
     }
 }
 
+/// The parallel environments, their episodes in flight and the acting policy's recurrent
+/// states.
+struct Collector {
+    slots: Vec<Slot>,
+    h_actor: Tensor,
+    h_critic: Tensor,
+    n: usize,
+    n_actions: usize,
+    rows: usize,
+    state: Vec<f32>,
+    next_state: Vec<f32>,
+    rewards: Vec<f32>,
+}
+
+impl Collector {
+    /// `num_envs` fresh environments of `task` with `n` agents, in phase B (no goals).
+    fn new(
+        task: TaskName,
+        n: usize,
+        n_actions: usize,
+        num_envs: usize,
+        trainee: &Trainee,
+        rng: &mut Rng,
+    ) -> Result<Self> {
+        let mut slots: Vec<Slot> = (0..num_envs)
+            .map(|_| -> Result<Slot> {
+                Ok(Slot {
+                    env: make_task(task, Some(n))?,
+                    seqs: vec![Sequence::default(); n],
+                    prev: vec![n_actions; n],
+                    goal: None,
+                })
+            })
+            .collect::<Result<_>>()?;
+        for s in &mut slots {
+            s.env.reset(rng.next_u64());
+        }
+        let rows = num_envs * n;
+        let dims = slots.first().map_or(0, |s| s.env.state_dim());
+        Ok(Collector {
+            h_actor: trainee.learner.actor.zero_hidden(rows)?,
+            h_critic: trainee.learner.critic.zero_hidden(rows)?,
+            slots,
+            n,
+            n_actions,
+            rows,
+            state: vec![0.0; dims],
+            next_state: vec![0.0; dims],
+            rewards: vec![0.0; n],
+        })
+    }
+
+    /// Restarts every environment with a goal for `trainee` (the switch to phase C): partial
+    /// episodes are dropped (their steps stay counted), hidden states start from zero.
+    fn restart(
+        &mut self,
+        trainee: &Trainee,
+        isa: &Isa<'_>,
+        features: &Features,
+        rng: &mut Rng,
+    ) -> Result<()> {
+        for s in &mut self.slots {
+            s.env.reset(rng.next_u64());
+            s.seqs = vec![Sequence::default(); self.n];
+            s.prev.fill(self.n_actions);
+            s.goal = Some(isa.draw_goal(rng, features.goal_len)?);
+        }
+        self.h_actor = trainee.learner.actor.zero_hidden(self.rows)?;
+        self.h_critic = trainee.learner.critic.zero_hidden(self.rows)?;
+        Ok(())
+    }
+
+    /// One step of every environment under `trainee`'s policy, rewarded as `phase` says;
+    /// finished episodes go to `trainee`'s buffer. Returns the env steps taken.
+    #[allow(clippy::too_many_arguments)]
+    fn step(
+        &mut self,
+        trainee: &mut Trainee,
+        isa: &mut Isa<'_>,
+        features: &Features,
+        phase: Phase,
+        rng: &mut Rng,
+        time: &mut TimeShares,
+        train_success: &mut Rolling,
+    ) -> Result<usize> {
+        let (n, n_actions, rows) = (self.n, self.n_actions, self.rows);
+        let mut taken = 0;
+        // Act in every environment at once.
+        let t = Instant::now();
+        let mut x = Vec::with_capacity(rows * features.width(trainee.with_goal));
+        let mut avail = Vec::with_capacity(rows * n_actions);
+        for s in &self.slots {
+            features.write_env(&s.env, &s.prev, s.goal.as_ref(), &mut x, Some(&mut avail))?;
+        }
+        let width = features.width(trainee.with_goal);
+        let xt = Tensor::from_slice(&x, (rows, width), trainee.learner.device())?;
+        let (logits, h_a) = trainee.learner.actor.step(&xt, &self.h_actor)?;
+        let (values, h_c) = trainee.learner.critic.step(&xt, &self.h_critic)?;
+        // Stored denormalised: an episode is trained on in several updates, and the value
+        // statistics move between them.
+        let vn = trainee.learner.value_norm;
+        let values: Vec<f32> = values
+            .flatten_all()?
+            .to_vec1::<f32>()?
+            .into_iter()
+            .map(|v| vn.denormalize(v))
+            .collect();
+        let (actions, log_probs) = choose(&logits, &avail, n_actions, false, rng)?;
+        // Detached: acting builds no gradient graph, and a carried hidden state that kept its
+        // graph would chain every step of the run together (memory, and a stack overflow when
+        // the chain is finally dropped).
+        self.h_actor = h_a.detach();
+        self.h_critic = h_c.detach();
+        time.data_collection += t.elapsed().as_secs_f64();
+
+        let mut keep = vec![1.0f32; rows];
+        let mut timeouts: Vec<usize> = Vec::new();
+        for (e, s) in self.slots.iter_mut().enumerate() {
+            let t = Instant::now();
+            let acts: Vec<u8> = actions[e * n..(e + 1) * n]
+                .iter()
+                .map(|&a| a as u8)
+                .collect();
+            s.env.write_state(&mut self.state)?;
+            let out = s.env.step(&acts)?;
+            s.env.write_state(&mut self.next_state)?;
+            taken += 1;
+            time.data_collection += t.elapsed().as_secs_f64();
+
+            let t = Instant::now();
+            let acts_usize = &actions[e * n..(e + 1) * n];
+            match &s.goal {
+                Some(goal) => isa.goal_rewards(
+                    &self.state,
+                    &self.next_state,
+                    goal,
+                    acts_usize,
+                    out.reward,
+                    &mut self.rewards,
+                )?,
+                None => isa.exploration_rewards(
+                    &self.next_state,
+                    acts_usize,
+                    out.reward,
+                    &mut self.rewards,
+                )?,
+            }
+            time.credit_assignment += t.elapsed().as_secs_f64();
+
+            for (i, &a) in acts_usize.iter().enumerate() {
+                let r = e * n + i;
+                let seq = &mut s.seqs[i];
+                seq.inputs.extend_from_slice(&x[r * width..(r + 1) * width]);
+                seq.actions.push(a as u32);
+                seq.avail
+                    .extend_from_slice(&avail[r * n_actions..(r + 1) * n_actions]);
+                seq.log_probs.push(log_probs[r]);
+                seq.values.push(values[r]);
+                seq.rewards.push(self.rewards[i]);
+                s.prev[i] = a;
+            }
+            if out.done {
+                if out.success {
+                    isa.goals
+                        .insert(&self.next_state)
+                        .map_err(|e| anyhow::anyhow!("goal buffer: {e}"))?;
+                }
+                train_success.push(out.success);
+                if out.terminal {
+                    for seq in &mut s.seqs {
+                        seq.terminal = true;
+                    }
+                } else {
+                    timeouts.push(e);
+                }
+            }
+        }
+        // Time-outs bootstrap from the critic's value of the final state.
+        if !timeouts.is_empty() {
+            let t = Instant::now();
+            let mut xb = Vec::new();
+            for &e in &timeouts {
+                let s = &self.slots[e];
+                features.write_env(&s.env, &s.prev, s.goal.as_ref(), &mut xb, None)?;
+            }
+            let idx: Vec<u32> = timeouts
+                .iter()
+                .flat_map(|&e| (0..n).map(move |i| (e * n + i) as u32))
+                .collect();
+            let idx = Tensor::new(idx.as_slice(), trainee.learner.device())?;
+            let hb = self.h_critic.index_select(&idx, 0)?;
+            let xb = Tensor::from_vec(xb, (timeouts.len() * n, width), trainee.learner.device())?;
+            let (vb, _) = trainee.learner.critic.step(&xb, &hb)?;
+            let vb = vb.flatten_all()?.to_vec1::<f32>()?;
+            let vn = trainee.learner.value_norm;
+            for (k, &e) in timeouts.iter().enumerate() {
+                for i in 0..n {
+                    self.slots[e].seqs[i].bootstrap = vn.denormalize(vb[k * n + i]);
+                }
+            }
+            time.data_collection += t.elapsed().as_secs_f64();
+        }
+        // Finished episodes go to the buffer; their environments start anew.
+        for (e, s) in self.slots.iter_mut().enumerate() {
+            if !s.env.is_done() {
+                continue;
+            }
+            let episode = std::mem::replace(&mut s.seqs, vec![Sequence::default(); n]);
+            trainee.push(episode, isa.cfg);
+            s.env.reset(rng.next_u64());
+            s.prev.fill(n_actions);
+            s.goal = if phase == Phase::Goal {
+                Some(isa.draw_goal(rng, features.goal_len)?)
+            } else {
+                None
+            };
+            keep[e * n..(e + 1) * n].fill(0.0);
+        }
+        if keep.contains(&0.0) {
+            let keep = Tensor::from_vec(keep, (rows, 1), trainee.learner.device())?;
+            self.h_actor = self.h_actor.broadcast_mul(&keep)?;
+            self.h_critic = self.h_critic.broadcast_mul(&keep)?;
+        }
+        Ok(taken)
+    }
+}
+
 /// Samples (or, greedy, takes the argmax of) the masked policy for every row.
 fn choose(
     logits: &Tensor,
@@ -451,6 +696,24 @@ struct Trainee {
 }
 
 impl Trainee {
+    /// A fresh learner for the exploration policy, or (`with_goal`) the goal-conditioned one.
+    fn new(features: &Features, cfg: &TrainConfig, with_goal: bool, rng: &mut Rng) -> Result<Self> {
+        Ok(Trainee {
+            learner: Learner::new(
+                features.width(with_goal),
+                cfg.hidden,
+                features.n_actions,
+                cfg.learning_rate,
+                cfg.adam_eps,
+                rng,
+            )?,
+            with_goal,
+            episodes: VecDeque::new(),
+            new_episodes: 0,
+            last: UpdateStats::default(),
+        })
+    }
+
     fn push(&mut self, episode: Vec<Sequence>, cfg: &TrainConfig) {
         self.episodes.push_back(episode);
         while self.episodes.len() > cfg.buffer_episodes {
@@ -518,6 +781,34 @@ impl RunFiles {
     }
 }
 
+/// The influence-scope phase's settings in a run with `cfg`.
+fn scope_config(task: TaskName, agents: usize, seed: u64, cfg: &TrainConfig) -> ScopeConfig {
+    ScopeConfig {
+        task,
+        agents,
+        seed,
+        delta: cfg.delta,
+        transitions: cfg.scope_transitions,
+        episodes_per_draw: cfg.scope_episodes_per_draw,
+        scoring: Scoring::Conditioned,
+        w_bin: cfg.w_bin,
+        windows: cfg.window,
+    }
+}
+
+/// The PPO settings of `cfg`.
+fn ppo_params(cfg: &TrainConfig) -> PpoParams {
+    PpoParams {
+        gamma: cfg.gamma,
+        gae_lambda: cfg.gae_lambda,
+        clip_coef: cfg.clip_coef,
+        vf_coef: cfg.vf_coef,
+        ent_coef: cfg.ent_coef,
+        max_grad_norm: cfg.max_grad_norm,
+        update_epochs: cfg.update_epochs,
+    }
+}
+
 /// Runs Algorithm 1 and writes the run directory; returns the summary.
 pub fn train(opts: &TrainOptions) -> Result<Summary> {
     let cfg = &opts.config;
@@ -553,17 +844,7 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
     // ---- A) influence scope ---------------------------------------------------------------
     bar.set_prefix(Phase::Scope.name());
     let t_scope = Instant::now();
-    let scope_cfg = ScopeConfig {
-        task: opts.task,
-        agents: n,
-        seed: opts.seed,
-        delta: cfg.delta,
-        transitions: cfg.scope_transitions,
-        episodes_per_draw: cfg.scope_episodes_per_draw,
-        scoring: Scoring::Conditioned,
-        w_bin: cfg.w_bin,
-        windows: cfg.window,
-    };
+    let scope_cfg = scope_config(opts.task, n, opts.seed, cfg);
     let data = scope::collect(&mut env, &scope_cfg)?;
     let report: ScopeReport = scope::analyse(&data, &scope_cfg)?;
     let mut steps: usize = data.agents.iter().map(|a| a.transitions).sum();
@@ -606,58 +887,12 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
         obs_dim: env.obs_dim(),
         goal_len: scopes.goal_len(),
     };
-    let ppo = PpoParams {
-        gamma: cfg.gamma,
-        gae_lambda: cfg.gae_lambda,
-        clip_coef: cfg.clip_coef,
-        vf_coef: cfg.vf_coef,
-        ent_coef: cfg.ent_coef,
-        max_grad_norm: cfg.max_grad_norm,
-        update_epochs: cfg.update_epochs,
-    };
-    let new_trainee = |with_goal: bool, rng: &mut Rng| -> Result<Trainee> {
-        Ok(Trainee {
-            learner: Learner::new(
-                features.width(with_goal),
-                cfg.hidden,
-                n_actions,
-                cfg.learning_rate,
-                cfg.adam_eps,
-                rng,
-            )?,
-            with_goal,
-            episodes: VecDeque::new(),
-            new_episodes: 0,
-            last: UpdateStats::default(),
-        })
-    };
+    let ppo = ppo_params(cfg);
+    let new_trainee = |with_goal: bool, rng: &mut Rng| Trainee::new(&features, cfg, with_goal, rng);
     let mut trainee = new_trainee(false, &mut rng)?;
     let mut phase = Phase::Explore;
-    let mut isa = Isa {
-        cfg,
-        scopes,
-        common_counter: Box::new(Counter::new()),
-        special_counters: (0..n).map(|_| Box::new(Counter::new())).collect(),
-        goals: Box::new(Goals::new(env.state_dim()).map_err(|e| anyhow::anyhow!("{e}"))?),
-        scratch: vec![0; env.state_dim().max(1)],
-        proj: Vec::new(),
-    };
-    let mut slots: Vec<Slot> = (0..cfg.num_envs)
-        .map(|_| -> Result<Slot> {
-            Ok(Slot {
-                env: make_task(opts.task, Some(n))?,
-                seqs: vec![Sequence::default(); n],
-                prev: vec![n_actions; n],
-                goal: None,
-            })
-        })
-        .collect::<Result<_>>()?;
-    for s in &mut slots {
-        s.env.reset(rng.next_u64());
-    }
-    let rows = cfg.num_envs * n;
-    let mut h_actor = trainee.learner.actor.zero_hidden(rows)?;
-    let mut h_critic = trainee.learner.critic.zero_hidden(rows)?;
+    let mut isa = Isa::new(cfg, scopes, env.state_dim(), n)?;
+    let mut collector = Collector::new(opts.task, n, n_actions, cfg.num_envs, &trainee, &mut rng)?;
     let mut train_success = Rolling::default();
     let mut next_test = steps;
     let mut last_test = None;
@@ -670,10 +905,6 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
         time,
         error: None,
     };
-    let dims = env.state_dim();
-    let mut state = vec![0.0f32; dims];
-    let mut next_state = vec![0.0f32; dims];
-    let mut rewards = vec![0.0f32; n];
 
     // The loop and the last test run in a closure, so that a failure still leaves the goal
     // buffer and a summary naming the error beside the metrics already written.
@@ -700,140 +931,15 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
                 break;
             }
 
-            // Act in every environment at once.
-            let t = Instant::now();
-            let mut x = Vec::with_capacity(rows * features.width(trainee.with_goal));
-            let mut avail = Vec::with_capacity(rows * n_actions);
-            for s in &slots {
-                features.write_env(&s.env, &s.prev, s.goal.as_ref(), &mut x, Some(&mut avail))?;
-            }
-            let width = features.width(trainee.with_goal);
-            let xt = Tensor::from_slice(&x, (rows, width), trainee.learner.device())?;
-            let (logits, h_a) = trainee.learner.actor.step(&xt, &h_actor)?;
-            let (values, h_c) = trainee.learner.critic.step(&xt, &h_critic)?;
-            // Stored denormalised: an episode is trained on in several updates, and the value
-            // statistics move between them.
-            let vn = trainee.learner.value_norm;
-            let values: Vec<f32> = values
-                .flatten_all()?
-                .to_vec1::<f32>()?
-                .into_iter()
-                .map(|v| vn.denormalize(v))
-                .collect();
-            let (actions, log_probs) = choose(&logits, &avail, n_actions, false, &mut rng)?;
-            // Detached: acting builds no gradient graph, and a carried hidden state that kept its
-            // graph would chain every step of the run together (memory, and a stack overflow when
-            // the chain is finally dropped).
-            h_actor = h_a.detach();
-            h_critic = h_c.detach();
-            time.data_collection += t.elapsed().as_secs_f64();
-
-            let mut keep = vec![1.0f32; rows];
-            let mut timeouts: Vec<usize> = Vec::new();
-            for (e, s) in slots.iter_mut().enumerate() {
-                let t = Instant::now();
-                let acts: Vec<u8> = actions[e * n..(e + 1) * n]
-                    .iter()
-                    .map(|&a| a as u8)
-                    .collect();
-                s.env.write_state(&mut state)?;
-                let out = s.env.step(&acts)?;
-                s.env.write_state(&mut next_state)?;
-                steps += 1;
-                time.data_collection += t.elapsed().as_secs_f64();
-
-                let t = Instant::now();
-                let acts_usize = &actions[e * n..(e + 1) * n];
-                match &s.goal {
-                    Some(goal) => isa.goal_rewards(
-                        &state,
-                        &next_state,
-                        goal,
-                        acts_usize,
-                        out.reward,
-                        &mut rewards,
-                    )?,
-                    None => {
-                        isa.exploration_rewards(&next_state, acts_usize, out.reward, &mut rewards)?
-                    }
-                }
-                time.credit_assignment += t.elapsed().as_secs_f64();
-
-                for i in 0..n {
-                    let r = e * n + i;
-                    let seq = &mut s.seqs[i];
-                    seq.inputs.extend_from_slice(&x[r * width..(r + 1) * width]);
-                    seq.actions.push(acts_usize[i] as u32);
-                    seq.avail
-                        .extend_from_slice(&avail[r * n_actions..(r + 1) * n_actions]);
-                    seq.log_probs.push(log_probs[r]);
-                    seq.values.push(values[r]);
-                    seq.rewards.push(rewards[i]);
-                    s.prev[i] = acts_usize[i];
-                }
-                if out.done {
-                    if out.success {
-                        isa.goals
-                            .insert(&next_state)
-                            .map_err(|e| anyhow::anyhow!("goal buffer: {e}"))?;
-                    }
-                    train_success.push(out.success);
-                    if out.terminal {
-                        for seq in &mut s.seqs {
-                            seq.terminal = true;
-                        }
-                    } else {
-                        timeouts.push(e);
-                    }
-                }
-            }
-            // Time-outs bootstrap from the critic's value of the final state.
-            if !timeouts.is_empty() {
-                let t = Instant::now();
-                let mut xb = Vec::new();
-                for &e in &timeouts {
-                    let s = &slots[e];
-                    features.write_env(&s.env, &s.prev, s.goal.as_ref(), &mut xb, None)?;
-                }
-                let idx: Vec<u32> = timeouts
-                    .iter()
-                    .flat_map(|&e| (0..n).map(move |i| (e * n + i) as u32))
-                    .collect();
-                let idx = Tensor::new(idx.as_slice(), trainee.learner.device())?;
-                let hb = h_critic.index_select(&idx, 0)?;
-                let xb =
-                    Tensor::from_vec(xb, (timeouts.len() * n, width), trainee.learner.device())?;
-                let (vb, _) = trainee.learner.critic.step(&xb, &hb)?;
-                let vb = vb.flatten_all()?.to_vec1::<f32>()?;
-                let vn = trainee.learner.value_norm;
-                for (k, &e) in timeouts.iter().enumerate() {
-                    for i in 0..n {
-                        slots[e].seqs[i].bootstrap = vn.denormalize(vb[k * n + i]);
-                    }
-                }
-                time.data_collection += t.elapsed().as_secs_f64();
-            }
-            // Finished episodes go to the buffer; their environments start anew.
-            for (e, s) in slots.iter_mut().enumerate() {
-                if !s.env.is_done() {
-                    continue;
-                }
-                let episode = std::mem::replace(&mut s.seqs, vec![Sequence::default(); n]);
-                trainee.push(episode, cfg);
-                s.env.reset(rng.next_u64());
-                s.prev.fill(n_actions);
-                s.goal = if phase == Phase::Goal {
-                    Some(isa.draw_goal(&mut rng, features.goal_len)?)
-                } else {
-                    None
-                };
-                keep[e * n..(e + 1) * n].fill(0.0);
-            }
-            if keep.contains(&0.0) {
-                let keep = Tensor::from_vec(keep, (rows, 1), trainee.learner.device())?;
-                h_actor = h_actor.broadcast_mul(&keep)?;
-                h_critic = h_critic.broadcast_mul(&keep)?;
-            }
+            steps += collector.step(
+                &mut trainee,
+                &mut isa,
+                &features,
+                phase,
+                &mut rng,
+                &mut time,
+                &mut train_success,
+            )?;
 
             // Update on the latest episodes.
             let t = Instant::now();
@@ -849,14 +955,7 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
                 phase = Phase::Goal;
                 bar.set_prefix(Phase::Goal.name());
                 trainee = new_trainee(true, &mut rng)?;
-                for s in &mut slots {
-                    s.env.reset(rng.next_u64());
-                    s.seqs = vec![Sequence::default(); n];
-                    s.prev.fill(n_actions);
-                    s.goal = Some(isa.draw_goal(&mut rng, features.goal_len)?);
-                }
-                h_actor = trainee.learner.actor.zero_hidden(rows)?;
-                h_critic = trainee.learner.critic.zero_hidden(rows)?;
+                collector.restart(&trainee, &isa, &features, &mut rng)?;
             }
             bar.set_position(steps as u64);
         }
@@ -968,4 +1067,106 @@ pub fn default_run_dir(task: TaskName, seed: u64) -> PathBuf {
         .unwrap_or(Duration::ZERO)
         .as_secs();
     PathBuf::from("runs").join(format!("{}__isa__{seed}__{secs}", task.name()))
+}
+
+/// What `isa bench` measured, medians over `repeats` rounds.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchReport {
+    /// The task.
+    pub task: String,
+    /// Agents.
+    pub agents: usize,
+    /// Rounds measured.
+    pub repeats: usize,
+    /// One rollout batch: every environment stepped until `episodes_per_update` new episodes
+    /// are in the buffer (the exploration policy, rewarded by the count bonus), seconds.
+    pub rollout_batch_seconds: f64,
+    /// Env steps in a rollout batch.
+    pub rollout_batch_steps: usize,
+    /// One PPO update on the `buffer_episodes` latest episodes, seconds.
+    pub update_seconds: f64,
+    /// Env steps per second of a round, rollout batch plus update.
+    pub steps_per_second: f64,
+}
+
+fn median(mut xs: Vec<f64>) -> f64 {
+    xs.sort_by(f64::total_cmp);
+    match xs.len() {
+        0 => f64::NAN,
+        k if k % 2 == 1 => xs[k / 2],
+        k => 0.5 * (xs[k / 2 - 1] + xs[k / 2]),
+    }
+}
+
+/// Times the two halves of a training round with `cfg`'s settings: one rollout batch and one
+/// PPO update on a full buffer, `repeats` times each (after the scope phase and an untimed
+/// filling of the buffer). The policy is phase B's; phase C's input is wider by the goal.
+pub fn bench(task: TaskName, seed: u64, cfg: &TrainConfig, repeats: usize) -> Result<BenchReport> {
+    cfg.validate()?;
+    if repeats == 0 {
+        bail!("bench: --repeats must be at least 1");
+    }
+    let mut env = make_task(task, Some(cfg.agents))?;
+    let (n, n_actions) = (env.n_agents(), env.n_actions());
+    let scope_cfg = scope_config(task, n, seed, cfg);
+    let report = scope::analyse(&scope::collect(&mut env, &scope_cfg)?, &scope_cfg)?;
+    let scopes = &*report.scopes;
+    let features = Features {
+        n_agents: n,
+        n_actions,
+        obs_dim: env.obs_dim(),
+        goal_len: scopes.goal_len(),
+    };
+    let ppo = ppo_params(cfg);
+    let mut rng = Rng::with_stream(seed, 1_000);
+    let mut trainee = Trainee::new(&features, cfg, false, &mut rng)?;
+    let mut isa = Isa::new(cfg, scopes, env.state_dim(), n)?;
+    let mut collector = Collector::new(task, n, n_actions, cfg.num_envs, &trainee, &mut rng)?;
+    let mut time = TimeShares::default();
+    let mut success = Rolling::default();
+    let mut step = |trainee: &mut Trainee, isa: &mut Isa<'_>, rng: &mut Rng| {
+        collector.step(
+            trainee,
+            isa,
+            &features,
+            Phase::Explore,
+            rng,
+            &mut time,
+            &mut success,
+        )
+    };
+    while trainee.episodes.len() < cfg.buffer_episodes {
+        step(&mut trainee, &mut isa, &mut rng)?;
+    }
+    trainee.new_episodes = 0;
+    let (mut rollouts, mut sizes, mut updates) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..repeats {
+        let t = Instant::now();
+        let mut taken = 0;
+        while trainee.new_episodes < cfg.episodes_per_update {
+            taken += step(&mut trainee, &mut isa, &mut rng)?;
+        }
+        rollouts.push(t.elapsed().as_secs_f64());
+        sizes.push(taken as f64);
+        let t = Instant::now();
+        trainee.maybe_update(&ppo, cfg)?;
+        updates.push(t.elapsed().as_secs_f64());
+    }
+    let round: Vec<f64> = rollouts.iter().zip(&updates).map(|(r, u)| r + u).collect();
+    let steps_per_second = median(
+        sizes
+            .iter()
+            .zip(&round)
+            .map(|(s, t)| s / t.max(1e-12))
+            .collect(),
+    );
+    Ok(BenchReport {
+        task: task.name().to_string(),
+        agents: n,
+        repeats,
+        rollout_batch_seconds: median(rollouts),
+        rollout_batch_steps: median(sizes) as usize,
+        update_seconds: median(updates),
+        steps_per_second,
+    })
 }

@@ -94,3 +94,21 @@ fn a_failing_run_leaves_its_metrics_goals_and_a_summary_naming_the_error() {
     assert!(csv.lines().count() >= 2, "the first test row stays: {csv}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn bench_times_a_rollout_batch_and_an_update() {
+    let cfg = tiny(TaskName::Navigation, 2, 100_000);
+    let r = host_trainer::train::bench(TaskName::Navigation, 0, &cfg, 3).unwrap();
+    assert_eq!((r.task.as_str(), r.agents, r.repeats), ("navigation", 2, 3));
+    // A rollout batch is episodes_per_update (2) episodes, stepped 2 environments at a time:
+    // at least 2 steps, at most 2 episodes beyond, each at most 60 steps.
+    assert!(
+        (2..=4 * 60).contains(&r.rollout_batch_steps),
+        "{}",
+        r.rollout_batch_steps
+    );
+    assert!(r.rollout_batch_seconds > 0.0 && r.update_seconds > 0.0);
+    assert!(r.steps_per_second.is_finite() && r.steps_per_second > 0.0);
+    let err = host_trainer::train::bench(TaskName::Navigation, 0, &cfg, 0).unwrap_err();
+    assert!(err.to_string().contains("--repeats"), "{err}");
+}
