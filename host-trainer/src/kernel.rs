@@ -194,6 +194,13 @@ pub struct Tape {
     dz: Vec<f32>,
 }
 
+/// Makes `v` hold `n` values without clearing it: for buffers the pass writes at every index
+/// it later reads (a stale value elsewhere is never read).
+fn grown(v: &mut Vec<f32>, n: usize) {
+    v.resize(n, 0.0);
+}
+
+/// Makes `v` hold `n` zeros.
 fn sized(v: &mut Vec<f32>, n: usize) {
     v.clear();
     v.resize(n, 0.0);
@@ -318,17 +325,20 @@ fn forward_impl<const FMA: bool>(d: Dims, p: &[f32], batch: &Batch, tape: &mut T
     let (ni, nh, no) = (d.input, d.hidden, d.output);
     let (b, t) = (batch.b, batch.t);
     let o = d.offsets();
-    sized(&mut tape.z, t * nh * b);
-    sized(&mut tape.h, (t + 1) * nh * b);
+    // Every buffer below is written at each (step, live sequence) before it is read, so none
+    // needs clearing, except h_0 = 0.
+    grown(&mut tape.z, t * nh * b);
+    grown(&mut tape.h, (t + 1) * nh * b);
+    tape.h[..nh * b].fill(0.0);
     for v in [&mut tape.r, &mut tape.u, &mut tape.n, &mut tape.hpn] {
-        sized(v, t * nh * b);
+        grown(v, t * nh * b);
     }
-    sized(&mut tape.xhat, t * nh * b);
-    sized(&mut tape.rstd, t * b);
-    sized(&mut tape.out, t * no * b);
-    sized(&mut tape.xp, 3 * nh * b);
-    sized(&mut tape.hp, 3 * nh * b);
-    sized(&mut tape.row, 2 * b);
+    grown(&mut tape.xhat, t * nh * b);
+    grown(&mut tape.rstd, t * b);
+    grown(&mut tape.out, t * no * b);
+    grown(&mut tape.xp, 3 * nh * b);
+    grown(&mut tape.hp, 3 * nh * b);
+    grown(&mut tape.row, 2 * b);
     let hb = nh * b;
     for s in 0..t {
         let bt = batch.active[s];
@@ -473,13 +483,13 @@ fn backward_impl<const FMA: bool>(
     grad.fill(0.0);
     let hb = nh * b;
     sized(&mut tape.dh_next, hb);
-    sized(&mut tape.dh, hb);
-    sized(&mut tape.dy, hb);
-    sized(&mut tape.dz, hb);
-    sized(&mut tape.row, 2 * b);
+    grown(&mut tape.dh, hb);
+    grown(&mut tape.dy, hb);
+    grown(&mut tape.dz, hb);
+    grown(&mut tape.row, 2 * b);
     // tape.xp / tape.hp hold the gate gradients d(xp) and d(hp) here.
-    sized(&mut tape.xp, 3 * hb);
-    sized(&mut tape.hp, 3 * hb);
+    grown(&mut tape.xp, 3 * hb);
+    grown(&mut tape.hp, 3 * hb);
     for s in (0..t).rev() {
         let bt = batch.active[s];
         let x = &batch.x[s * ni * b..(s + 1) * ni * b];

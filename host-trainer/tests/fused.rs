@@ -364,6 +364,46 @@ fn portable_and_dispatched_passes_agree() -> Result<()> {
     Ok(())
 }
 
+/// A workspace reused across batches (as the learner reuses it across updates) gives exactly
+/// what a fresh one gives: no value of an earlier, larger batch leaks into a later one.
+#[test]
+fn a_reused_workspace_gives_what_a_fresh_one_gives() -> Result<()> {
+    let (varmap, net) = network(3, "actor", 13)?;
+    let large = fused_batch(&sequences(3, &mut Rng::new(14)), 3)?;
+    let mut short = sequences(3, &mut Rng::new(15));
+    short.truncate(3);
+    let small = fused_batch(&short, 3)?;
+    let loss = Loss::Actor {
+        n_actions: 3,
+        clip: 0.2,
+        ent_coef: 0.01,
+    };
+    let params = net.flat_parameters()?;
+    let reused = Arc::new(Mutex::new(Workspace::default()));
+    // Small then large (the large batch's first rows overlap the small one's later steps),
+    // then small again.
+    for data in [&small, &large, &small] {
+        let a = objective(&params, net.dims(), loss, data, &reused)?;
+        let b = objective(&params, net.dims(), loss, data, &Arc::default())?;
+        assert_eq!(a.to_scalar::<f32>()?, b.to_scalar::<f32>()?);
+        let (ga, gb) = (a.backward()?, b.backward()?);
+        for (name, var) in varmap.data().lock().unwrap().iter() {
+            let x = ga
+                .get(var.as_tensor())
+                .unwrap()
+                .flatten_all()?
+                .to_vec1::<f32>()?;
+            let y = gb
+                .get(var.as_tensor())
+                .unwrap()
+                .flatten_all()?
+                .to_vec1::<f32>()?;
+            assert_eq!(x, y, "{name}");
+        }
+    }
+    Ok(())
+}
+
 #[test]
 fn objective_refuses_mismatched_shapes() -> Result<()> {
     let (_varmap, net) = network(3, "actor", 9)?;
