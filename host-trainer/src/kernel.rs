@@ -112,11 +112,31 @@ impl Batch {
     /// Builds a batch from each sequence's inputs (`len * input` values, row-major by step),
     /// given longest first. Errors on a ragged input or a wrong order.
     pub fn new(input: usize, seqs: &[&[f32]]) -> Result<Self, String> {
+        let mut batch = Batch::empty(input);
+        batch.refill(input, seqs)?;
+        Ok(batch)
+    }
+
+    /// A batch of no sequence, whose buffers [`Batch::refill`] fills.
+    pub fn empty(input: usize) -> Self {
+        Batch {
+            b: 0,
+            t: 0,
+            input,
+            active: Vec::new(),
+            x: Vec::new(),
+        }
+    }
+
+    /// [`Batch::new`] into this batch's buffers (reused: no allocation once they are large
+    /// enough). On an error the batch is left empty.
+    pub fn refill(&mut self, input: usize, seqs: &[&[f32]]) -> Result<(), String> {
+        (self.b, self.t, self.input) = (0, 0, input);
+        self.active.clear();
         if input == 0 {
             return Err("batch: input width must be at least 1".into());
         }
-        let b = seqs.len();
-        let mut lens = Vec::with_capacity(b);
+        let mut prev = usize::MAX;
         for (k, s) in seqs.iter().enumerate() {
             if s.len() % input != 0 {
                 return Err(format!(
@@ -125,32 +145,28 @@ impl Batch {
                 ));
             }
             let len = s.len() / input;
-            if lens.last().is_some_and(|&prev| prev < len) {
+            if prev < len {
                 return Err(format!(
                     "batch: sequence {k} is longer than the one before it"
                 ));
             }
-            lens.push(len);
+            prev = len;
         }
-        let t = lens.first().copied().unwrap_or(0);
-        let active: Vec<usize> = (0..t)
-            .map(|s| lens.iter().filter(|&&l| l > s).count())
-            .collect();
-        let mut x = vec![0.0f32; t * input * b];
+        let b = seqs.len();
+        let t = seqs.first().map_or(0, |s| s.len() / input);
+        self.active
+            .extend((0..t).map(|step| seqs.iter().filter(|s| s.len() / input > step).count()));
+        // Padded cells are never read: the buffer is not cleared.
+        self.x.resize(t * input * b, 0.0);
         for (k, s) in seqs.iter().enumerate() {
             for (step, row) in s.chunks_exact(input).enumerate() {
                 for (i, &v) in row.iter().enumerate() {
-                    x[(step * input + i) * b + k] = v;
+                    self.x[(step * input + i) * b + k] = v;
                 }
             }
         }
-        Ok(Batch {
-            b,
-            t,
-            input,
-            active,
-            x,
-        })
+        (self.b, self.t) = (b, t);
+        Ok(())
     }
 
     /// Valid (step, sequence) cells.
@@ -635,6 +651,23 @@ pub struct Targets {
     pub returns: Vec<f32>,
 }
 
+impl Targets {
+    /// Sizes every buffer for `cells` cells of `n_actions` actions, keeping (not clearing)
+    /// what they hold: the caller writes every valid cell.
+    pub fn resize(&mut self, cells: usize, n_actions: usize) {
+        self.actions.resize(cells, 0);
+        self.avail.resize(cells * n_actions, 1.0);
+        for v in [
+            &mut self.old_log_prob,
+            &mut self.advantages,
+            &mut self.old_values,
+            &mut self.returns,
+        ] {
+            v.resize(cells, 0.0);
+        }
+    }
+}
+
 /// Means over the valid cells of one evaluation of the actor's objective.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct ActorStats {
@@ -679,7 +712,7 @@ pub fn actor_loss(
             }
             let mut z = 0.0f32;
             for l in &logp[..na] {
-                z += (l - max).exp();
+                z += exp(l - max);
             }
             // (l - max) - ln z, in this order: with every action masked, `max + ln z` would
             // round back to `max` (-1e10) and lose the uniform distribution.
@@ -687,14 +720,14 @@ pub fn actor_loss(
             let (mut ent, mut mass) = (0.0f32, 0.0f32);
             for a in 0..na {
                 logp[a] = (logp[a] - max) - ln_z;
-                prob[a] = logp[a].exp();
+                prob[a] = exp(logp[a]);
                 let m = tg.avail[base + a * b + q];
                 ent -= m * prob[a] * logp[a];
                 mass += m * prob[a];
             }
             let act = tg.actions[c] as usize;
             let log_ratio = logp[act] - tg.old_log_prob[c];
-            let ratio = log_ratio.exp();
+            let ratio = exp(log_ratio);
             let adv = tg.advantages[c];
             let surr1 = ratio * adv;
             let inside = (1.0 - clip..=1.0 + clip).contains(&ratio);

@@ -372,6 +372,8 @@ pub struct Learner {
     pub value_norm: ValueNorm,
     actor_work: Arc<Mutex<Workspace>>,
     critic_work: Arc<Mutex<Workspace>>,
+    /// The last update's batch, whose buffers the next update refills.
+    update_data: Option<Arc<UpdateBatch>>,
     n_actions: usize,
     device: Device,
 }
@@ -440,6 +442,7 @@ impl Learner {
             value_norm: ValueNorm::default(),
             actor_work: Arc::default(),
             critic_work: Arc::default(),
+            update_data: None,
             n_actions,
             device,
         })
@@ -488,8 +491,19 @@ impl Learner {
             bail!("update: no steps to train on");
         }
         let inputs: Vec<&[f32]> = order.iter().map(|s| s.inputs.as_slice()).collect();
-        let batch = Batch::new(input, &inputs).map_err(anyhow::Error::msg)?;
-
+        // The previous update's buffers, refilled (the ops holding them are gone by now).
+        let mut data = self
+            .update_data
+            .take()
+            .and_then(|d| Arc::try_unwrap(d).ok())
+            .unwrap_or_else(|| UpdateBatch {
+                batch: Batch::empty(input),
+                targets: Targets::default(),
+            });
+        data.batch
+            .refill(input, &inputs)
+            .map_err(anyhow::Error::msg)?;
+        let batch = &data.batch;
         // GAE per sequence, then advantages normalised over every real step.
         let mut advantages: Vec<Vec<f32>> = Vec::with_capacity(order.len());
         let mut returns: Vec<Vec<f32>> = Vec::with_capacity(order.len());
@@ -518,14 +532,8 @@ impl Learner {
         // Scatter into the kernel's `[t][b]` layout; targets and the clip's reference values
         // in the current normalised units.
         let (b, cells) = (batch.b, batch.b * batch.t);
-        let mut tg = Targets {
-            actions: vec![0; cells],
-            avail: vec![1.0; cells * a_n],
-            old_log_prob: vec![0.0; cells],
-            advantages: vec![0.0; cells],
-            old_values: vec![0.0; cells],
-            returns: vec![0.0; cells],
-        };
+        let tg = &mut data.targets;
+        tg.resize(cells, a_n);
         let mut at = 0;
         for (k, s) in order.iter().enumerate() {
             for t in 0..s.len() {
@@ -541,7 +549,7 @@ impl Learner {
                 at += 1;
             }
         }
-        let data = Arc::new(UpdateBatch { batch, targets: tg });
+        let data = Arc::new(data);
         let actor_loss = Loss::Actor {
             n_actions: a_n,
             clip: p.clip_coef as f32,
@@ -592,6 +600,7 @@ impl Learner {
                 clipfrac: actor.clipfrac as f32,
             };
         }
+        self.update_data = Some(data);
         Ok(stats)
     }
 }

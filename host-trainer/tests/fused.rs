@@ -404,6 +404,25 @@ fn a_reused_workspace_gives_what_a_fresh_one_gives() -> Result<()> {
     Ok(())
 }
 
+/// A batch refilled after a larger one runs exactly as a fresh one.
+#[test]
+fn a_refilled_batch_runs_as_a_fresh_one() -> Result<()> {
+    let (_varmap, net) = network(3, "actor", 16)?;
+    let (dims, params) = (net.dims(), net.flat_parameters()?.to_vec1::<f32>()?);
+    let long: Vec<f32> = (0..7 * INPUT).map(|k| k as f32 * 0.01).collect();
+    let short: Vec<f32> = (0..3 * INPUT).map(|k| 1.0 - k as f32 * 0.02).collect();
+    let mut reused = Batch::new(INPUT, &[&long, &long, &short]).map_err(anyhow::Error::msg)?;
+    reused
+        .refill(INPUT, &[&short, &short])
+        .map_err(anyhow::Error::msg)?;
+    let fresh = Batch::new(INPUT, &[&short, &short]).map_err(anyhow::Error::msg)?;
+    let (mut a, mut b) = (Tape::default(), Tape::default());
+    kernel::forward(dims, &params, &reused, &mut a);
+    kernel::forward(dims, &params, &fresh, &mut b);
+    assert_eq!(a.out, b.out);
+    Ok(())
+}
+
 #[test]
 fn objective_refuses_mismatched_shapes() -> Result<()> {
     let (_varmap, net) = network(3, "actor", 9)?;
