@@ -453,6 +453,29 @@ impl Learner {
         &self.device
     }
 
+    /// Writes the actor's and the critic's parameters to one safetensors file, under their
+    /// registered names (`actor.fc.weight`, ..., `critic.head.bias`). Written to a temporary
+    /// file first and renamed, so that a crash never leaves a half-written file.
+    pub fn save(&self, path: &std::path::Path) -> Result<()> {
+        let mut tensors = std::collections::HashMap::new();
+        for vars in [&self.actor_vars, &self.critic_vars] {
+            let data = vars
+                .data()
+                .lock()
+                .map_err(|_| anyhow::anyhow!("a parameter lock was poisoned"))?;
+            for (name, var) in data.iter() {
+                tensors.insert(name.clone(), var.as_tensor().clone());
+            }
+        }
+        let tmp = path.with_extension("safetensors.tmp");
+        candle_core::safetensors::save(&tensors, &tmp)
+            .map_err(|e| anyhow::anyhow!("writing {}: {e}", tmp.display()))?;
+        std::fs::rename(&tmp, path).map_err(|e| {
+            anyhow::anyhow!("renaming {} to {}: {e}", tmp.display(), path.display())
+        })?;
+        Ok(())
+    }
+
     /// One PPO update on `sequences` (each one agent's episode): GAE on the stored values,
     /// advantage normalisation over real steps, value-target normalisation, then
     /// `update_epochs` full-batch epochs of the clipped losses with Adam and a gradient-norm

@@ -29,6 +29,11 @@ use crate::ppo::{Learner, PpoParams, Sequence, UpdateStats, MASKED_LOGIT};
 use crate::scope::{self, ScopeConfig, ScopeReport, Scoring, TeamScopes};
 use crate::task::{make_task, TaskName};
 
+/// The exploration policy's networks (actor and critic), written when phase C starts.
+pub const EXPLORE_POLICY: &str = "explore.safetensors";
+/// The goal-conditioned policy's networks, written at the end of the run.
+pub const GOAL_POLICY: &str = "goal.safetensors";
+
 /// Success states the goal buffer holds (the spec's 100).
 pub const GOAL_CAPACITY: usize = 100;
 /// Longest state a goal can have.
@@ -954,6 +959,10 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
             if phase == Phase::Explore && isa.goals.len() >= cfg.goals_to_start {
                 phase = Phase::Goal;
                 bar.set_prefix(Phase::Goal.name());
+                trainee
+                    .learner
+                    .save(&opts.out.join(EXPLORE_POLICY))
+                    .context("saving the exploration policy")?;
                 trainee = new_trainee(true, &mut rng)?;
                 collector.restart(&trainee, &isa, &features, &mut rng)?;
             }
@@ -972,6 +981,14 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
     })();
     bar.finish_and_clear();
 
+    // The networks at the end: the goal-conditioned policy, or the exploration policy when
+    // phase C never started.
+    let last = if trainee.with_goal {
+        GOAL_POLICY
+    } else {
+        EXPLORE_POLICY
+    };
+    let saved = trainee.learner.save(&opts.out.join(last));
     // The goal buffer at the end.
     let goals: Vec<Vec<f32>> = isa.goals.iter().map(|g| g.to_vec()).collect();
     fs::write(
@@ -982,6 +999,7 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
     summary.env_steps = steps;
     summary.wall_seconds = start.elapsed().as_secs_f64();
     summary.time = time;
+    let outcome = outcome.and(saved.context("saving the final policy"));
     summary.error = outcome.as_ref().err().map(|e| format!("{e:#}"));
     fs::write(
         opts.out.join("summary.json"),

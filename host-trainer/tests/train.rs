@@ -42,6 +42,16 @@ fn a_short_run_writes_its_directory() {
     ] {
         assert!(dir.join(f).exists(), "{f} is written");
     }
+    // The final policy's networks, under their registered names; the exploration policy's too
+    // once phase C has started.
+    let goal = dir.join(host_trainer::train::GOAL_POLICY);
+    let explore = dir.join(host_trainer::train::EXPLORE_POLICY);
+    assert!(explore.exists(), "the exploration policy is written");
+    let last = if goal.exists() { goal } else { explore };
+    let saved = candle_core::safetensors::load(&last, &candle_core::Device::Cpu).unwrap();
+    assert_eq!(saved.len(), 20, "10 actor and 10 critic parameters");
+    assert_eq!(saved["actor.gru.weight_hh_l0"].dims(), [12, 4]);
+    assert_eq!(saved["critic.head.weight"].dims(), [1, 4]);
     let csv = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
     assert!(csv.starts_with("env_step,phase,test_success_rate"));
     assert!(csv.lines().count() >= 3, "{csv}");
