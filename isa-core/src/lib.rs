@@ -14,6 +14,8 @@
 //! 5. [`goal`]: individual goals, the segment distance, the credit-assignment reward of
 //!    Equation (4) and the exploration bonus of Equation (5).
 //! 6. [`counter`] and [`goal_buffer`]: hashed visit counters and the set of success states.
+//! 7. [`policy`]: the exported policy file, its validation, and one agent's decision (the
+//!    actor's forward pass) in fixed storage.
 //!
 //! Every structure lives in fixed-size storage: a const generic capacity for the small hot
 //! ones, a caller's slice for the large ones. No function allocates, no function panics on
@@ -35,6 +37,7 @@ pub mod goal;
 pub mod goal_buffer;
 pub mod grid;
 pub mod mi;
+pub mod policy;
 pub mod rng;
 pub mod scope;
 

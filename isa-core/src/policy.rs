@@ -1,0 +1,746 @@
+//! Exported policies: the `.isa` file format, its validation, and the actor's forward pass
+//! in fixed buffers, so that one agent can act on a microcontroller with only its own
+//! observation and its individual goal.
+//!
+//! # The file (version 1, every number little-endian)
+//!
+//! | offset | size | field |
+//! | --- | --- | --- |
+//! | 0 | 8 | magic `ISAPOLCY` |
+//! | 8 | 2 | version, 1 |
+//! | 10 | 1 | task: 0 navigation, 1 unlock, 2 shooting |
+//! | 11 | 1 | policy: 0 exploration, 1 goal-conditioned |
+//! | 12 | 2 | agents N |
+//! | 14 | 2 | actions A |
+//! | 16 | 2 | observation length O |
+//! | 18 | 2 | network input I = O + A + N (+ G when goal-conditioned) |
+//! | 20 | 2 | hidden size H |
+//! | 22 | 2 | goal length G (0 for the exploration policy) |
+//! | 24 | 2 | state length S |
+//! | 26 | 2 | stored goals K |
+//! | 28 | 2·N·G | per agent, G state indices: slot j of the agent's individual goal is state value `index[j]`, or 0 when `index[j]` is `0xFFFF` (padding) |
+//! | … | 4·K·S | K success states (goals to draw from), f32 |
+//! | … | 4·P | the actor's parameters, f32, in [`param_layout`] order (PyTorch layouts) |
+//! | end − 4 | 4 | CRC-32 (IEEE 802.3) of every byte before it |
+//!
+//! The network is `Linear(I, H) + ReLU -> GRUCell(H, H) -> LayerNorm(H) -> Linear(H, A)`; the
+//! carried hidden state is the GRU's output. An agent's input is
+//! `[obs_i, onehot(previous action, A; all zero before the first), onehot(i, N), g_i]`.
+//!
+//! [`PolicyFile::parse`] validates a file once (each problem its own [`PolicyError`]);
+//! [`Policy::load`] copies it into fixed-capacity storage; [`Policy::step`] runs one decision.
+
+use core::fmt;
+
+use crate::env::ActionMask;
+use crate::grid::GridTaskKind;
+use crate::rng::Rng;
+
+/// The file's first bytes.
+pub const MAGIC: [u8; 8] = *b"ISAPOLCY";
+/// The format version this crate reads and writes.
+pub const VERSION: u16 = 1;
+/// Bytes before the goal indices.
+pub const HEADER_LEN: usize = 28;
+/// Index marking a padding slot of an individual goal.
+pub const PAD: u16 = 0xFFFF;
+/// LayerNorm's epsilon, as PyTorch's default.
+pub const LN_EPS: f32 = 1e-5;
+
+/// Which of ISA's two policies a file holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum PolicyKind {
+    /// pi^e, trained with the count bonus; its input has no goal.
+    Exploration,
+    /// pi, trained with the credit-assignment reward; its input ends with the goal g_i.
+    GoalConditioned,
+}
+
+/// The header of a policy file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct PolicyHeader {
+    /// The task the policy was trained on.
+    pub task: GridTaskKind,
+    /// Which policy.
+    pub kind: PolicyKind,
+    /// Agents N.
+    pub n_agents: usize,
+    /// Actions A.
+    pub n_actions: usize,
+    /// Observation length O.
+    pub obs_dim: usize,
+    /// Network input I.
+    pub input: usize,
+    /// Hidden size H.
+    pub hidden: usize,
+    /// Goal length G.
+    pub goal_len: usize,
+    /// State length S.
+    pub state_dim: usize,
+    /// Stored goals K.
+    pub n_goals: usize,
+}
+
+impl PolicyHeader {
+    /// Number of actor parameters.
+    pub fn param_count(&self) -> usize {
+        param_layout(self.input, self.hidden, self.n_actions)
+            .iter()
+            .map(|p| p.1)
+            .sum()
+    }
+
+    /// Total length of a file with this header.
+    pub fn file_len(&self) -> usize {
+        HEADER_LEN
+            + 2 * self.n_agents * self.goal_len
+            + 4 * self.n_goals * self.state_dim
+            + 4 * self.param_count()
+            + 4
+    }
+
+    fn indices_at(&self) -> usize {
+        HEADER_LEN
+    }
+
+    fn goals_at(&self) -> usize {
+        HEADER_LEN + 2 * self.n_agents * self.goal_len
+    }
+
+    fn weights_at(&self) -> usize {
+        self.goals_at() + 4 * self.n_goals * self.state_dim
+    }
+}
+
+/// The actor's parameters in file order: name and number of values.
+pub fn param_layout(input: usize, hidden: usize, actions: usize) -> [(&'static str, usize); 10] {
+    let (i, h, o) = (input, hidden, actions);
+    [
+        ("fc.weight", h * i),
+        ("fc.bias", h),
+        ("gru.weight_ih_l0", 3 * h * h),
+        ("gru.weight_hh_l0", 3 * h * h),
+        ("gru.bias_ih_l0", 3 * h),
+        ("gru.bias_hh_l0", 3 * h),
+        ("norm.weight", h),
+        ("norm.bias", h),
+        ("head.weight", o * h),
+        ("head.bias", o),
+    ]
+}
+
+/// Why a policy file was refused, or a decision could not be made.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum PolicyError {
+    /// The file ends before `needed` bytes.
+    Truncated {
+        /// Bytes the header says the file has (or the header itself).
+        needed: usize,
+        /// Bytes given.
+        got: usize,
+    },
+    /// The file is longer than its header says.
+    TrailingBytes {
+        /// Bytes the header says the file has.
+        expected: usize,
+        /// Bytes given.
+        got: usize,
+    },
+    /// Not a policy file.
+    BadMagic,
+    /// A version this build does not read.
+    UnsupportedVersion(u16),
+    /// The stored checksum does not match the contents.
+    Checksum {
+        /// In the file.
+        stored: u32,
+        /// Of the contents.
+        computed: u32,
+    },
+    /// An unknown task code.
+    UnknownTask(u8),
+    /// An unknown policy code.
+    UnknownKind(u8),
+    /// A dimension is zero, or the input length does not add up.
+    Inconsistent(&'static str),
+    /// A goal index names no state dimension.
+    GoalIndex {
+        /// The agent.
+        agent: usize,
+        /// The index.
+        index: u16,
+    },
+    /// A dimension exceeds this build's capacity.
+    Capacity {
+        /// Which dimension.
+        what: &'static str,
+        /// Its value.
+        got: usize,
+        /// The capacity.
+        max: usize,
+    },
+    /// The policy is for another task.
+    WrongTask {
+        /// The task asked for.
+        expected: GridTaskKind,
+        /// The file's.
+        found: GridTaskKind,
+    },
+    /// A caller's buffer has the wrong length.
+    Len {
+        /// Which buffer.
+        what: &'static str,
+        /// The length needed.
+        expected: usize,
+        /// The length given.
+        got: usize,
+    },
+    /// An agent index beyond the file's agents.
+    Agent(usize),
+}
+
+impl fmt::Display for PolicyError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            PolicyError::Truncated { needed, got } => {
+                write!(f, "truncated policy file: {got} bytes, expected {needed}")
+            }
+            PolicyError::TrailingBytes { expected, got } => {
+                write!(f, "policy file has {got} bytes, its header says {expected}")
+            }
+            PolicyError::BadMagic => write!(f, "not a policy file (bad magic bytes)"),
+            PolicyError::UnsupportedVersion(v) => {
+                write!(f, "policy file version {v}, this build reads {VERSION}")
+            }
+            PolicyError::Checksum { stored, computed } => write!(
+                f,
+                "policy file is damaged: checksum {stored:#010x}, contents give {computed:#010x}"
+            ),
+            PolicyError::UnknownTask(t) => write!(f, "policy file names unknown task {t}"),
+            PolicyError::UnknownKind(k) => write!(f, "policy file names unknown policy {k}"),
+            PolicyError::Inconsistent(what) => write!(f, "inconsistent policy file: {what}"),
+            PolicyError::GoalIndex { agent, index } => write!(
+                f,
+                "policy file: agent {agent}'s goal index {index} is beyond the state"
+            ),
+            PolicyError::Capacity { what, got, max } => {
+                write!(f, "policy {what} is {got}, this build holds at most {max}")
+            }
+            PolicyError::WrongTask { expected, found } => {
+                write!(f, "policy was trained on {found:?}, not {expected:?}")
+            }
+            PolicyError::Len {
+                what,
+                expected,
+                got,
+            } => write!(f, "{what} has length {got}, expected {expected}"),
+            PolicyError::Agent(i) => write!(f, "agent {i} is not in the policy file"),
+        }
+    }
+}
+
+impl core::error::Error for PolicyError {}
+
+/// CRC-32 (IEEE 802.3, reflected, as zlib's `crc32`) of `bytes`.
+pub fn crc32(bytes: &[u8]) -> u32 {
+    let mut crc = !0u32;
+    for &byte in bytes {
+        crc ^= byte as u32;
+        for _ in 0..8 {
+            let mask = (crc & 1).wrapping_neg();
+            crc = (crc >> 1) ^ (0xEDB8_8320 & mask);
+        }
+    }
+    !crc
+}
+
+fn u16_at(b: &[u8], at: usize) -> u16 {
+    u16::from_le_bytes([b[at], b[at + 1]])
+}
+
+fn f32_at(b: &[u8], at: usize) -> f32 {
+    f32::from_le_bytes([b[at], b[at + 1], b[at + 2], b[at + 3]])
+}
+
+fn task_code(t: GridTaskKind) -> u8 {
+    match t {
+        GridTaskKind::Navigation => 0,
+        GridTaskKind::Unlock => 1,
+        GridTaskKind::Shooting => 2,
+    }
+}
+
+/// A validated policy file, borrowed.
+#[derive(Debug, Clone, Copy)]
+pub struct PolicyFile<'a> {
+    bytes: &'a [u8],
+    header: PolicyHeader,
+}
+
+impl<'a> PolicyFile<'a> {
+    /// Validates `bytes`: length, magic, version, checksum, codes, the input's make-up and
+    /// every goal index, in that order, each failure its own error.
+    pub fn parse(bytes: &'a [u8]) -> Result<Self, PolicyError> {
+        if bytes.len() < HEADER_LEN + 4 {
+            return Err(PolicyError::Truncated {
+                needed: HEADER_LEN + 4,
+                got: bytes.len(),
+            });
+        }
+        if bytes[..8] != MAGIC {
+            return Err(PolicyError::BadMagic);
+        }
+        let version = u16_at(bytes, 8);
+        if version != VERSION {
+            return Err(PolicyError::UnsupportedVersion(version));
+        }
+        let task = match bytes[10] {
+            0 => GridTaskKind::Navigation,
+            1 => GridTaskKind::Unlock,
+            2 => GridTaskKind::Shooting,
+            t => return Err(PolicyError::UnknownTask(t)),
+        };
+        let kind = match bytes[11] {
+            0 => PolicyKind::Exploration,
+            1 => PolicyKind::GoalConditioned,
+            k => return Err(PolicyError::UnknownKind(k)),
+        };
+        let field = |at: usize| u16_at(bytes, at) as usize;
+        let header = PolicyHeader {
+            task,
+            kind,
+            n_agents: field(12),
+            n_actions: field(14),
+            obs_dim: field(16),
+            input: field(18),
+            hidden: field(20),
+            goal_len: field(22),
+            state_dim: field(24),
+            n_goals: field(26),
+        };
+        let needed = header.file_len();
+        if bytes.len() < needed {
+            return Err(PolicyError::Truncated {
+                needed,
+                got: bytes.len(),
+            });
+        }
+        if bytes.len() > needed {
+            return Err(PolicyError::TrailingBytes {
+                expected: needed,
+                got: bytes.len(),
+            });
+        }
+        let stored = u32::from_le_bytes([
+            bytes[needed - 4],
+            bytes[needed - 3],
+            bytes[needed - 2],
+            bytes[needed - 1],
+        ]);
+        let computed = crc32(&bytes[..needed - 4]);
+        if stored != computed {
+            return Err(PolicyError::Checksum { stored, computed });
+        }
+        check_header(&header)?;
+        let file = PolicyFile { bytes, header };
+        for agent in 0..header.n_agents {
+            for j in 0..header.goal_len {
+                let index = file.goal_index(agent, j);
+                if index != PAD && index as usize >= header.state_dim {
+                    return Err(PolicyError::GoalIndex { agent, index });
+                }
+            }
+        }
+        Ok(file)
+    }
+
+    /// The header.
+    pub fn header(&self) -> &PolicyHeader {
+        &self.header
+    }
+
+    /// Slot `j` of `agent`'s individual goal: a state index, or [`PAD`].
+    fn goal_index(&self, agent: usize, j: usize) -> u16 {
+        let g = self.header.goal_len;
+        u16_at(self.bytes, self.header.indices_at() + 2 * (agent * g + j))
+    }
+
+    /// Writes `agent`'s individual goal g_i of the success state `state` into `out` (length
+    /// G): its slots as the file lists them, padding 0.
+    pub fn individual_goal(
+        &self,
+        agent: usize,
+        state: &[f32],
+        out: &mut [f32],
+    ) -> Result<(), PolicyError> {
+        let h = &self.header;
+        if agent >= h.n_agents {
+            return Err(PolicyError::Agent(agent));
+        }
+        check_len("state", h.state_dim, state.len())?;
+        check_len("goal buffer", h.goal_len, out.len())?;
+        for (j, slot) in out.iter_mut().enumerate() {
+            let index = self.goal_index(agent, j);
+            *slot = if index == PAD {
+                0.0
+            } else {
+                state[index as usize]
+            };
+        }
+        Ok(())
+    }
+
+    /// Stored success state `k` into `out` (length S).
+    pub fn goal(&self, k: usize, out: &mut [f32]) -> Result<(), PolicyError> {
+        let h = &self.header;
+        if k >= h.n_goals {
+            return Err(PolicyError::Len {
+                what: "goal index",
+                expected: h.n_goals,
+                got: k,
+            });
+        }
+        check_len("state buffer", h.state_dim, out.len())?;
+        let at = h.goals_at() + 4 * k * h.state_dim;
+        for (d, v) in out.iter_mut().enumerate() {
+            *v = f32_at(self.bytes, at + 4 * d);
+        }
+        Ok(())
+    }
+
+    /// The actor's parameters in [`param_layout`] order.
+    pub fn weights(&self) -> impl Iterator<Item = f32> + 'a {
+        let at = self.header.weights_at();
+        let bytes = self.bytes;
+        (0..self.header.param_count()).map(move |k| f32_at(bytes, at + 4 * k))
+    }
+}
+
+fn check_len(what: &'static str, expected: usize, got: usize) -> Result<(), PolicyError> {
+    if expected == got {
+        Ok(())
+    } else {
+        Err(PolicyError::Len {
+            what,
+            expected,
+            got,
+        })
+    }
+}
+
+fn check_header(h: &PolicyHeader) -> Result<(), PolicyError> {
+    if h.n_agents == 0 || h.n_actions == 0 || h.obs_dim == 0 || h.hidden == 0 {
+        return Err(PolicyError::Inconsistent(
+            "agents, actions, observation and hidden size must all be at least 1",
+        ));
+    }
+    if h.n_actions > 32 {
+        return Err(PolicyError::Capacity {
+            what: "action count",
+            got: h.n_actions,
+            max: 32,
+        });
+    }
+    let goal = match h.kind {
+        PolicyKind::Exploration => 0,
+        PolicyKind::GoalConditioned => h.goal_len,
+    };
+    if h.kind == PolicyKind::Exploration && h.goal_len != 0 {
+        return Err(PolicyError::Inconsistent(
+            "an exploration policy has no goal",
+        ));
+    }
+    if h.input != h.obs_dim + h.n_actions + h.n_agents + goal {
+        return Err(PolicyError::Inconsistent(
+            "input is not observation + actions + agents (+ goal)",
+        ));
+    }
+    Ok(())
+}
+
+/// Writes a policy file into `out` (of exactly [`PolicyHeader::file_len`] bytes):
+/// `indices` holds N·G goal indices (agent-major), `goals` K·S values, `weights` the
+/// [`PolicyHeader::param_count`] parameters. The inverse of [`PolicyFile::parse`].
+pub fn encode(
+    header: &PolicyHeader,
+    indices: &[u16],
+    goals: &[f32],
+    weights: &[f32],
+    out: &mut [u8],
+) -> Result<(), PolicyError> {
+    check_header(header)?;
+    check_len(
+        "goal indices",
+        header.n_agents * header.goal_len,
+        indices.len(),
+    )?;
+    check_len("goals", header.n_goals * header.state_dim, goals.len())?;
+    check_len("weights", header.param_count(), weights.len())?;
+    check_len("policy file buffer", header.file_len(), out.len())?;
+    for &index in indices {
+        if index != PAD && index as usize >= header.state_dim {
+            return Err(PolicyError::GoalIndex { agent: 0, index });
+        }
+    }
+    let fields = [
+        header.n_agents,
+        header.n_actions,
+        header.obs_dim,
+        header.input,
+        header.hidden,
+        header.goal_len,
+        header.state_dim,
+        header.n_goals,
+    ];
+    for (k, &v) in fields.iter().enumerate() {
+        if v > u16::MAX as usize {
+            return Err(PolicyError::Capacity {
+                what: "header field",
+                got: v,
+                max: u16::MAX as usize,
+            });
+        }
+        out[12 + 2 * k..14 + 2 * k].copy_from_slice(&(v as u16).to_le_bytes());
+    }
+    out[..8].copy_from_slice(&MAGIC);
+    out[8..10].copy_from_slice(&VERSION.to_le_bytes());
+    out[10] = task_code(header.task);
+    out[11] = match header.kind {
+        PolicyKind::Exploration => 0,
+        PolicyKind::GoalConditioned => 1,
+    };
+    let mut at = HEADER_LEN;
+    for &index in indices {
+        out[at..at + 2].copy_from_slice(&index.to_le_bytes());
+        at += 2;
+    }
+    for &v in goals.iter().chain(weights) {
+        out[at..at + 4].copy_from_slice(&v.to_le_bytes());
+        at += 4;
+    }
+    let crc = crc32(&out[..at]);
+    out[at..at + 4].copy_from_slice(&crc.to_le_bytes());
+    Ok(())
+}
+
+/// One agent's recurrent state: the hidden vector and its previous action.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AgentState<const H: usize> {
+    /// The GRU's output of the last step (zero at the start of an episode).
+    pub hidden: [f32; H],
+    /// The previous action, `None` before the first.
+    pub prev_action: Option<u8>,
+}
+
+impl<const H: usize> Default for AgentState<H> {
+    fn default() -> Self {
+        AgentState {
+            hidden: [0.0; H],
+            prev_action: None,
+        }
+    }
+}
+
+impl<const H: usize> AgentState<H> {
+    /// Back to the start of an episode.
+    pub fn reset(&mut self) {
+        *self = Self::default();
+    }
+}
+
+/// A policy in fixed storage: up to `P` parameters, hidden size up to `H`, inputs up to `I`.
+#[derive(Debug, Clone)]
+pub struct Policy<const P: usize, const H: usize, const I: usize> {
+    header: PolicyHeader,
+    weights: [f32; P],
+}
+
+fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + libm::expf(-x))
+}
+
+impl<const P: usize, const H: usize, const I: usize> Policy<P, H, I> {
+    /// Copies a validated file's actor into fixed storage, checking the capacities.
+    pub fn load(file: &PolicyFile<'_>) -> Result<Self, PolicyError> {
+        let h = *file.header();
+        for (what, got, max) in [
+            ("parameter count", h.param_count(), P),
+            ("hidden size", h.hidden, H),
+            ("input length", h.input, I),
+        ] {
+            if got > max {
+                return Err(PolicyError::Capacity { what, got, max });
+            }
+        }
+        let mut weights = [0.0f32; P];
+        for (w, v) in weights.iter_mut().zip(file.weights()) {
+            *w = v;
+        }
+        Ok(Policy { header: h, weights })
+    }
+
+    /// The file's header.
+    pub fn header(&self) -> &PolicyHeader {
+        &self.header
+    }
+
+    /// Builds agent `agent`'s network input
+    /// `[obs, onehot(previous action), onehot(agent), goal]` into `out` (length I of the
+    /// file); `goal` is empty for the exploration policy.
+    pub fn write_input(
+        &self,
+        agent: usize,
+        state: &AgentState<H>,
+        obs: &[f32],
+        goal: &[f32],
+        out: &mut [f32],
+    ) -> Result<(), PolicyError> {
+        let h = &self.header;
+        if agent >= h.n_agents {
+            return Err(PolicyError::Agent(agent));
+        }
+        check_len("observation", h.obs_dim, obs.len())?;
+        let g = match h.kind {
+            PolicyKind::Exploration => 0,
+            PolicyKind::GoalConditioned => h.goal_len,
+        };
+        check_len("goal", g, goal.len())?;
+        check_len("input buffer", h.input, out.len())?;
+        let (o, rest) = out.split_at_mut(h.obs_dim);
+        o.copy_from_slice(obs);
+        let (a, rest) = rest.split_at_mut(h.n_actions);
+        for (k, v) in a.iter_mut().enumerate() {
+            *v = (state.prev_action == Some(k as u8)) as u8 as f32;
+        }
+        let (i, rest) = rest.split_at_mut(h.n_agents);
+        for (k, v) in i.iter_mut().enumerate() {
+            *v = (k == agent) as u8 as f32;
+        }
+        rest.copy_from_slice(goal);
+        Ok(())
+    }
+
+    /// One step of the network on `input` (length I): updates `state.hidden` and writes the
+    /// logits of every action into `logits` (length A). *O*(H·(I + H + A)), no allocation.
+    pub fn forward(
+        &self,
+        state: &mut AgentState<H>,
+        input: &[f32],
+        logits: &mut [f32],
+    ) -> Result<(), PolicyError> {
+        let hd = &self.header;
+        let (ni, nh, na) = (hd.input, hd.hidden, hd.n_actions);
+        check_len("input", ni, input.len())?;
+        check_len("logits buffer", na, logits.len())?;
+        let mut at = 0;
+        let mut take = |n: usize| {
+            let s = &self.weights[at..at + n];
+            at += n;
+            s
+        };
+        let (fc_w, fc_b) = (take(nh * ni), take(nh));
+        let (w_ih, w_hh) = (take(3 * nh * nh), take(3 * nh * nh));
+        let (b_ih, b_hh) = (take(3 * nh), take(3 * nh));
+        let (ln_w, ln_b) = (take(nh), take(nh));
+        let (head_w, head_b) = (take(na * nh), take(na));
+        let mut z = [0.0f32; H];
+        for j in 0..nh {
+            let row = &fc_w[j * ni..(j + 1) * ni];
+            let mut v = fc_b[j];
+            for (w, x) in row.iter().zip(input) {
+                v += w * x;
+            }
+            z[j] = v.max(0.0);
+        }
+        let mut h_new = [0.0f32; H];
+        let h = &state.hidden;
+        let dot = |w: &[f32], v: &[f32; H]| -> f32 {
+            let mut s = 0.0f32;
+            for (a, b) in w.iter().zip(&v[..nh]) {
+                s += a * b;
+            }
+            s
+        };
+        for k in 0..nh {
+            let gate = |g: usize, v: &[f32; H], w: &[f32], b: &[f32]| {
+                let r = g * nh + k;
+                dot(&w[r * nh..(r + 1) * nh], v) + b[r]
+            };
+            let r = sigmoid(gate(0, &z, w_ih, b_ih) + gate(0, h, w_hh, b_hh));
+            let u = sigmoid(gate(1, &z, w_ih, b_ih) + gate(1, h, w_hh, b_hh));
+            let n = libm::tanhf(gate(2, &z, w_ih, b_ih) + r * gate(2, h, w_hh, b_hh));
+            h_new[k] = (1.0 - u) * n + u * h[k];
+        }
+        state.hidden[..nh].copy_from_slice(&h_new[..nh]);
+        // LayerNorm on the head path only.
+        let mean = h_new[..nh].iter().sum::<f32>() / nh as f32;
+        let var = h_new[..nh]
+            .iter()
+            .map(|v| (v - mean) * (v - mean))
+            .sum::<f32>()
+            / nh as f32;
+        let rstd = 1.0 / libm::sqrtf(var + LN_EPS);
+        let mut y = [0.0f32; H];
+        for k in 0..nh {
+            y[k] = (h_new[k] - mean) * rstd * ln_w[k] + ln_b[k];
+        }
+        for (c, l) in logits.iter_mut().enumerate() {
+            *l = head_b[c] + dot(&head_w[c * nh..(c + 1) * nh], &y);
+        }
+        Ok(())
+    }
+
+    /// One decision: the network step on `input`, then the greedy action (`rng` `None`: the
+    /// highest logit among the available actions, the lowest index on ties) or one sampled
+    /// from the masked softmax. Records the action as the previous one. An empty mask gives
+    /// action 0 (stay).
+    pub fn act(
+        &self,
+        state: &mut AgentState<H>,
+        input: &[f32],
+        avail: ActionMask,
+        rng: Option<&mut Rng>,
+    ) -> Result<u8, PolicyError> {
+        let na = self.header.n_actions;
+        let mut logits = [0.0f32; 32];
+        self.forward(state, input, &mut logits[..na])?;
+        let allowed = |a: usize| avail.contains(a as u8);
+        let mut best: Option<usize> = None;
+        for a in (0..na).filter(|&a| allowed(a)) {
+            if best.is_none_or(|b| logits[a] > logits[b]) {
+                best = Some(a);
+            }
+        }
+        let Some(best) = best else {
+            state.prev_action = Some(0);
+            return Ok(0);
+        };
+        let action = match rng {
+            None => best,
+            Some(rng) => {
+                let mut p = [0.0f32; 32];
+                let mut total = 0.0f32;
+                for a in (0..na).filter(|&a| allowed(a)) {
+                    p[a] = libm::expf(logits[a] - logits[best]);
+                    total += p[a];
+                }
+                let u = rng.next_f32() * total;
+                let mut acc = 0.0f32;
+                let mut pick = best;
+                for a in (0..na).filter(|&a| allowed(a)) {
+                    acc += p[a];
+                    if u < acc {
+                        pick = a;
+                        break;
+                    }
+                }
+                pick
+            }
+        };
+        state.prev_action = Some(action as u8);
+        Ok(action as u8)
+    }
+}

@@ -1,0 +1,340 @@
+//! The policy file: round trip, every refusal, capacities, the checksum's reference value, and
+//! the forward pass and action choice against hand-worked values.
+
+use isa_core::env::ActionMask;
+use isa_core::grid::GridTaskKind;
+use isa_core::policy::{
+    crc32, encode, param_layout, AgentState, Policy, PolicyError, PolicyFile, PolicyHeader,
+    PolicyKind, HEADER_LEN, PAD,
+};
+use isa_core::rng::Rng;
+
+fn header() -> PolicyHeader {
+    PolicyHeader {
+        task: GridTaskKind::Navigation,
+        kind: PolicyKind::GoalConditioned,
+        n_agents: 2,
+        n_actions: 5,
+        obs_dim: 6,
+        input: 6 + 5 + 2 + 3,
+        hidden: 4,
+        goal_len: 3,
+        state_dim: 8,
+        n_goals: 2,
+    }
+}
+
+/// A valid file: indices, goals and weights all distinct so that a mix-up shows.
+fn file(h: &PolicyHeader) -> (Vec<u8>, Vec<u16>, Vec<f32>, Vec<f32>) {
+    let indices = vec![0, 1, 4, 2, 3, PAD];
+    let goals: Vec<f32> = (0..h.n_goals * h.state_dim)
+        .map(|k| k as f32 + 0.5)
+        .collect();
+    let weights: Vec<f32> = (0..h.param_count())
+        .map(|k| ((k * 37 % 101) as f32 - 50.0) / 100.0)
+        .collect();
+    let mut out = vec![0u8; h.file_len()];
+    encode(h, &indices, &goals, &weights, &mut out).unwrap();
+    (out, indices, goals, weights)
+}
+
+/// Recomputes the checksum after an edit.
+fn reseal(bytes: &mut [u8]) {
+    let n = bytes.len();
+    let crc = crc32(&bytes[..n - 4]);
+    bytes[n - 4..].copy_from_slice(&crc.to_le_bytes());
+}
+
+#[test]
+fn crc32_matches_the_reference_check_value() {
+    assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
+    assert_eq!(crc32(b""), 0);
+}
+
+#[test]
+fn a_file_round_trips() {
+    let h = header();
+    let (bytes, _, goals, weights) = file(&h);
+    assert_eq!(bytes.len(), h.file_len());
+    assert_eq!(&bytes[..8], b"ISAPOLCY");
+    let f = PolicyFile::parse(&bytes).unwrap();
+    assert_eq!(*f.header(), h);
+    assert_eq!(f.weights().collect::<Vec<_>>(), weights);
+    let mut g = vec![0.0; h.state_dim];
+    f.goal(1, &mut g).unwrap();
+    assert_eq!(g, goals[h.state_dim..]);
+    // Agent 0's goal takes state values 0, 1, 4; agent 1's 2, 3 and a padding 0.
+    let state: Vec<f32> = (0..8).map(|k| 10.0 + k as f32).collect();
+    let mut gi = [0.0f32; 3];
+    f.individual_goal(0, &state, &mut gi).unwrap();
+    assert_eq!(gi, [10.0, 11.0, 14.0]);
+    f.individual_goal(1, &state, &mut gi).unwrap();
+    assert_eq!(gi, [12.0, 13.0, 0.0]);
+    assert_eq!(
+        f.individual_goal(2, &state, &mut gi),
+        Err(PolicyError::Agent(2))
+    );
+    assert_eq!(
+        f.goal(2, &mut g),
+        Err(PolicyError::Len {
+            what: "goal index",
+            expected: 2,
+            got: 2
+        })
+    );
+    let names: Vec<&str> = param_layout(16, 4, 5).iter().map(|p| p.0).collect();
+    assert_eq!(names[0], "fc.weight");
+    assert_eq!(names[9], "head.bias");
+}
+
+#[test]
+fn every_problem_is_its_own_error() {
+    let h = header();
+    let (good, ..) = file(&h);
+    let n = good.len();
+    assert_eq!(
+        PolicyFile::parse(&good[..10]).unwrap_err(),
+        PolicyError::Truncated {
+            needed: HEADER_LEN + 4,
+            got: 10
+        }
+    );
+    assert_eq!(
+        PolicyFile::parse(&good[..n - 1]).unwrap_err(),
+        PolicyError::Truncated {
+            needed: n,
+            got: n - 1
+        }
+    );
+    let mut long = good.clone();
+    long.push(0);
+    assert_eq!(
+        PolicyFile::parse(&long).unwrap_err(),
+        PolicyError::TrailingBytes {
+            expected: n,
+            got: n + 1
+        }
+    );
+    let mut b = good.clone();
+    b[0] = b'X';
+    assert_eq!(PolicyFile::parse(&b).unwrap_err(), PolicyError::BadMagic);
+    let mut b = good.clone();
+    b[8] = 2;
+    assert_eq!(
+        PolicyFile::parse(&b).unwrap_err(),
+        PolicyError::UnsupportedVersion(2)
+    );
+    let mut b = good.clone();
+    b[10] = 9;
+    assert_eq!(
+        PolicyFile::parse(&b).unwrap_err(),
+        PolicyError::UnknownTask(9)
+    );
+    let mut b = good.clone();
+    b[11] = 7;
+    assert_eq!(
+        PolicyFile::parse(&b).unwrap_err(),
+        PolicyError::UnknownKind(7)
+    );
+    // One flipped bit in the weights.
+    let mut b = good.clone();
+    b[n - 10] ^= 0x10;
+    assert!(matches!(
+        PolicyFile::parse(&b).unwrap_err(),
+        PolicyError::Checksum { .. }
+    ));
+    // A goal index beyond the state, with a valid checksum.
+    let mut b = good.clone();
+    b[HEADER_LEN..HEADER_LEN + 2].copy_from_slice(&8u16.to_le_bytes());
+    reseal(&mut b);
+    assert_eq!(
+        PolicyFile::parse(&b).unwrap_err(),
+        PolicyError::GoalIndex { agent: 0, index: 8 }
+    );
+    // An input length that does not add up (encode refuses it too).
+    let mut bad = h;
+    bad.input += 1;
+    let mut out = vec![0u8; bad.file_len()];
+    let weights = vec![0.0; bad.param_count()];
+    let goals = vec![0.0; bad.n_goals * bad.state_dim];
+    assert!(matches!(
+        encode(&bad, &[0; 6], &goals, &weights, &mut out),
+        Err(PolicyError::Inconsistent(_))
+    ));
+    let mut b = good.clone();
+    b[18..20].copy_from_slice(&17u16.to_le_bytes());
+    b.extend_from_slice(&[0; 16]); // the 4 more fc weights a 17-wide input has
+    reseal(&mut b);
+    assert!(matches!(
+        PolicyFile::parse(&b).unwrap_err(),
+        PolicyError::Inconsistent(_)
+    ));
+}
+
+#[test]
+fn capacities_are_checked_on_load() {
+    let h = header();
+    let (bytes, ..) = file(&h);
+    let f = PolicyFile::parse(&bytes).unwrap();
+    assert!(Policy::<1024, 16, 32>::load(&f).is_ok());
+    assert_eq!(
+        Policy::<1024, 3, 32>::load(&f).unwrap_err(),
+        PolicyError::Capacity {
+            what: "hidden size",
+            got: 4,
+            max: 3
+        }
+    );
+    assert!(matches!(
+        Policy::<100, 16, 32>::load(&f).unwrap_err(),
+        PolicyError::Capacity {
+            what: "parameter count",
+            ..
+        }
+    ));
+    assert!(matches!(
+        Policy::<1024, 16, 8>::load(&f).unwrap_err(),
+        PolicyError::Capacity {
+            what: "input length",
+            ..
+        }
+    ));
+}
+
+/// A 1-input, 1-unit, 2-action network worked by hand (in f64).
+#[test]
+fn forward_pass_matches_a_hand_worked_step() {
+    let h = PolicyHeader {
+        task: GridTaskKind::Unlock,
+        kind: PolicyKind::Exploration,
+        n_agents: 1,
+        n_actions: 2,
+        obs_dim: 1,
+        input: 4,
+        hidden: 1,
+        goal_len: 0,
+        state_dim: 4,
+        n_goals: 0,
+    };
+    // fc (1x4, 1), w_ih (3x1), w_hh (3x1), b_ih (3), b_hh (3), ln (1, 1), head (2x1, 2)
+    let weights = [
+        0.5, 0.1, -0.2, 0.3, 0.05, // fc
+        0.4, -0.6, 0.9, // w_ih (r, z, n)
+        0.2, 0.3, -0.5, // w_hh
+        0.01, 0.02, 0.03, // b_ih
+        -0.01, 0.04, 0.05, // b_hh
+        1.5, 0.25, // ln
+        2.0, -1.0, // head weight
+        0.1, 0.2, // head bias
+    ];
+    assert_eq!(weights.len(), h.param_count());
+    let mut bytes = vec![0u8; h.file_len()];
+    encode(&h, &[], &[], &weights, &mut bytes).unwrap();
+    let p = Policy::<64, 4, 8>::load(&PolicyFile::parse(&bytes).unwrap()).unwrap();
+    let mut st = AgentState::<4>::default();
+    st.hidden[0] = 0.7;
+    st.prev_action = Some(1);
+    let mut input = [0.0f32; 4];
+    p.write_input(0, &st, &[2.0], &[], &mut input).unwrap();
+    assert_eq!(input, [2.0, 0.0, 1.0, 1.0]);
+    let mut logits = [0.0f32; 2];
+    p.forward(&mut st, &input, &mut logits).unwrap();
+
+    let sig = |x: f64| 1.0 / (1.0 + (-x).exp());
+    let x = [2.0f64, 0.0, 1.0, 1.0];
+    let w: Vec<f64> = weights.iter().map(|&v| v as f64).collect();
+    let z = (w[0] * x[0] + w[1] * x[1] + w[2] * x[2] + w[3] * x[3] + w[4]).max(0.0);
+    let hp = 0.7f64;
+    let r = sig(w[5] * z + w[11] + w[8] * hp + w[14]);
+    let u = sig(w[6] * z + w[12] + w[9] * hp + w[15]);
+    let n = (w[7] * z + w[13] + r * (w[10] * hp + w[16])).tanh();
+    let h1 = (1.0 - u) * n + u * hp;
+    // LayerNorm over one unit: the centred value is 0, so y is the bias.
+    let y = w[18];
+    let want = [w[19] * y + w[21], w[20] * y + w[22]];
+    assert!(
+        (st.hidden[0] as f64 - h1).abs() < 1e-6,
+        "{} vs {h1}",
+        st.hidden[0]
+    );
+    for (got, want) in logits.iter().zip(want) {
+        assert!((*got as f64 - want).abs() < 1e-6, "{got} vs {want}");
+    }
+}
+
+#[test]
+fn actions_respect_the_mask_and_sample_the_softmax() {
+    let h = header();
+    let (bytes, ..) = file(&h);
+    let p = Policy::<1024, 16, 32>::load(&PolicyFile::parse(&bytes).unwrap()).unwrap();
+    let input: Vec<f32> = (0..h.input).map(|k| (k as f32 * 0.3).sin()).collect();
+    let mut logits = [0.0f32; 5];
+    p.forward(&mut AgentState::default(), &input, &mut logits)
+        .unwrap();
+    let argmax = |mask: u32| {
+        (0..5)
+            .filter(|&a| mask >> a & 1 == 1)
+            .max_by(|&a, &b| logits[a].total_cmp(&logits[b]).then(b.cmp(&a)))
+            .unwrap()
+    };
+    for mask in [0b11111u32, 0b00110, 0b10001, 0b01000] {
+        let mut st = AgentState::<16>::default();
+        let a = p.act(&mut st, &input, ActionMask(mask), None).unwrap();
+        assert_eq!(a as usize, argmax(mask), "mask {mask:05b}");
+        assert_eq!(st.prev_action, Some(a));
+    }
+    let mut st = AgentState::<16>::default();
+    assert_eq!(p.act(&mut st, &input, ActionMask(0), None).unwrap(), 0);
+    // Sampling: frequencies follow the masked softmax.
+    let mask = 0b10111u32;
+    let allowed: Vec<usize> = (0..5).filter(|&a| mask >> a & 1 == 1).collect();
+    let z: f64 = allowed.iter().map(|&a| (logits[a] as f64).exp()).sum();
+    let mut counts = [0usize; 5];
+    let mut rng = Rng::new(3);
+    let draws = 20_000;
+    for _ in 0..draws {
+        let mut st = AgentState::<16>::default();
+        let a = p
+            .act(&mut st, &input, ActionMask(mask), Some(&mut rng))
+            .unwrap();
+        counts[a as usize] += 1;
+    }
+    assert_eq!(counts[3], 0, "a masked action is never drawn");
+    for &a in &allowed {
+        let want = (logits[a] as f64).exp() / z;
+        let got = counts[a] as f64 / draws as f64;
+        assert!((got - want).abs() < 0.015, "action {a}: {got} vs {want}");
+    }
+}
+
+#[test]
+fn inputs_are_checked() {
+    let h = header();
+    let (bytes, ..) = file(&h);
+    let p = Policy::<1024, 16, 32>::load(&PolicyFile::parse(&bytes).unwrap()).unwrap();
+    let st = AgentState::<16>::default();
+    let mut out = vec![0.0; h.input];
+    assert_eq!(
+        p.write_input(0, &st, &[0.0; 5], &[0.0; 3], &mut out),
+        Err(PolicyError::Len {
+            what: "observation",
+            expected: 6,
+            got: 5
+        })
+    );
+    assert_eq!(
+        p.write_input(0, &st, &[0.0; 6], &[], &mut out),
+        Err(PolicyError::Len {
+            what: "goal",
+            expected: 3,
+            got: 0
+        })
+    );
+    assert_eq!(
+        p.write_input(5, &st, &[0.0; 6], &[0.0; 3], &mut out),
+        Err(PolicyError::Agent(5))
+    );
+    let mut st = AgentState::<16>::default();
+    assert!(p.forward(&mut st, &out[1..], &mut [0.0; 5]).is_err());
+    assert!(p.forward(&mut st, &out, &mut [0.0; 4]).is_err());
+}
