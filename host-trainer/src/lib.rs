@@ -4,9 +4,11 @@
 //! - [`scope`]: the influence-scope phase (data collection on the host, every computation in
 //!   isa-core) and its report;
 //! - [`heatmap`]: the score heat maps (the paper's Fig. 4a/4b);
-//! - [`replay`]: stepping a task from JSON lines.
+//! - [`replay`]: stepping a task from JSON lines;
+//! - [`export`]: a trained run's policy as an `.isa` file.
 
 pub mod config;
+pub mod export;
 pub mod fused;
 pub mod heatmap;
 pub mod kernel;

@@ -9,6 +9,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use host_trainer::config::TrainConfig;
+use host_trainer::export;
 use host_trainer::scope::{self, ScopeConfig, Scoring};
 use host_trainer::task::{make_task, TaskName};
 use host_trainer::train::{self, TrainOptions};
@@ -38,6 +39,21 @@ enum Command {
     Train(TrainArgs),
     /// Time one rollout batch and one PPO update with a task's training settings.
     Bench(BenchArgs),
+    /// Write a trained run's policy as a checked `.isa` file for decentralised execution.
+    Export(ExportArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct ExportArgs {
+    /// The run directory (`isa train --out`).
+    #[arg(long)]
+    run: PathBuf,
+    /// Which policy: the goal-conditioned one (phase C) or the exploration one (phase B).
+    #[arg(long, value_enum, default_value_t = export::Which::Goal)]
+    policy: export::Which,
+    /// Output file (default: RUN/policy-goal.isa or RUN/policy-explore.isa).
+    #[arg(long)]
+    out: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -261,6 +277,30 @@ fn run_bench(args: BenchArgs) -> Result<()> {
     Ok(())
 }
 
+fn run_export(args: ExportArgs) -> Result<()> {
+    let (h, bytes) = export::export(&args.run, args.policy)?;
+    let out = args
+        .out
+        .unwrap_or_else(|| export::default_out(&args.run, args.policy));
+    std::fs::write(&out, &bytes).with_context(|| format!("writing {}", out.display()))?;
+    println!(
+        "{}: {:?} policy of {:?}, {} agents, input {}, hidden {}, {} actions, goal {}, \
+         {} stored goals, {} parameters, {} bytes",
+        out.display(),
+        h.kind,
+        h.task,
+        h.n_agents,
+        h.input,
+        h.hidden,
+        h.n_actions,
+        h.goal_len,
+        h.n_goals,
+        h.param_count(),
+        bytes.len()
+    );
+    Ok(())
+}
+
 fn main() -> ExitCode {
     // candle on tensors this small is several times slower on two threads than on one (see
     // the README); make one thread the default. Set before any thread exists.
@@ -273,6 +313,7 @@ fn main() -> ExitCode {
         Command::Replay(args) => run_replay(args),
         Command::Train(args) => run_train(args),
         Command::Bench(args) => run_bench(args),
+        Command::Export(args) => run_export(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

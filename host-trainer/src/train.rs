@@ -239,7 +239,7 @@ impl Features {
         Ok(())
     }
 
-    /// `[obs_i, onehot(prev action), onehot(i), g_i]` into `out`.
+    /// `[obs_i, onehot(prev action), onehot(i), g_i]` into `out` (see [`agent_input`]).
     fn write(
         &self,
         env: &GridTask,
@@ -248,20 +248,34 @@ impl Features {
         goal: Option<&[f32]>,
         out: &mut Vec<f32>,
     ) -> Result<()> {
-        let start = out.len();
-        out.resize(start + self.obs_dim, 0.0);
-        env.write_obs(agent, &mut out[start..])?;
-        for a in 0..self.n_actions {
-            out.push((a == prev) as u8 as f32);
-        }
-        for i in 0..self.n_agents {
-            out.push((i == agent) as u8 as f32);
-        }
-        if let Some(g) = goal {
-            out.extend_from_slice(g);
-        }
-        Ok(())
+        agent_input(env, agent, prev, goal, out)
     }
+}
+
+/// Appends agent `agent`'s network input `[obs_i, onehot(prev, A), onehot(agent, N), g_i]`
+/// to `out`: `prev` is its previous action (`A` or more before the first: an all-zero
+/// one-hot) and `goal` its padded individual goal (phase C only). The layout of
+/// [`isa_core::policy`]'s files, which the decentralised agents rebuild on their own.
+pub fn agent_input(
+    env: &GridTask,
+    agent: usize,
+    prev: usize,
+    goal: Option<&[f32]>,
+    out: &mut Vec<f32>,
+) -> Result<()> {
+    let start = out.len();
+    out.resize(start + env.obs_dim(), 0.0);
+    env.write_obs(agent, &mut out[start..])?;
+    for a in 0..env.n_actions() {
+        out.push((a == prev) as u8 as f32);
+    }
+    for i in 0..env.n_agents() {
+        out.push((i == agent) as u8 as f32);
+    }
+    if let Some(g) = goal {
+        out.extend_from_slice(g);
+    }
+    Ok(())
 }
 
 /// The ISA state shared by the phases.

@@ -1,0 +1,232 @@
+//! `isa export` and the core's forward pass against the candle network: on recorded episodes
+//! of the real task, the core agent (its own input, its own goal from the file) and the
+//! trainer's network agree on every logit within 1e-5 and on every greedy action.
+
+use std::path::PathBuf;
+
+use candle_core::Tensor;
+use host_trainer::export::{export, RunScopes, Which};
+use host_trainer::ppo::Learner;
+use host_trainer::scope::{self, ScopeConfig, Scoring};
+use host_trainer::task::{make_task, TaskName};
+use host_trainer::train::{agent_input, EXPLORE_POLICY, GOAL_POLICY};
+use isa_core::env::MultiAgentEnv;
+use isa_core::policy::{AgentState, Policy, PolicyError, PolicyFile, PolicyKind};
+use isa_core::rng::Rng;
+
+type CorePolicy = Policy<4096, 64, 128>;
+
+/// A run directory as `isa train` leaves it: scopes, goals, and (random) networks for both
+/// policies.
+fn run_dir(task: TaskName, n: usize, tag: &str) -> (PathBuf, usize) {
+    let dir = std::env::temp_dir().join(format!("isa-export-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = ScopeConfig {
+        task,
+        agents: n,
+        seed: 0,
+        delta: 0.3,
+        transitions: 2000,
+        episodes_per_draw: 8,
+        scoring: Scoring::Conditioned,
+        w_bin: 0.05,
+        windows: 1,
+    };
+    let mut env = make_task(task, Some(n)).unwrap();
+    let report = scope::analyse(&scope::collect(&mut env, &cfg).unwrap(), &cfg).unwrap();
+    serde_json::to_writer(
+        std::fs::File::create(dir.join("scope.json")).unwrap(),
+        &report,
+    )
+    .unwrap();
+    // Goals: states reached by random play.
+    let mut rng = Rng::new(4);
+    let mut goals = Vec::new();
+    env.reset(0);
+    for _ in 0..5 {
+        for _ in 0..7 {
+            let acts: Vec<u8> = (0..n)
+                .map(|_| rng.below(env.n_actions() as u32) as u8)
+                .collect();
+            if env.step(&acts).unwrap().done {
+                env.reset(0);
+            }
+        }
+        let mut s = vec![0.0; env.state_dim()];
+        env.write_state(&mut s).unwrap();
+        goals.push(s);
+    }
+    std::fs::write(
+        dir.join("goals.json"),
+        serde_json::to_string(&goals).unwrap(),
+    )
+    .unwrap();
+    let g = report.scopes.goal_len();
+    let base = env.obs_dim() + env.n_actions() + n;
+    for (file, width) in [(EXPLORE_POLICY, base), (GOAL_POLICY, base + g)] {
+        let learner = Learner::new(width, 12, env.n_actions(), 5e-4, 1e-5, &mut rng).unwrap();
+        // The actor's head at gain 1 rather than 0.01, so that logits are of order 1 and the
+        // greedy actions differ from step to step.
+        let head = learner.actor_vars.data().lock().unwrap()["actor.head.weight"].clone();
+        head.set(&(head.as_tensor() * 100.0).unwrap()).unwrap();
+        learner.save(&dir.join(file)).unwrap();
+    }
+    (dir, g)
+}
+
+/// Plays `episodes` greedy episodes with the core agents and checks the candle network on
+/// the same inputs at every step.
+fn check_parity(task: TaskName, n: usize, which: Which) {
+    let (dir, _) = run_dir(task, n, &format!("{task:?}-{which:?}"));
+    let (header, bytes) = export(&dir, which).unwrap();
+    let file = PolicyFile::parse(&bytes).unwrap();
+    assert_eq!(*file.header(), header);
+    let core = CorePolicy::load(&file).unwrap();
+    // The trainer's network, loaded from the same safetensors.
+    let width = header.input;
+    let mut learner =
+        Learner::new(width, 12, header.n_actions, 5e-4, 1e-5, &mut Rng::new(99)).unwrap();
+    let which_file = match which {
+        Which::Goal => GOAL_POLICY,
+        Which::Explore => EXPLORE_POLICY,
+    };
+    learner.actor_vars.load(dir.join(which_file)).unwrap();
+    let mut env = make_task(task, Some(n)).unwrap();
+    let a_n = env.n_actions();
+    let (mut steps, mut worst) = (0usize, 0.0f32);
+    let mut distinct = std::collections::BTreeSet::new();
+    for episode in 0..3 {
+        env.reset(episode);
+        let mut states = vec![AgentState::<64>::default(); n];
+        let mut prevs = vec![a_n; n];
+        let goals: Vec<Vec<f32>> = (0..n)
+            .map(|i| {
+                let mut g = vec![0.0; header.goal_len];
+                if header.kind == PolicyKind::GoalConditioned {
+                    let mut s = vec![0.0; header.state_dim];
+                    file.goal(episode as usize % header.n_goals, &mut s)
+                        .unwrap();
+                    file.individual_goal(i, &s, &mut g).unwrap();
+                }
+                g
+            })
+            .collect();
+        let mut h = learner.actor.zero_hidden(n).unwrap();
+        while !env.is_done() {
+            let mut trainer_x = Vec::new();
+            let mut acts = Vec::with_capacity(n);
+            let mut core_logits = Vec::new();
+            for i in 0..n {
+                let goal = (header.kind == PolicyKind::GoalConditioned).then_some(&goals[i][..]);
+                agent_input(&env, i, prevs[i], goal, &mut trainer_x).unwrap();
+                let mut obs = vec![0.0; env.obs_dim()];
+                env.write_obs(i, &mut obs).unwrap();
+                let mut x = vec![0.0; width];
+                let g = goal.unwrap_or(&[]);
+                core.write_input(i, &states[i], &obs, g, &mut x).unwrap();
+                assert_eq!(
+                    x,
+                    trainer_x[i * width..(i + 1) * width],
+                    "agent {i}'s input"
+                );
+                let mut logits = vec![0.0; a_n];
+                let mut probe = states[i];
+                core.forward(&mut probe, &x, &mut logits).unwrap();
+                let a = core
+                    .act(&mut states[i], &x, env.avail_actions(i), None)
+                    .unwrap();
+                assert_eq!(probe.hidden, states[i].hidden);
+                core_logits.push(logits);
+                acts.push(a);
+            }
+            let xt = Tensor::from_vec(trainer_x, (n, width), learner.device()).unwrap();
+            let (logits, h_new) = learner.actor.step(&xt, &h).unwrap();
+            h = h_new;
+            let logits = logits.to_vec2::<f32>().unwrap();
+            for i in 0..n {
+                for (a, (&c, &t)) in core_logits[i].iter().zip(&logits[i]).enumerate() {
+                    worst = worst.max((c - t).abs());
+                    assert!((c - t).abs() < 1e-5, "agent {i} action {a}: {c} vs {t}");
+                }
+                // The trainer's greedy choice: highest available logit, lowest index on ties.
+                let mask = env.avail_actions(i);
+                let greedy = (0..a_n)
+                    .filter(|&a| mask.contains(a as u8))
+                    .max_by(|&x, &y| logits[i][x].total_cmp(&logits[i][y]).then(y.cmp(&x)))
+                    .unwrap_or(0);
+                assert_eq!(acts[i] as usize, greedy, "agent {i}'s greedy action");
+                prevs[i] = acts[i] as usize;
+                distinct.insert(acts[i]);
+            }
+            env.step(&acts).unwrap();
+            steps += 1;
+        }
+    }
+    assert!(steps >= 20, "{steps} steps checked");
+    assert!(
+        distinct.len() >= 2,
+        "the greedy agents use more than one action"
+    );
+    assert!(worst < 1e-5);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn goal_policy_parity_on_navigation() {
+    check_parity(TaskName::Navigation, 7, Which::Goal);
+}
+
+#[test]
+fn exploration_policy_parity_on_shooting() {
+    check_parity(TaskName::Shooting, 3, Which::Explore);
+}
+
+#[test]
+fn goal_policy_parity_on_unlock() {
+    check_parity(TaskName::Unlock, 7, Which::Goal);
+}
+
+#[test]
+fn goal_slots_follow_the_scopes() {
+    let (dir, g) = run_dir(TaskName::Navigation, 3, "slots");
+    let scopes = RunScopes::read(&dir).unwrap();
+    assert_eq!(scopes.goal_len(), g);
+    let idx = scopes.goal_indices();
+    assert_eq!(idx.len(), 3 * g);
+    for (i, slots) in idx.chunks(g).enumerate() {
+        let want: Vec<u16> = scopes
+            .d_c
+            .iter()
+            .chain(&scopes.d_special[i])
+            .map(|&d| d as u16)
+            .collect();
+        assert_eq!(&slots[..want.len()], &want[..], "agent {i}");
+        assert!(slots[want.len()..].iter().all(|&s| s == 0xFFFF));
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn export_refuses_a_run_without_the_policy() {
+    let (dir, _) = run_dir(TaskName::Shooting, 3, "missing");
+    std::fs::remove_file(dir.join(GOAL_POLICY)).unwrap();
+    let err = export(&dir, Which::Goal).unwrap_err().to_string();
+    assert!(err.contains("never reached phase C"), "{err}");
+    // A network of another shape.
+    let mut rng = Rng::new(1);
+    Learner::new(5, 12, 6, 5e-4, 1e-5, &mut rng)
+        .unwrap()
+        .save(&dir.join(GOAL_POLICY))
+        .unwrap();
+    let err = format!("{:#}", export(&dir, Which::Goal).unwrap_err());
+    assert!(err.contains("does not fit shooting"), "{err}");
+    // A damaged file is refused by the parser.
+    let (_, mut bytes) = export(&dir, Which::Explore).unwrap();
+    let n = bytes.len();
+    bytes[n / 2] ^= 1;
+    assert!(matches!(
+        PolicyFile::parse(&bytes),
+        Err(PolicyError::Checksum { .. })
+    ));
+    std::fs::remove_dir_all(&dir).ok();
+}
