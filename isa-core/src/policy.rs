@@ -28,7 +28,8 @@
 //! `[obs_i, onehot(previous action, A; all zero before the first), onehot(i, N), g_i]`.
 //!
 //! [`PolicyFile::parse`] validates a file once (each problem its own [`PolicyError`]);
-//! [`Policy::load`] copies it into fixed-capacity storage; [`Policy::step`] runs one decision.
+//! [`Policy::load`] copies it into fixed-capacity storage; [`Policy::act`] makes one decision
+//! ([`Policy::write_input`] builds its input, [`Policy::forward`] runs the network).
 
 use core::fmt;
 
