@@ -712,7 +712,7 @@ pub fn actor_loss(
             }
             let mut z = 0.0f32;
             for l in &logp[..na] {
-                z += exp(l - max);
+                z += (l - max).exp();
             }
             // (l - max) - ln z, in this order: with every action masked, `max + ln z` would
             // round back to `max` (-1e10) and lose the uniform distribution.
@@ -720,7 +720,9 @@ pub fn actor_loss(
             let (mut ent, mut mass) = (0.0f32, 0.0f32);
             for a in 0..na {
                 logp[a] = (logp[a] - max) - ln_z;
-                prob[a] = exp(logp[a]);
+                // (std's exp: masked actions must get exactly 0, not a denormal that would
+                // slow every pass after it many times over.)
+                prob[a] = logp[a].exp();
                 let m = tg.avail[base + a * b + q];
                 ent -= m * prob[a] * logp[a];
                 mass += m * prob[a];

@@ -423,6 +423,40 @@ fn a_refilled_batch_runs_as_a_fresh_one() -> Result<()> {
     Ok(())
 }
 
+/// Masked actions get a gradient of exactly 0, not a tiny denormal (which would make every
+/// later pass through the network many times slower).
+#[test]
+fn masked_actions_get_exactly_zero_gradient() -> Result<()> {
+    let (_varmap, net) = network(4, "actor", 17)?;
+    let seqs = sequences(4, &mut Rng::new(18));
+    let data = fused_batch(&seqs, 4)?;
+    let params = net.flat_parameters()?.to_vec1::<f32>()?;
+    let mut tape = Tape::default();
+    kernel::forward(net.dims(), &params, &data.batch, &mut tape);
+    kernel::actor_loss(&data.batch, 4, &data.targets, 0.2, 0.01, &mut tape);
+    let (b, mut masked) = (data.batch.b, 0);
+    for t in 0..data.batch.t {
+        for k in 0..data.batch.active[t] {
+            let avail: Vec<f32> = (0..4)
+                .map(|a| data.targets.avail[(t * 4 + a) * b + k])
+                .collect();
+            if avail.iter().all(|&m| m == 0.0) {
+                continue; // the uniform fallback: every action has a gradient
+            }
+            for (a, &m) in avail.iter().enumerate() {
+                let g = tape.dout[(t * 4 + a) * b + k];
+                assert!(g.is_finite() && (g == 0.0 || g.is_normal()), "{g}");
+                if m == 0.0 {
+                    assert_eq!(g, 0.0, "step {t}, sequence {k}, action {a}");
+                    masked += 1;
+                }
+            }
+        }
+    }
+    assert!(masked > 5, "{masked} masked actions checked");
+    Ok(())
+}
+
 #[test]
 fn objective_refuses_mismatched_shapes() -> Result<()> {
     let (_varmap, net) = network(3, "actor", 9)?;
