@@ -1,0 +1,230 @@
+//! `firmware-sim`: run an exported policy decentralised, one node per agent.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand, ValueEnum};
+use firmware_sim::link::Faults;
+use firmware_sim::world::{centralised, run, Report, RunConfig};
+use isa_core::grid::GridTaskKind;
+use isa_core::policy::PolicyFile;
+
+#[derive(Parser, Debug)]
+#[command(name = "firmware-sim", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Play episodes with one node per agent over faulty links; report success and costs.
+    Run(RunArgs),
+    /// The success rate against the message drop rate (a table).
+    Sweep(SweepArgs),
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum Task {
+    Navigation,
+    Shooting,
+    Unlock,
+}
+
+impl Task {
+    fn kind(self) -> GridTaskKind {
+        match self {
+            Task::Navigation => GridTaskKind::Navigation,
+            Task::Shooting => GridTaskKind::Shooting,
+            Task::Unlock => GridTaskKind::Unlock,
+        }
+    }
+}
+
+#[derive(clap::Args, Debug)]
+struct Common {
+    /// The policy file (`isa export`).
+    #[arg(long)]
+    policy: PathBuf,
+    /// The task (must be the policy's).
+    #[arg(long, value_enum, default_value_t = Task::Navigation)]
+    task: Task,
+    /// Episodes.
+    #[arg(long, default_value_t = 32)]
+    episodes: u64,
+    /// Seed of the goal draws and of the faults.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+#[derive(clap::Args, Debug)]
+struct FaultArgs {
+    /// Chance that a message is lost.
+    #[arg(long, default_value_t = 0.0)]
+    drop: f32,
+    /// Chance that a message is delayed by 1 to --max-delay steps.
+    #[arg(long, default_value_t = 0.0)]
+    delay: f32,
+    /// Longest delay, in steps.
+    #[arg(long, default_value_t = 0)]
+    max_delay: u32,
+    /// Chance that a message is delivered twice.
+    #[arg(long, default_value_t = 0.0)]
+    duplicate: f32,
+    /// Chance per node and step of a restart (recurrent state lost).
+    #[arg(long, default_value_t = 0.0)]
+    restart: f32,
+}
+
+#[derive(clap::Args, Debug)]
+struct RunArgs {
+    #[command(flatten)]
+    common: Common,
+    #[command(flatten)]
+    faults: FaultArgs,
+}
+
+#[derive(clap::Args, Debug)]
+struct SweepArgs {
+    #[command(flatten)]
+    common: Common,
+    /// Drop rates to try, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "0,0.05,0.1,0.2,0.3,0.5")]
+    drops: Vec<f32>,
+}
+
+/// `writeln!` into the output string (written to stdout at the end, so that a closed pipe
+/// is not a panic).
+macro_rules! say {
+    ($out:expr, $($arg:tt)*) => {{
+        use std::fmt::Write as _;
+        let _ = writeln!($out, $($arg)*);
+    }};
+}
+
+fn read(path: &PathBuf) -> Result<Vec<u8>, String> {
+    std::fs::read(path).map_err(|e| format!("reading {}: {e}", path.display()))
+}
+
+fn print_report(out: &mut String, r: &Report) {
+    say!(
+        out,
+        "  success rate {:.3} ({} of {} episodes), mean return {:.2}, mean length {:.1} steps",
+        r.success_rate(),
+        r.successes,
+        r.episodes,
+        r.mean_return,
+        r.mean_steps
+    );
+    say!(
+        out,
+        "  links: {} observations sent, {} dropped, {} delayed, {} duplicated; {} actions \
+         sent, {} dropped; stay applied for {} of {} agent-steps",
+        r.down.sent,
+        r.down.dropped,
+        r.down.delayed,
+        r.down.duplicated,
+        r.up.sent,
+        r.up.dropped,
+        r.stays,
+        r.agent_steps
+    );
+    say!(out, "  node | state bytes (held / needed) | decisions | median ns per decision | stale | no goal | restarts");
+    for n in &r.nodes {
+        say!(
+            out,
+            "  {:>4} | {:>6} / {:<6} | {:>9} | {:>22} | {:>5} | {:>7} | {:>8}",
+            n.agent,
+            n.state_bytes,
+            n.needed_state_bytes,
+            n.decisions,
+            n.median_decision_ns,
+            n.stale,
+            n.no_goal,
+            n.restarts
+        );
+    }
+}
+
+fn main_inner(out: &mut String) -> Result<(), String> {
+    match Cli::parse().command {
+        Command::Run(a) => {
+            let bytes = read(&a.common.policy)?;
+            let file = PolicyFile::parse(&bytes)
+                .map_err(|e| format!("{}: {e}", a.common.policy.display()))?;
+            let faults = Faults {
+                drop: a.faults.drop,
+                delay: a.faults.delay,
+                max_delay: a.faults.max_delay,
+                duplicate: a.faults.duplicate,
+                restart: a.faults.restart,
+            };
+            let cfg = RunConfig {
+                episodes: a.common.episodes,
+                seed: a.common.seed,
+                faults,
+            };
+            let r = run(&file, a.common.task.kind(), &cfg).map_err(|e| e.to_string())?;
+            let h = file.header();
+            say!(
+                out,
+                "{:?} policy of {:?}, {} nodes, faults {:?}:",
+                h.kind,
+                h.task,
+                h.n_agents,
+                faults
+            );
+            print_report(out, &r);
+            let (s, ret, len) = centralised(&file, a.common.task.kind(), cfg.episodes, cfg.seed)
+                .map_err(|e| e.to_string())?;
+            say!(out,
+                "  centralised reference: success rate {:.3}, mean return {ret:.2}, mean length {len:.1}",
+                s as f64 / cfg.episodes.max(1) as f64
+            );
+        }
+        Command::Sweep(a) => {
+            let bytes = read(&a.common.policy)?;
+            let file = PolicyFile::parse(&bytes)
+                .map_err(|e| format!("{}: {e}", a.common.policy.display()))?;
+            say!(
+                out,
+                "| drop rate | success rate | mean return | mean length | stays |"
+            );
+            say!(out, "| --- | --- | --- | --- | --- |");
+            for &drop in &a.drops {
+                let cfg = RunConfig {
+                    episodes: a.common.episodes,
+                    seed: a.common.seed,
+                    faults: Faults {
+                        drop,
+                        ..Faults::NONE
+                    },
+                };
+                let r = run(&file, a.common.task.kind(), &cfg).map_err(|e| e.to_string())?;
+                say!(
+                    out,
+                    "| {drop:.2} | {:.3} | {:.2} | {:.1} | {:.1}% |",
+                    r.success_rate(),
+                    r.mean_return,
+                    r.mean_steps,
+                    100.0 * r.stays as f64 / r.agent_steps.max(1) as f64
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let mut out = String::new();
+    let result = main_inner(&mut out);
+    // A reader that went away (`| head`) is not an error of ours.
+    let _ = std::io::Write::write_all(&mut std::io::stdout(), out.as_bytes());
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,199 @@
+//! One agent's node: its own copy of the policy, its own recurrent state and goal, and
+//! nothing else. It sees the world only through the messages it is sent.
+
+use std::time::Instant;
+
+use isa_core::env::ActionMask;
+use isa_core::policy::{AgentState, Policy, PolicyError, PolicyFile};
+
+/// Parameter capacity of a node's policy.
+pub const MAX_PARAMS: usize = 8192;
+/// Hidden-size capacity.
+pub const MAX_HIDDEN: usize = 64;
+/// Input-length capacity.
+pub const MAX_INPUT: usize = 256;
+/// Goal-length capacity.
+pub const MAX_GOAL: usize = 64;
+
+/// The policy as a node stores it.
+pub type NodePolicy = Policy<MAX_PARAMS, MAX_HIDDEN, MAX_INPUT>;
+
+/// World to node.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Down {
+    /// The agent's individual goal for `episode` (sent once, before its first observation).
+    Goal {
+        /// Episode number.
+        episode: u64,
+        /// g_i, padded to G.
+        goal: Vec<f32>,
+    },
+    /// The agent's observation at `step` of `episode` and its available actions.
+    Obs {
+        /// Episode number.
+        episode: u64,
+        /// Step within the episode.
+        step: u64,
+        /// obs_i.
+        obs: Vec<f32>,
+        /// Available actions.
+        avail: u32,
+    },
+}
+
+/// Node to world.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Up {
+    /// The agent.
+    pub agent: usize,
+    /// Episode the observation belonged to.
+    pub episode: u64,
+    /// Step the observation belonged to.
+    pub step: u64,
+    /// The chosen action.
+    pub action: u8,
+}
+
+/// The part of a node that changes while it runs (what a microcontroller would hold in RAM).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NodeState {
+    /// Hidden state and previous action.
+    pub agent: AgentState<MAX_HIDDEN>,
+    /// The goal of the current episode, if it has arrived.
+    pub goal: Option<(u64, [f32; MAX_GOAL])>,
+    /// The newest (episode, step) acted on.
+    pub last: Option<(u64, u64)>,
+}
+
+/// One agent's node.
+#[derive(Debug)]
+pub struct Node {
+    agent: usize,
+    policy: Box<NodePolicy>,
+    state: NodeState,
+    input: Vec<f32>,
+    /// Nanoseconds per decision, one entry per decision made.
+    pub decision_ns: Vec<u64>,
+    /// Observations ignored as duplicates or older than one already acted on.
+    pub stale: u64,
+    /// Observations ignored because the episode's goal had not arrived.
+    pub no_goal: u64,
+    /// Restarts so far.
+    pub restarts: u64,
+}
+
+impl Node {
+    /// Agent `agent`'s node, with its own copy of the policy in `file`.
+    pub fn new(agent: usize, file: &PolicyFile<'_>) -> Result<Self, PolicyError> {
+        let policy = Box::new(NodePolicy::load(file)?);
+        let h = *policy.header();
+        if h.goal_len > MAX_GOAL {
+            return Err(PolicyError::Capacity {
+                what: "goal length",
+                got: h.goal_len,
+                max: MAX_GOAL,
+            });
+        }
+        if agent >= h.n_agents {
+            return Err(PolicyError::Agent(agent));
+        }
+        Ok(Node {
+            agent,
+            input: vec![0.0; h.input],
+            policy,
+            state: NodeState {
+                agent: AgentState::default(),
+                goal: None,
+                last: None,
+            },
+            decision_ns: Vec::new(),
+            stale: 0,
+            no_goal: 0,
+            restarts: 0,
+        })
+    }
+
+    /// Bytes of mutable state the node holds (its [`NodeState`]).
+    pub fn state_bytes(&self) -> usize {
+        std::mem::size_of::<NodeState>()
+    }
+
+    /// Bytes of mutable state a node sized exactly for its policy needs: the hidden vector,
+    /// the previous action, the goal and the (episode, step) stamp.
+    pub fn needed_state_bytes(&self) -> usize {
+        let h = self.policy.header();
+        4 * h.hidden + 1 + 4 * h.goal_len + 16
+    }
+
+    /// A restart: the recurrent state (hidden vector, previous action) is lost; the goal,
+    /// written to non-volatile memory when it arrived, survives.
+    pub fn restart(&mut self) {
+        self.state.agent.reset();
+        self.restarts += 1;
+    }
+
+    /// Handles one message; returns the action to send back, if any.
+    pub fn handle(&mut self, msg: Down) -> Result<Option<Up>, PolicyError> {
+        let h = *self.policy.header();
+        match msg {
+            Down::Goal { episode, goal } => {
+                if self.state.goal.is_some_and(|(e, _)| e >= episode) {
+                    return Ok(None); // a duplicate
+                }
+                if goal.len() != h.goal_len {
+                    return Err(PolicyError::Len {
+                        what: "goal message",
+                        expected: h.goal_len,
+                        got: goal.len(),
+                    });
+                }
+                let mut g = [0.0f32; MAX_GOAL];
+                g[..goal.len()].copy_from_slice(&goal);
+                self.state.goal = Some((episode, g));
+                self.state.agent.reset();
+                Ok(None)
+            }
+            Down::Obs {
+                episode,
+                step,
+                obs,
+                avail,
+            } => {
+                if self.state.last.is_some_and(|last| last >= (episode, step)) {
+                    self.stale += 1;
+                    return Ok(None);
+                }
+                let goal = match self.state.goal {
+                    Some((e, ref g)) if e == episode => &g[..h.goal_len],
+                    _ => {
+                        self.no_goal += 1;
+                        return Ok(None);
+                    }
+                };
+                if self.state.last.is_some_and(|(e, _)| e != episode) {
+                    // A new episode whose goal came: its first observation.
+                    self.state.agent.reset();
+                }
+                let started = Instant::now();
+                self.policy.write_input(
+                    self.agent,
+                    &self.state.agent,
+                    &obs,
+                    goal,
+                    &mut self.input,
+                )?;
+                let action =
+                    self.policy
+                        .act(&mut self.state.agent, &self.input, ActionMask(avail), None)?;
+                self.decision_ns.push(started.elapsed().as_nanos() as u64);
+                self.state.last = Some((episode, step));
+                Ok(Some(Up {
+                    agent: self.agent,
+                    episode,
+                    step,
+                    action,
+                }))
+            }
+        }
+    }
+}

@@ -1,0 +1,366 @@
+//! The world: steps the task, and talks to one node per agent, each in its own thread, only
+//! through the agent's two links (observations down, actions up).
+//!
+//! Per step `t` of the run (counted across episodes): every agent's observation is sent down
+//! its link; whatever the links deliver at `t` reaches the nodes, which answer each
+//! observation they act on; whatever the up-links deliver at `t` is matched to the current
+//! step. **An agent whose action for the current step has not arrived stays** (action 0, which
+//! every task allows); late actions for older steps are discarded. A node acts only on
+//! observations newer than any it has acted on (so duplicates and reordered, older ones are
+//! ignored) and only once the episode's goal has arrived. Goals go out once per episode,
+//! before its first step, by a reliable (acknowledged) message.
+
+use std::sync::mpsc;
+use std::thread;
+
+use isa_core::env::MultiAgentEnv;
+use isa_core::grid::{GridTask, GridTaskKind};
+use isa_core::policy::{PolicyError, PolicyFile, PolicyKind};
+use isa_core::rng::Rng;
+
+use crate::link::{Faults, Link, LinkStats};
+use crate::node::{Down, Node, NodePolicy, Up};
+
+/// A run's settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunConfig {
+    /// Episodes to play.
+    pub episodes: u64,
+    /// Seed of the goal draws and of the links' faults.
+    pub seed: u64,
+    /// The links' faults.
+    pub faults: Faults,
+}
+
+/// One node's figures.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NodeReport {
+    /// The agent.
+    pub agent: usize,
+    /// Bytes of mutable state this build's node holds (capacities for any policy).
+    pub state_bytes: usize,
+    /// Bytes a node sized for this policy needs.
+    pub needed_state_bytes: usize,
+    /// Decisions made.
+    pub decisions: usize,
+    /// Median time per decision, nanoseconds.
+    pub median_decision_ns: u64,
+    /// Observations ignored as duplicates or stale.
+    pub stale: u64,
+    /// Observations ignored for want of the episode's goal.
+    pub no_goal: u64,
+    /// Restarts.
+    pub restarts: u64,
+}
+
+/// What a run measured.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Report {
+    /// Episodes played.
+    pub episodes: u64,
+    /// Episodes that succeeded.
+    pub successes: u64,
+    /// Mean team return per episode.
+    pub mean_return: f64,
+    /// Mean episode length.
+    pub mean_steps: f64,
+    /// Agent-steps where the world applied "stay" for a missing action.
+    pub stays: u64,
+    /// Agent-steps in all.
+    pub agent_steps: u64,
+    /// Down-links (observations), summed over agents.
+    pub down: LinkStats,
+    /// Up-links (actions), summed over agents.
+    pub up: LinkStats,
+    /// Per node.
+    pub nodes: Vec<NodeReport>,
+}
+
+impl Report {
+    /// Share of successful episodes.
+    pub fn success_rate(&self) -> f64 {
+        self.successes as f64 / self.episodes.max(1) as f64
+    }
+}
+
+/// Why a run could not be made.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RunError {
+    /// The policy file, or a node's decision.
+    Policy(PolicyError),
+    /// The task could not be built, or refused a step.
+    Task(String),
+    /// Bad settings.
+    Config(String),
+    /// A node's thread died.
+    Node(usize),
+    /// The nodes' reply channel closed.
+    NodesGone,
+}
+
+impl std::fmt::Display for RunError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RunError::Policy(e) => write!(f, "{e}"),
+            RunError::Task(e) => write!(f, "task: {e}"),
+            RunError::Config(e) => write!(f, "{e}"),
+            RunError::Node(i) => write!(f, "agent {i}'s node stopped"),
+            RunError::NodesGone => write!(f, "the nodes stopped answering"),
+        }
+    }
+}
+
+impl std::error::Error for RunError {}
+
+impl From<PolicyError> for RunError {
+    fn from(e: PolicyError) -> Self {
+        RunError::Policy(e)
+    }
+}
+
+/// The task of `file`, with its agents, checked against `task`.
+fn make_env(file: &PolicyFile<'_>, task: GridTaskKind) -> Result<GridTask, RunError> {
+    let h = file.header();
+    if h.task != task {
+        return Err(PolicyError::WrongTask {
+            expected: task,
+            found: h.task,
+        }
+        .into());
+    }
+    let env = GridTask::new(task, h.n_agents).map_err(|e| RunError::Task(e.to_string()))?;
+    if env.obs_dim() != h.obs_dim
+        || env.n_actions() != h.n_actions
+        || env.state_dim() != h.state_dim
+    {
+        return Err(PolicyError::Inconsistent("the file's dimensions are not the task's").into());
+    }
+    Ok(env)
+}
+
+/// Episode `episode`'s goal for every agent: a stored success state drawn with `rng`,
+/// decomposed into the agents' individual goals (empty for the exploration policy).
+fn draw_goals(file: &PolicyFile<'_>, rng: &mut Rng) -> Result<Vec<Vec<f32>>, RunError> {
+    let h = file.header();
+    let n = h.n_agents;
+    if h.kind == PolicyKind::Exploration {
+        return Ok(vec![Vec::new(); n]);
+    }
+    if h.n_goals == 0 {
+        return Err(RunError::Config(
+            "the goal-conditioned policy file stores no goal to draw".into(),
+        ));
+    }
+    let mut state = vec![0.0; h.state_dim];
+    file.goal(rng.below(h.n_goals as u32) as usize, &mut state)?;
+    (0..n)
+        .map(|i| {
+            let mut g = vec![0.0; h.goal_len];
+            file.individual_goal(i, &state, &mut g)?;
+            Ok(g)
+        })
+        .collect()
+}
+
+/// The same episodes played centrally, every agent's decision made directly (no link, no
+/// thread): the reference a fault-free decentralised run must equal.
+pub fn centralised(
+    file: &PolicyFile<'_>,
+    task: GridTaskKind,
+    episodes: u64,
+    seed: u64,
+) -> Result<(u64, f64, f64), RunError> {
+    let mut env = make_env(file, task)?;
+    let n = env.n_agents();
+    let mut policies: Vec<Box<NodePolicy>> = (0..n)
+        .map(|_| NodePolicy::load(file).map(Box::new))
+        .collect::<Result<_, _>>()?;
+    let h = *file.header();
+    let mut rng = Rng::new(seed);
+    let (mut successes, mut ret, mut steps) = (0u64, 0.0f64, 0u64);
+    let mut obs = vec![0.0; h.obs_dim];
+    let mut x = vec![0.0; h.input];
+    for episode in 0..episodes {
+        env.reset(episode);
+        let goals = draw_goals(file, &mut rng)?;
+        let mut states = vec![isa_core::policy::AgentState::default(); n];
+        while !env.is_done() {
+            let mut acts = Vec::with_capacity(n);
+            for (i, p) in policies.iter_mut().enumerate() {
+                env.write_obs(i, &mut obs)
+                    .map_err(|e| RunError::Task(e.to_string()))?;
+                p.write_input(i, &states[i], &obs, &goals[i], &mut x)?;
+                acts.push(p.act(&mut states[i], &x, env.avail_actions(i), None)?);
+            }
+            let out = env.step(&acts).map_err(|e| RunError::Task(e.to_string()))?;
+            ret += out.reward as f64;
+            steps += 1;
+            if out.done {
+                successes += out.success as u64;
+            }
+        }
+    }
+    let k = episodes.max(1) as f64;
+    Ok((successes, ret / k, steps as f64 / k))
+}
+
+enum ToNode {
+    Msg(Down),
+    Restart,
+    Stop,
+}
+
+/// A decentralised run: see the module docs.
+pub fn run(file: &PolicyFile<'_>, task: GridTaskKind, cfg: &RunConfig) -> Result<Report, RunError> {
+    cfg.faults.validate().map_err(RunError::Config)?;
+    let mut env = make_env(file, task)?;
+    let n = env.n_agents();
+    let h = *file.header();
+    // The nodes, each in its own thread with only its own policy copy and state.
+    let (reply_tx, reply_rx) = mpsc::channel::<(usize, Result<Option<Up>, PolicyError>)>();
+    let mut to_nodes = Vec::with_capacity(n);
+    let mut handles = Vec::with_capacity(n);
+    for i in 0..n {
+        let mut node = Node::new(i, file)?;
+        let (tx, rx) = mpsc::channel::<ToNode>();
+        let reply = reply_tx.clone();
+        handles.push(thread::spawn(move || {
+            while let Ok(cmd) = rx.recv() {
+                match cmd {
+                    ToNode::Msg(m) => {
+                        if reply.send((i, node.handle(m))).is_err() {
+                            break;
+                        }
+                    }
+                    ToNode::Restart => node.restart(),
+                    ToNode::Stop => break,
+                }
+            }
+            node
+        }));
+        to_nodes.push(tx);
+    }
+    let mut down: Vec<Link<Down>> = (0..n)
+        .map(|i| Link::new(cfg.faults, cfg.seed ^ (0x1000 + i as u64)))
+        .collect();
+    let mut up: Vec<Link<Up>> = (0..n)
+        .map(|i| Link::new(cfg.faults, cfg.seed ^ (0x2000 + i as u64)))
+        .collect();
+    let mut goal_rng = Rng::new(cfg.seed);
+    let mut fault_rng = Rng::with_stream(cfg.seed, 7);
+    let send = |i: usize, m: ToNode| to_nodes[i].send(m).map_err(|_| RunError::Node(i));
+    let recv = || reply_rx.recv().map_err(|_| RunError::NodesGone);
+
+    let mut report = Report {
+        episodes: cfg.episodes,
+        successes: 0,
+        mean_return: 0.0,
+        mean_steps: 0.0,
+        stays: 0,
+        agent_steps: 0,
+        down: LinkStats::default(),
+        up: LinkStats::default(),
+        nodes: Vec::new(),
+    };
+    let (mut total_return, mut total_steps) = (0.0f64, 0u64);
+    let mut now: u64 = 0;
+    let mut obs = vec![0.0; h.obs_dim];
+    for episode in 0..cfg.episodes {
+        env.reset(episode);
+        // The goals, reliably, before the first step.
+        for (i, g) in draw_goals(file, &mut goal_rng)?.into_iter().enumerate() {
+            send(i, ToNode::Msg(Down::Goal { episode, goal: g }))?;
+        }
+        for _ in 0..n {
+            recv()?.1?;
+        }
+        let mut step = 0u64;
+        while !env.is_done() {
+            for (i, link) in down.iter_mut().enumerate() {
+                if cfg.faults.restart > 0.0 && fault_rng.next_f32() < cfg.faults.restart {
+                    send(i, ToNode::Restart)?;
+                }
+                env.write_obs(i, &mut obs)
+                    .map_err(|e| RunError::Task(e.to_string()))?;
+                link.send(
+                    now,
+                    Down::Obs {
+                        episode,
+                        step,
+                        obs: obs.clone(),
+                        avail: env.avail_actions(i).0,
+                    },
+                );
+            }
+            let mut expected = 0;
+            for (i, link) in down.iter_mut().enumerate() {
+                for m in link.deliver(now) {
+                    send(i, ToNode::Msg(m))?;
+                    expected += 1;
+                }
+            }
+            for _ in 0..expected {
+                let (i, r) = recv()?;
+                if let Some(a) = r? {
+                    up[i].send(now, a);
+                }
+            }
+            let mut acts = vec![0u8; n];
+            for (i, link) in up.iter_mut().enumerate() {
+                let mine = link
+                    .deliver(now)
+                    .into_iter()
+                    .find(|a| a.episode == episode && a.step == step);
+                match mine {
+                    Some(a) => acts[i] = a.action,
+                    None => report.stays += 1,
+                }
+            }
+            report.agent_steps += n as u64;
+            let out = env.step(&acts).map_err(|e| RunError::Task(e.to_string()))?;
+            total_return += out.reward as f64;
+            total_steps += 1;
+            if out.done {
+                report.successes += out.success as u64;
+            }
+            step += 1;
+            now += 1;
+        }
+    }
+    for tx in &to_nodes {
+        tx.send(ToNode::Stop).ok();
+    }
+    for (i, handle) in handles.into_iter().enumerate() {
+        let node = handle.join().map_err(|_| RunError::Node(i))?;
+        let mut ns = node.decision_ns.clone();
+        ns.sort_unstable();
+        report.nodes.push(NodeReport {
+            agent: i,
+            state_bytes: node.state_bytes(),
+            needed_state_bytes: node.needed_state_bytes(),
+            decisions: ns.len(),
+            median_decision_ns: ns.get(ns.len() / 2).copied().unwrap_or(0),
+            stale: node.stale,
+            no_goal: node.no_goal,
+            restarts: node.restarts,
+        });
+    }
+    for l in &down {
+        add(&mut report.down, &l.stats);
+    }
+    for l in &up {
+        add(&mut report.up, &l.stats);
+    }
+    let k = cfg.episodes.max(1) as f64;
+    report.mean_return = total_return / k;
+    report.mean_steps = total_steps as f64 / k;
+    Ok(report)
+}
+
+fn add(total: &mut LinkStats, s: &LinkStats) {
+    total.sent += s.sent;
+    total.dropped += s.dropped;
+    total.delayed += s.delayed;
+    total.duplicated += s.duplicated;
+    total.delivered += s.delivered;
+}

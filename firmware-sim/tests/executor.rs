@@ -1,0 +1,203 @@
+//! The decentralised executor: a fault-free run equals the centralised reference, faults are
+//! reproducible and cost success, the link and the node follow their documented rules, and
+//! bad policy files are refused by name.
+//!
+//! The fixture `navigation-goal.isa` is the goal-conditioned policy of a full 2.1M-step
+//! navigation run (`isa train --task navigation --seed 0`, then `isa export`).
+
+use firmware_sim::link::{Faults, Link};
+use firmware_sim::node::{Down, Node};
+use firmware_sim::world::{centralised, run, RunConfig, RunError};
+use isa_core::grid::GridTaskKind;
+use isa_core::policy::{PolicyError, PolicyFile};
+
+const NAV: &[u8] = include_bytes!("fixtures/navigation-goal.isa");
+
+fn cfg(episodes: u64, seed: u64, faults: Faults) -> RunConfig {
+    RunConfig {
+        episodes,
+        seed,
+        faults,
+    }
+}
+
+#[test]
+fn a_fault_free_run_equals_the_centralised_one() {
+    let file = PolicyFile::parse(NAV).unwrap();
+    for seed in [0, 1] {
+        let r = run(
+            &file,
+            GridTaskKind::Navigation,
+            &cfg(24, seed, Faults::NONE),
+        )
+        .unwrap();
+        let (s, ret, len) = centralised(&file, GridTaskKind::Navigation, 24, seed).unwrap();
+        assert_eq!(r.successes, s);
+        assert_eq!(r.mean_return, ret);
+        assert_eq!(r.mean_steps, len);
+        assert_eq!(r.stays, 0);
+        assert_eq!(r.down.dropped + r.up.dropped, 0);
+        // The trained policy solves navigation.
+        assert!(r.success_rate() > 0.9, "{}", r.success_rate());
+        assert_eq!(r.nodes.len(), 7);
+        for n in &r.nodes {
+            assert_eq!(n.decisions as f64, r.mean_steps * 24.0);
+            assert!(n.needed_state_bytes < 1024 && n.state_bytes >= n.needed_state_bytes);
+        }
+    }
+}
+
+#[test]
+fn faults_are_reproducible_and_cost_success() {
+    let file = PolicyFile::parse(NAV).unwrap();
+    let faults = Faults {
+        drop: 0.1,
+        delay: 0.1,
+        max_delay: 3,
+        duplicate: 0.1,
+        restart: 0.01,
+    };
+    let a = run(&file, GridTaskKind::Navigation, &cfg(16, 5, faults)).unwrap();
+    let b = run(&file, GridTaskKind::Navigation, &cfg(16, 5, faults)).unwrap();
+    assert_eq!(
+        (a.successes, a.mean_return, a.stays, a.down, a.up),
+        (b.successes, b.mean_return, b.stays, b.down, b.up)
+    );
+    assert!(a.down.dropped > 0 && a.down.delayed > 0 && a.down.duplicated > 0);
+    assert!(a.stays > 0);
+    assert!(a.nodes.iter().map(|n| n.restarts).sum::<u64>() > 0);
+    assert!(
+        a.nodes.iter().map(|n| n.stale).sum::<u64>() > 0,
+        "duplicates are ignored"
+    );
+    let heavy = Faults {
+        drop: 0.5,
+        ..Faults::NONE
+    };
+    let c = run(&file, GridTaskKind::Navigation, &cfg(16, 5, heavy)).unwrap();
+    let clean = run(&file, GridTaskKind::Navigation, &cfg(16, 5, Faults::NONE)).unwrap();
+    assert!(
+        c.successes < clean.successes,
+        "{} vs {}",
+        c.successes,
+        clean.successes
+    );
+}
+
+#[test]
+fn the_link_drops_delays_duplicates_and_reorders() {
+    let mut lost: Link<u32> = Link::new(
+        Faults {
+            drop: 1.0,
+            ..Faults::NONE
+        },
+        1,
+    );
+    lost.send(0, 7);
+    assert!(lost.deliver(10).is_empty());
+    assert_eq!((lost.stats.sent, lost.stats.dropped), (1, 1));
+
+    let mut twice: Link<u32> = Link::new(
+        Faults {
+            duplicate: 1.0,
+            ..Faults::NONE
+        },
+        1,
+    );
+    twice.send(3, 9);
+    assert_eq!(twice.deliver(3), vec![9, 9]);
+
+    let mut late: Link<u32> = Link::new(
+        Faults {
+            delay: 1.0,
+            max_delay: 4,
+            ..Faults::NONE
+        },
+        2,
+    );
+    let mut arrivals = Vec::new();
+    for t in 0..50u64 {
+        late.send(t, t as u32);
+        for m in late.deliver(t) {
+            assert!((m as u64) < t && t - m as u64 <= 4, "sent {m}, arrived {t}");
+            arrivals.push(m);
+        }
+    }
+    assert!(
+        arrivals.windows(2).any(|w| w[0] > w[1]),
+        "variable delays reorder"
+    );
+    assert!(Faults {
+        drop: 1.5,
+        ..Faults::NONE
+    }
+    .validate()
+    .is_err());
+    assert!(Faults {
+        delay: 0.5,
+        ..Faults::NONE
+    }
+    .validate()
+    .is_err());
+}
+
+fn obs(episode: u64, step: u64) -> Down {
+    Down::Obs {
+        episode,
+        step,
+        obs: vec![0.5; 16],
+        avail: 0b11111,
+    }
+}
+
+#[test]
+fn a_node_acts_only_on_new_observations_with_a_goal() {
+    let file = PolicyFile::parse(NAV).unwrap();
+    let g = file.header().goal_len;
+    let mut node = Node::new(3, &file).unwrap();
+    // No goal yet: nothing.
+    assert_eq!(node.handle(obs(0, 0)).unwrap(), None);
+    assert_eq!(node.no_goal, 1);
+    node.handle(Down::Goal {
+        episode: 0,
+        goal: vec![1.0; g],
+    })
+    .unwrap();
+    let a = node.handle(obs(0, 0)).unwrap().expect("an action");
+    assert_eq!((a.agent, a.episode, a.step), (3, 0, 0));
+    // The same step again, and an older one after a newer: ignored.
+    assert_eq!(node.handle(obs(0, 0)).unwrap(), None);
+    node.handle(obs(0, 2)).unwrap().expect("an action");
+    assert_eq!(node.handle(obs(0, 1)).unwrap(), None);
+    assert_eq!(node.stale, 2);
+    // A restart keeps the goal: the node goes on acting.
+    node.restart();
+    assert!(node.handle(obs(0, 3)).unwrap().is_some());
+    // A wrong-sized goal is an error, not a silent pad.
+    assert!(matches!(
+        node.handle(Down::Goal {
+            episode: 1,
+            goal: vec![0.0; g + 1]
+        }),
+        Err(PolicyError::Len { .. })
+    ));
+}
+
+#[test]
+fn bad_policy_files_are_refused_by_name() {
+    assert!(matches!(
+        PolicyFile::parse(&NAV[..NAV.len() - 3]),
+        Err(PolicyError::Truncated { .. })
+    ));
+    let mut damaged = NAV.to_vec();
+    damaged[100] ^= 4;
+    let err = PolicyFile::parse(&damaged).unwrap_err();
+    assert!(err.to_string().contains("damaged"), "{err}");
+    let file = PolicyFile::parse(NAV).unwrap();
+    let err = run(&file, GridTaskKind::Unlock, &cfg(1, 0, Faults::NONE)).unwrap_err();
+    assert!(matches!(
+        err,
+        RunError::Policy(PolicyError::WrongTask { .. })
+    ));
+    assert!(err.to_string().contains("Navigation"), "{err}");
+}
