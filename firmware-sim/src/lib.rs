@@ -13,4 +13,5 @@
 
 pub mod link;
 pub mod node;
+pub mod trace;
 pub mod world;

@@ -22,6 +22,20 @@ enum Command {
     Run(RunArgs),
     /// The success rate against the message drop rate (a table).
     Sweep(SweepArgs),
+    /// Record one agent's decisions in centralised episodes (for the target's parity check).
+    Trace(TraceArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct TraceArgs {
+    #[command(flatten)]
+    common: Common,
+    /// The agent.
+    #[arg(long, default_value_t = 0)]
+    agent: usize,
+    /// Output file.
+    #[arg(long)]
+    out: PathBuf,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -181,6 +195,22 @@ fn main_inner(out: &mut String) -> Result<(), String> {
                 "  centralised reference: success rate {:.3}, mean return {ret:.2}, mean length {len:.1}",
                 s as f64 / cfg.episodes.max(1) as f64
             );
+        }
+        Command::Trace(a) => {
+            let bytes = read(&a.common.policy)?;
+            let file = PolicyFile::parse(&bytes)
+                .map_err(|e| format!("{}: {e}", a.common.policy.display()))?;
+            let trace = firmware_sim::trace::record(
+                &file,
+                a.common.task.kind(),
+                a.agent,
+                a.common.episodes,
+                a.common.seed,
+            )
+            .map_err(|e| e.to_string())?;
+            std::fs::write(&a.out, &trace)
+                .map_err(|e| format!("writing {}: {e}", a.out.display()))?;
+            say!(out, "{}: {} bytes", a.out.display(), trace.len());
         }
         Command::Sweep(a) => {
             let bytes = read(&a.common.policy)?;

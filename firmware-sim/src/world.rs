@@ -119,7 +119,7 @@ impl From<PolicyError> for RunError {
 }
 
 /// The task of `file`, with its agents, checked against `task`.
-fn make_env(file: &PolicyFile<'_>, task: GridTaskKind) -> Result<GridTask, RunError> {
+pub(crate) fn make_env(file: &PolicyFile<'_>, task: GridTaskKind) -> Result<GridTask, RunError> {
     let h = file.header();
     if h.task != task {
         return Err(PolicyError::WrongTask {
@@ -140,7 +140,7 @@ fn make_env(file: &PolicyFile<'_>, task: GridTaskKind) -> Result<GridTask, RunEr
 
 /// Episode `episode`'s goal for every agent: a stored success state drawn with `rng`,
 /// decomposed into the agents' individual goals (empty for the exploration policy).
-fn draw_goals(file: &PolicyFile<'_>, rng: &mut Rng) -> Result<Vec<Vec<f32>>, RunError> {
+pub(crate) fn draw_goals(file: &PolicyFile<'_>, rng: &mut Rng) -> Result<Vec<Vec<f32>>, RunError> {
     let h = file.header();
     let n = h.n_agents;
     if h.kind == PolicyKind::Exploration {

@@ -201,3 +201,17 @@ fn bad_policy_files_are_refused_by_name() {
     ));
     assert!(err.to_string().contains("Navigation"), "{err}");
 }
+
+/// The committed trace is what the host records today: the target's parity case
+/// (`isa-tests`, `policy_decisions_match_the_host`) checks against current behaviour.
+#[test]
+fn the_committed_trace_is_what_the_host_records() {
+    let file = PolicyFile::parse(NAV).unwrap();
+    let trace = firmware_sim::trace::record(&file, GridTaskKind::Navigation, 0, 2, 0).unwrap();
+    assert_eq!(
+        trace,
+        include_bytes!("fixtures/navigation-goal-agent0.trace").to_vec(),
+        "regenerate with: firmware-sim trace --policy firmware-sim/tests/fixtures/navigation-goal.isa \
+         --task navigation --agent 0 --episodes 2 --out firmware-sim/tests/fixtures/navigation-goal-agent0.trace"
+    );
+}

@@ -30,4 +30,5 @@ host_cases!(
     segment_distance_and_credit,
     visit_counter_is_exact_until_full,
     goal_buffer_set_and_eviction,
+    policy_decisions_match_the_host,
 );

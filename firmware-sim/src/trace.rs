@@ -1,0 +1,75 @@
+//! Decision traces: what one agent saw and chose in centralised, fault-free episodes, recorded
+//! on the host so that the same agent on another target (the emulated Cortex-M4) can be held
+//! to the same decisions.
+//!
+//! Format (version 1, little-endian): magic `ISATRACE` (8 bytes), version u16, agent u16,
+//! observation length O u16, goal length G u16, records u32; then each record: a flag byte
+//! (1 on an episode's first step), the agent's goal g_i (G f32), its observation (O f32), its
+//! available actions (u32) and the action the host chose (u8).
+
+use isa_core::env::MultiAgentEnv;
+use isa_core::grid::GridTaskKind;
+use isa_core::policy::{AgentState, PolicyFile};
+use isa_core::rng::Rng;
+
+use crate::node::NodePolicy;
+use crate::world::{draw_goals, make_env, RunError};
+
+/// The trace's first bytes.
+pub const MAGIC: [u8; 8] = *b"ISATRACE";
+
+/// Plays `episodes` centralised greedy episodes (goals drawn as [`crate::world::run`] draws
+/// them with `seed`) and records agent `agent`'s decisions.
+pub fn record(
+    file: &PolicyFile<'_>,
+    task: GridTaskKind,
+    agent: usize,
+    episodes: u64,
+    seed: u64,
+) -> Result<Vec<u8>, RunError> {
+    let mut env = make_env(file, task)?;
+    let h = *file.header();
+    let n = h.n_agents;
+    if agent >= n {
+        return Err(RunError::Config(format!("agent {agent} of {n}")));
+    }
+    let policy = Box::new(NodePolicy::load(file)?);
+    let mut rng = Rng::new(seed);
+    let (mut body, mut records) = (Vec::new(), 0u32);
+    let (mut obs, mut x) = (vec![0.0; h.obs_dim], vec![0.0; h.input]);
+    for episode in 0..episodes {
+        env.reset(episode);
+        let goals = draw_goals(file, &mut rng)?;
+        let mut states = vec![AgentState::default(); n];
+        let mut first = true;
+        while !env.is_done() {
+            let mut acts = Vec::with_capacity(n);
+            for i in 0..n {
+                env.write_obs(i, &mut obs)
+                    .map_err(|e| RunError::Task(e.to_string()))?;
+                let avail = env.avail_actions(i);
+                policy.write_input(i, &states[i], &obs, &goals[i], &mut x)?;
+                let a = policy.act(&mut states[i], &x, avail, None)?;
+                if i == agent {
+                    body.push(first as u8);
+                    for v in goals[i].iter().chain(&obs) {
+                        body.extend_from_slice(&v.to_le_bytes());
+                    }
+                    body.extend_from_slice(&avail.0.to_le_bytes());
+                    body.push(a);
+                    records += 1;
+                }
+                acts.push(a);
+            }
+            first = false;
+            env.step(&acts).map_err(|e| RunError::Task(e.to_string()))?;
+        }
+    }
+    let mut out = MAGIC.to_vec();
+    for v in [1u16, agent as u16, h.obs_dim as u16, h.goal_len as u16] {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    out.extend_from_slice(&records.to_le_bytes());
+    out.extend(body);
+    Ok(out)
+}
