@@ -53,16 +53,24 @@ if ! command -v qemu-system-arm >/dev/null; then
 fi
 (cd tests/firmware && cargo run --release)
 
+step "one agent as firmware on the emulated Cortex-M4: the host's decisions, flash and instructions"
+(cd tests/firmware && cargo run --release --bin agent)
+tests/firmware/count-instructions.sh
+
 step "docs"
 RUSTDOCFLAGS="-D warnings --cfg docsrs" cargo doc --workspace --no-deps
 
-step "smoke: isa scope, a short isa train, isa bench"
+step "smoke: isa scope, a short isa train, isa bench, isa export, firmware-sim run"
 cargo run --release -q -p host-trainer --bin isa -- scope --task navigation >/dev/null
 rm -rf target/smoke-train
 RAYON_NUM_THREADS=1 cargo run --release -q -p host-trainer --bin isa -- \
     train --task shooting --steps 12000 --out target/smoke-train --no-progress
 test "$(wc -l < target/smoke-train/metrics.csv)" -ge 3
 cargo run --release -q -p host-trainer --bin isa -- bench --task navigation --repeats 3
+cargo run --release -q -p host-trainer --bin isa -- export --run target/smoke-train \
+    --policy explore --out target/smoke-train/explore.isa
+cargo run --release -q -p firmware-sim -- run --policy target/smoke-train/explore.isa \
+    --task shooting --episodes 4 --drop 0.1
 
 echo
 echo "ci.sh: all checks passed"

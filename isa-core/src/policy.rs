@@ -553,14 +553,72 @@ impl<const H: usize> AgentState<H> {
 }
 
 /// A policy in fixed storage: up to `P` parameters, hidden size up to `H`, inputs up to `I`.
+/// Its decisions are [`PolicyRef`]'s, over its own copy of the weights.
 #[derive(Debug, Clone)]
 pub struct Policy<const P: usize, const H: usize, const I: usize> {
     header: PolicyHeader,
     weights: [f32; P],
 }
 
+/// A policy over borrowed weights (for instance a `static` array in flash), hidden size up
+/// to `H`: builds inputs and makes decisions.
+#[derive(Debug, Clone, Copy)]
+pub struct PolicyRef<'a, const H: usize> {
+    header: PolicyHeader,
+    weights: &'a [f32],
+}
+
+/// `e^x` by range reduction and a degree-6 polynomial: relative error below 3e-7, no table,
+/// no branch, saturating below -87 and above 88 (a microcontroller's `expf` costs several times
+/// more). The same function on every target, so decisions are identical everywhere.
+pub fn exp(x: f32) -> f32 {
+    const LOG2E: f32 = core::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    const ROUND: f32 = 12_582_912.0; // 1.5 * 2^23: adding it rounds to an integer
+    let x = x.clamp(-87.0, 88.0);
+    let k = (x * LOG2E + ROUND) - ROUND;
+    let r = x - k * LN2_HI - k * LN2_LO;
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    p * f32::from_bits(((k as i32 + 127) << 23) as u32)
+}
+
+/// `out[r] = b[r] + sum_c w[r][c] v[c]` over `cols` columns (`w` row-major). When `cols` is
+/// the capacity `N`, the loops have a constant trip count: unrolled, `v` stays in registers.
+fn mat_vec<const N: usize>(w: &[f32], b: &[f32], v: &[f32; N], cols: usize, out: &mut [f32]) {
+    if cols == N {
+        for (r, o) in out.iter_mut().enumerate() {
+            let row: &[f32; N] = match w[r * N..(r + 1) * N].try_into() {
+                Ok(row) => row,
+                Err(_) => return,
+            };
+            let mut acc = b[r];
+            for c in 0..N {
+                acc += row[c] * v[c];
+            }
+            *o = acc;
+        }
+    } else {
+        for (r, o) in out.iter_mut().enumerate() {
+            let mut acc = b[r];
+            for (a, x) in w[r * cols..(r + 1) * cols].iter().zip(v) {
+                acc += a * x;
+            }
+            *o = acc;
+        }
+    }
+}
+
 fn sigmoid(x: f32) -> f32 {
-    1.0 / (1.0 + libm::expf(-x))
+    1.0 / (1.0 + exp(-x))
+}
+
+/// tanh through one [`exp`].
+fn tanh(x: f32) -> f32 {
+    1.0 - 2.0 / (exp(2.0 * x) + 1.0)
 }
 
 impl<const P: usize, const H: usize, const I: usize> Policy<P, H, I> {
@@ -581,6 +639,69 @@ impl<const P: usize, const H: usize, const I: usize> Policy<P, H, I> {
             *w = v;
         }
         Ok(Policy { header: h, weights })
+    }
+
+    /// The file's header.
+    pub fn header(&self) -> &PolicyHeader {
+        &self.header
+    }
+
+    /// The decisions, over this policy's weights.
+    pub fn as_ref(&self) -> PolicyRef<'_, H> {
+        PolicyRef {
+            header: self.header,
+            weights: &self.weights[..self.header.param_count()],
+        }
+    }
+
+    /// See [`PolicyRef::write_input`].
+    pub fn write_input(
+        &self,
+        agent: usize,
+        state: &AgentState<H>,
+        obs: &[f32],
+        goal: &[f32],
+        out: &mut [f32],
+    ) -> Result<(), PolicyError> {
+        self.as_ref().write_input(agent, state, obs, goal, out)
+    }
+
+    /// See [`PolicyRef::forward`].
+    pub fn forward(
+        &self,
+        state: &mut AgentState<H>,
+        input: &[f32],
+        logits: &mut [f32],
+    ) -> Result<(), PolicyError> {
+        self.as_ref().forward(state, input, logits)
+    }
+
+    /// See [`PolicyRef::act`].
+    pub fn act(
+        &self,
+        state: &mut AgentState<H>,
+        input: &[f32],
+        avail: ActionMask,
+        rng: Option<&mut Rng>,
+    ) -> Result<u8, PolicyError> {
+        self.as_ref().act(state, input, avail, rng)
+    }
+}
+
+impl<'a, const H: usize> PolicyRef<'a, H> {
+    /// The decisions of a file with header `header` over `weights` (its parameters in
+    /// [`param_layout`] order), checking their number and the hidden capacity.
+    pub fn new(header: PolicyHeader, weights: &'a [f32]) -> Result<Self, PolicyError> {
+        check_header(&header)?;
+        check_len("weights", header.param_count(), weights.len())?;
+        if header.hidden > H {
+            return Err(PolicyError::Capacity {
+                what: "hidden size",
+                got: header.hidden,
+                max: H,
+            });
+        }
+        Ok(PolicyRef { header, weights })
     }
 
     /// The file's header.
@@ -647,32 +768,31 @@ impl<const P: usize, const H: usize, const I: usize> Policy<P, H, I> {
         let (b_ih, b_hh) = (take(3 * nh), take(3 * nh));
         let (ln_w, ln_b) = (take(nh), take(nh));
         let (head_w, head_b) = (take(na * nh), take(na));
+        // z = relu(W_fc x + b), column by column, skipping the zero inputs (most of the
+        // one-hot part): the same sum, as adding w * 0 changes none.
         let mut z = [0.0f32; H];
-        for j in 0..nh {
-            let row = &fc_w[j * ni..(j + 1) * ni];
-            let mut v = fc_b[j];
-            for (w, x) in row.iter().zip(input) {
-                v += w * x;
+        z[..nh].copy_from_slice(fc_b);
+        for (i, &x) in input.iter().enumerate() {
+            if x != 0.0 {
+                for (j, zj) in z[..nh].iter_mut().enumerate() {
+                    *zj += fc_w[j * ni + i] * x;
+                }
             }
-            z[j] = v.max(0.0);
         }
-        let mut h_new = [0.0f32; H];
+        for v in z[..nh].iter_mut() {
+            *v = if *v > 0.0 { *v } else { 0.0 }; // ReLU (a compare, not a call to fmaxf)
+        }
+        // The gates' projections, W_ih z + b_ih and W_hh h + b_hh (3H rows each).
         let h = &state.hidden;
-        let dot = |w: &[f32], v: &[f32; H]| -> f32 {
-            let mut s = 0.0f32;
-            for (a, b) in w.iter().zip(&v[..nh]) {
-                s += a * b;
-            }
-            s
-        };
+        let (mut xp, mut hp) = ([[0.0f32; H]; 3], [[0.0f32; H]; 3]);
+        let (xp, hp) = (xp.as_flattened_mut(), hp.as_flattened_mut());
+        mat_vec::<H>(w_ih, b_ih, &z, nh, &mut xp[..3 * nh]);
+        mat_vec::<H>(w_hh, b_hh, h, nh, &mut hp[..3 * nh]);
+        let mut h_new = [0.0f32; H];
         for k in 0..nh {
-            let gate = |g: usize, v: &[f32; H], w: &[f32], b: &[f32]| {
-                let r = g * nh + k;
-                dot(&w[r * nh..(r + 1) * nh], v) + b[r]
-            };
-            let r = sigmoid(gate(0, &z, w_ih, b_ih) + gate(0, h, w_hh, b_hh));
-            let u = sigmoid(gate(1, &z, w_ih, b_ih) + gate(1, h, w_hh, b_hh));
-            let n = libm::tanhf(gate(2, &z, w_ih, b_ih) + r * gate(2, h, w_hh, b_hh));
+            let r = sigmoid(xp[k] + hp[k]);
+            let u = sigmoid(xp[nh + k] + hp[nh + k]);
+            let n = tanh(xp[2 * nh + k] + r * hp[2 * nh + k]);
             h_new[k] = (1.0 - u) * n + u * h[k];
         }
         state.hidden[..nh].copy_from_slice(&h_new[..nh]);
@@ -688,9 +808,7 @@ impl<const P: usize, const H: usize, const I: usize> Policy<P, H, I> {
         for k in 0..nh {
             y[k] = (h_new[k] - mean) * rstd * ln_w[k] + ln_b[k];
         }
-        for (c, l) in logits.iter_mut().enumerate() {
-            *l = head_b[c] + dot(&head_w[c * nh..(c + 1) * nh], &y);
-        }
+        mat_vec::<H>(head_w, head_b, &y, nh, logits);
         Ok(())
     }
 
@@ -707,7 +825,8 @@ impl<const P: usize, const H: usize, const I: usize> Policy<P, H, I> {
     ) -> Result<u8, PolicyError> {
         let na = self.header.n_actions;
         let mut logits = [0.0f32; 32];
-        self.forward(state, input, &mut logits[..na])?;
+        let logits = &mut logits[..na];
+        self.forward(state, input, logits)?;
         let allowed = |a: usize| avail.contains(a as u8);
         let mut best: Option<usize> = None;
         for a in (0..na).filter(|&a| allowed(a)) {
@@ -725,7 +844,7 @@ impl<const P: usize, const H: usize, const I: usize> Policy<P, H, I> {
                 let mut p = [0.0f32; 32];
                 let mut total = 0.0f32;
                 for a in (0..na).filter(|&a| allowed(a)) {
-                    p[a] = libm::expf(logits[a] - logits[best]);
+                    p[a] = exp(logits[a] - logits[best]);
                     total += p[a];
                 }
                 let u = rng.next_f32() * total;
