@@ -5,9 +5,11 @@
 //!   isa-core) and its report;
 //! - [`heatmap`]: the score heat maps (the paper's Fig. 4a/4b);
 //! - [`replay`]: stepping a task from JSON lines;
-//! - [`export`]: a trained run's policy as an `.isa` file.
+//! - [`export`]: a trained run's policy as an `.isa` file;
+//! - [`eval`]: greedy episodes of a saved policy.
 
 pub mod config;
+pub mod eval;
 pub mod export;
 pub mod fused;
 pub mod heatmap;

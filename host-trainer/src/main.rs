@@ -41,6 +41,27 @@ enum Command {
     Bench(BenchArgs),
     /// Write a trained run's policy as a checked `.isa` file for decentralised execution.
     Export(ExportArgs),
+    /// Greedy episodes of a finished run's saved policy: success rate, return and length.
+    Eval(EvalArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct EvalArgs {
+    /// The run directory (`isa train --out`).
+    #[arg(long)]
+    run: PathBuf,
+    /// Which policy.
+    #[arg(long, value_enum, default_value_t = export::Which::Goal)]
+    policy: export::Which,
+    /// Episodes.
+    #[arg(long, default_value_t = 32)]
+    episodes: u64,
+    /// Seed of the goal draws.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Print the figures as JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(clap::Args, Debug)]
@@ -277,6 +298,26 @@ fn run_bench(args: BenchArgs) -> Result<()> {
     Ok(())
 }
 
+fn run_eval(args: EvalArgs) -> Result<()> {
+    let r = host_trainer::eval::eval(&args.run, args.policy, args.episodes, args.seed)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+    } else {
+        println!(
+            "{}: {:?} policy, {} greedy episodes (seed {}): success rate {:.3}, mean return \
+             {:.2}, mean length {:.1}",
+            args.run.display(),
+            args.policy,
+            r.episodes,
+            args.seed,
+            r.success_rate(),
+            r.mean_return,
+            r.mean_steps
+        );
+    }
+    Ok(())
+}
+
 fn run_export(args: ExportArgs) -> Result<()> {
     let (h, bytes) = export::export(&args.run, args.policy)?;
     let out = args
@@ -314,6 +355,7 @@ fn main() -> ExitCode {
         Command::Train(args) => run_train(args),
         Command::Bench(args) => run_bench(args),
         Command::Export(args) => run_export(args),
+        Command::Eval(args) => run_eval(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

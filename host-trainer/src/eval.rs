@@ -1,0 +1,148 @@
+//! `isa eval`: greedy episodes of a finished run's saved policy, on candle.
+//!
+//! Goals are drawn as the decentralised executor draws them (`firmware-sim run`): one stored
+//! success state per episode, `Rng::new(seed).below(K)` in episode order from `goals.json`,
+//! decomposed into each agent's slots (D^c, then D^(i-c)). So with no faults, `firmware-sim`
+//! on the exported policy and `isa eval` on the run play the same episodes.
+
+use std::fs;
+use std::path::Path;
+
+use anyhow::{anyhow, bail, Context, Result};
+use candle_core::Tensor;
+use isa_core::env::MultiAgentEnv;
+use isa_core::policy::PAD;
+use isa_core::rng::Rng;
+use serde::Serialize;
+
+use crate::export::{RunScopes, Which};
+use crate::ppo::Learner;
+use crate::task::make_task;
+use crate::train::{agent_input, EXPLORE_POLICY, GOAL_POLICY};
+
+/// What `isa eval` measured.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct EvalReport {
+    /// Episodes played.
+    pub episodes: u64,
+    /// Episodes that succeeded.
+    pub successes: u64,
+    /// Mean team return per episode.
+    pub mean_return: f64,
+    /// Mean episode length.
+    pub mean_steps: f64,
+}
+
+impl EvalReport {
+    /// Share of successful episodes.
+    pub fn success_rate(&self) -> f64 {
+        self.successes as f64 / self.episodes.max(1) as f64
+    }
+}
+
+/// Plays `episodes` greedy episodes of run `run`'s `which` policy.
+pub fn eval(run: &Path, which: Which, episodes: u64, seed: u64) -> Result<EvalReport> {
+    let scopes = RunScopes::read(run)?;
+    let n = scopes.d_special.len();
+    let mut env = make_task(scopes.task, Some(n))?;
+    let a_n = env.n_actions();
+    let (file, goal_len) = match which {
+        Which::Goal => (GOAL_POLICY, scopes.goal_len()),
+        Which::Explore => (EXPLORE_POLICY, 0),
+    };
+    let path = run.join(file);
+    if !path.exists() {
+        bail!("{} does not exist (has the run finished?)", path.display());
+    }
+    let tensors = candle_core::safetensors::load(&path, &candle_core::Device::Cpu)
+        .with_context(|| format!("reading {}", path.display()))?;
+    let fc = tensors
+        .get("actor.fc.weight")
+        .ok_or_else(|| anyhow!("{}: no actor.fc.weight", path.display()))?;
+    let (hidden, width) = fc.dims2()?;
+    let expected = env.obs_dim() + a_n + n + goal_len;
+    if width != expected {
+        bail!(
+            "{}: an actor of input {width} does not fit {} with {n} agents (input {expected})",
+            path.display(),
+            scopes.task.name()
+        );
+    }
+    let mut learner = Learner::new(width, hidden, a_n, 5e-4, 1e-5, &mut Rng::new(0))?;
+    learner
+        .actor_vars
+        .load(&path)
+        .map_err(|e| anyhow!("loading {}: {e}", path.display()))?;
+    let goals: Vec<Vec<f32>> = match which {
+        Which::Explore => Vec::new(),
+        Which::Goal => {
+            let gp = run.join("goals.json");
+            let text =
+                fs::read_to_string(&gp).with_context(|| format!("reading {}", gp.display()))?;
+            serde_json::from_str(&text).with_context(|| format!("parsing {}", gp.display()))?
+        }
+    };
+    if which == Which::Goal && goals.is_empty() {
+        bail!("goals.json holds no goal to draw");
+    }
+    let slots = scopes.goal_indices();
+    let mut rng = Rng::new(seed);
+    let (mut successes, mut ret, mut steps) = (0u64, 0.0f64, 0u64);
+    for episode in 0..episodes {
+        env.reset(episode);
+        // Each agent's slots of this episode's goal.
+        let agent_goals: Vec<Vec<f32>> = if which == Which::Goal {
+            let g = &goals[rng.below(goals.len() as u32) as usize];
+            (0..n)
+                .map(|i| {
+                    slots[i * goal_len..(i + 1) * goal_len]
+                        .iter()
+                        .map(|&d| if d == PAD { 0.0 } else { g[d as usize] })
+                        .collect()
+                })
+                .collect()
+        } else {
+            vec![Vec::new(); n]
+        };
+        let mut prev = vec![a_n; n];
+        let mut h = learner.actor.zero_hidden(n)?;
+        while !env.is_done() {
+            let mut x = Vec::with_capacity(n * width);
+            for i in 0..n {
+                let goal = (which == Which::Goal).then_some(&agent_goals[i][..]);
+                agent_input(&env, i, prev[i], goal, &mut x)?;
+            }
+            let xt = Tensor::from_vec(x, (n, width), learner.device())?;
+            let (logits, h_new) = learner.actor.step(&xt, &h)?;
+            h = h_new;
+            let logits = logits.to_vec2::<f32>()?;
+            let mut acts = Vec::with_capacity(n);
+            for (i, row) in logits.iter().enumerate() {
+                let mask = env.avail_actions(i);
+                // The highest available logit, the lowest index on ties; stay if none.
+                let mut best: Option<usize> = None;
+                for a in (0..a_n).filter(|&a| mask.contains(a as u8)) {
+                    if best.is_none_or(|b| row[a] > row[b]) {
+                        best = Some(a);
+                    }
+                }
+                let a = best.unwrap_or(0);
+                prev[i] = a;
+                acts.push(a as u8);
+            }
+            let out = env.step(&acts)?;
+            ret += out.reward as f64;
+            steps += 1;
+            if out.done {
+                successes += out.success as u64;
+            }
+        }
+    }
+    let k = episodes.max(1) as f64;
+    Ok(EvalReport {
+        episodes,
+        successes,
+        mean_return: ret / k,
+        mean_steps: steps as f64 / k,
+    })
+}

@@ -1,0 +1,68 @@
+//! A run directory as `isa train` leaves it, built quickly for tests.
+
+use std::path::PathBuf;
+
+use host_trainer::ppo::Learner;
+use host_trainer::scope::{self, ScopeConfig, Scoring};
+use host_trainer::task::{make_task, TaskName};
+use host_trainer::train::{EXPLORE_POLICY, GOAL_POLICY};
+use isa_core::env::MultiAgentEnv;
+use isa_core::rng::Rng;
+
+/// A run directory as `isa train` leaves it: scopes, goals, and (random) networks for both
+/// policies.
+pub fn run_dir(task: TaskName, n: usize, tag: &str) -> (PathBuf, usize) {
+    let dir = std::env::temp_dir().join(format!("isa-export-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = ScopeConfig {
+        task,
+        agents: n,
+        seed: 0,
+        delta: 0.3,
+        transitions: 2000,
+        episodes_per_draw: 8,
+        scoring: Scoring::Conditioned,
+        w_bin: 0.05,
+        windows: 1,
+    };
+    let mut env = make_task(task, Some(n)).unwrap();
+    let report = scope::analyse(&scope::collect(&mut env, &cfg).unwrap(), &cfg).unwrap();
+    serde_json::to_writer(
+        std::fs::File::create(dir.join("scope.json")).unwrap(),
+        &report,
+    )
+    .unwrap();
+    // Goals: states reached by random play.
+    let mut rng = Rng::new(4);
+    let mut goals = Vec::new();
+    env.reset(0);
+    for _ in 0..5 {
+        for _ in 0..7 {
+            let acts: Vec<u8> = (0..n)
+                .map(|_| rng.below(env.n_actions() as u32) as u8)
+                .collect();
+            if env.step(&acts).unwrap().done {
+                env.reset(0);
+            }
+        }
+        let mut s = vec![0.0; env.state_dim()];
+        env.write_state(&mut s).unwrap();
+        goals.push(s);
+    }
+    std::fs::write(
+        dir.join("goals.json"),
+        serde_json::to_string(&goals).unwrap(),
+    )
+    .unwrap();
+    let g = report.scopes.goal_len();
+    let base = env.obs_dim() + env.n_actions() + n;
+    for (file, width) in [(EXPLORE_POLICY, base), (GOAL_POLICY, base + g)] {
+        let learner = Learner::new(width, 12, env.n_actions(), 5e-4, 1e-5, &mut rng).unwrap();
+        // The actor's head at gain 1 rather than 0.01, so that logits are of order 1 and the
+        // greedy actions differ from step to step.
+        let head = learner.actor_vars.data().lock().unwrap()["actor.head.weight"].clone();
+        head.set(&(head.as_tensor() * 100.0).unwrap()).unwrap();
+        learner.save(&dir.join(file)).unwrap();
+    }
+    (dir, g)
+}

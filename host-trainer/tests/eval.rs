@@ -1,0 +1,93 @@
+//! `isa eval` (the candle network, centrally) against the decentralised executor
+//! (`firmware-sim`, the exported policy, one node per agent, no faults): the same episodes,
+//! the same successes, returns and lengths.
+
+mod common;
+
+use common::run_dir;
+use firmware_sim::link::Faults;
+use firmware_sim::world::{run, RunConfig};
+use host_trainer::eval::eval;
+use host_trainer::export::{export, Which};
+use host_trainer::task::TaskName;
+use isa_core::policy::PolicyFile;
+
+fn same(task: TaskName, n: usize, which: Which) {
+    let (dir, _) = run_dir(task, n, &format!("eval-{task:?}-{which:?}"));
+    let (_, bytes) = export(&dir, which).unwrap();
+    let file = PolicyFile::parse(&bytes).unwrap();
+    for seed in [0, 3] {
+        let central = eval(&dir, which, 12, seed).unwrap();
+        let cfg = RunConfig {
+            episodes: 12,
+            seed,
+            faults: Faults::NONE,
+        };
+        let nodes = run(&file, task.kind(), &cfg).unwrap();
+        assert_eq!(
+            (central.successes, central.mean_return, central.mean_steps),
+            (nodes.successes, nodes.mean_return, nodes.mean_steps),
+            "{task:?} {which:?} seed {seed}"
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn eval_equals_the_fault_free_decentralised_run() {
+    same(TaskName::Navigation, 7, Which::Goal);
+    same(TaskName::Unlock, 7, Which::Goal);
+    same(TaskName::Shooting, 3, Which::Explore);
+}
+
+#[test]
+fn eval_refuses_a_missing_policy() {
+    let (dir, _) = run_dir(TaskName::Shooting, 3, "eval-missing");
+    std::fs::remove_file(dir.join(host_trainer::train::GOAL_POLICY)).unwrap();
+    let err = eval(&dir, Which::Goal, 1, 0).unwrap_err().to_string();
+    assert!(err.contains("does not exist"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The committed run: a full 2.1M-step navigation run (`isa train --task navigation --seed 0`,
+/// its networks, scopes and goals). Its export is byte for byte the policy file the executor's
+/// and the firmware's tests use, and its greedy episodes are the executor's.
+#[test]
+fn a_trained_run_evaluates_as_its_exported_policy_executes() {
+    let dir =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/navigation-run");
+    let (_, bytes) = export(&dir, Which::Goal).unwrap();
+    let committed = include_bytes!("../../firmware-sim/tests/fixtures/navigation-goal.isa");
+    assert_eq!(bytes, committed.to_vec(), "the export of the committed run");
+    let central = eval(&dir, Which::Goal, 32, 0).unwrap();
+    assert_eq!(
+        central.success_rate(),
+        1.0,
+        "the trained policy solves navigation"
+    );
+    let file = PolicyFile::parse(&bytes).unwrap();
+    let cfg = RunConfig {
+        episodes: 32,
+        seed: 0,
+        faults: Faults::NONE,
+    };
+    let nodes = run(&file, TaskName::Navigation.kind(), &cfg).unwrap();
+    assert_eq!(
+        (central.successes, central.mean_return, central.mean_steps),
+        (nodes.successes, nodes.mean_return, nodes.mean_steps)
+    );
+    // The exploration policy of the same run, too.
+    let explore = eval(&dir, Which::Explore, 8, 0).unwrap();
+    let (_, bytes) = export(&dir, Which::Explore).unwrap();
+    let file = PolicyFile::parse(&bytes).unwrap();
+    let nodes = run(
+        &file,
+        TaskName::Navigation.kind(),
+        &RunConfig { episodes: 8, ..cfg },
+    )
+    .unwrap();
+    assert_eq!(
+        (explore.successes, explore.mean_return, explore.mean_steps),
+        (nodes.successes, nodes.mean_return, nodes.mean_steps)
+    );
+}
