@@ -23,7 +23,7 @@ cargo fmt --all -- --check
 
 step "clippy"
 cargo clippy --workspace --all-targets -- -D warnings
-(cd tests/firmware && cargo clippy --release -- -D warnings)
+(cd tests/firmware && cargo clippy --release --all-targets -- -D warnings)
 
 step "tests (host)"
 cargo test --workspace
@@ -39,8 +39,8 @@ for target in thumbv7em-none-eabihf thumbv6m-none-eabi; do
     cargo build -p isa-core --no-default-features --features defmt --target "$target"
 done
 
-step "no-allocator link: isa-core and the cross-target cases in a firmware image"
-(cd tests/firmware && cargo build --release)
+step "no-allocator link: isa-core and the cross-target cases in firmware images"
+(cd tests/firmware && cargo build --release && cargo test --release --no-run)
 
 step "cross-target cases on an emulated Cortex-M4 (QEMU mps2-an386)"
 if ! command -v qemu-system-arm >/dev/null; then
@@ -51,7 +51,7 @@ if ! command -v qemu-system-arm >/dev/null; then
         exit 1
     fi
 fi
-(cd tests/firmware && cargo run --release)
+(cd tests/firmware && cargo test --release)
 
 step "one agent as firmware on the emulated Cortex-M4: the host's decisions, flash and instructions"
 (cd tests/firmware && cargo run --release --bin agent)
