@@ -13,7 +13,8 @@ use crate::scope::{ScopeReport, Scoring};
 
 const FONT: &str = "sans-serif";
 
-fn register_fonts() {
+/// Registers the bundled DejaVu Sans as `sans-serif` (once).
+pub fn register_fonts() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {
         // The bundled DejaVu Sans is a valid TrueType font; registration cannot fail on it.

@@ -6,7 +6,8 @@
 //! - [`heatmap`]: the score heat maps (the paper's Fig. 4a/4b);
 //! - [`replay`]: stepping a task from JSON lines;
 //! - [`export`]: a trained run's policy as an `.isa` file;
-//! - [`eval`]: greedy episodes of a saved policy.
+//! - [`eval`]: greedy episodes of a saved policy;
+//! - [`plot`]: learning curves over seeds.
 
 pub mod config;
 pub mod eval;
@@ -15,6 +16,7 @@ pub mod fused;
 pub mod heatmap;
 pub mod kernel;
 pub mod net;
+pub mod plot;
 pub mod ppo;
 pub mod replay;
 pub mod scope;

@@ -43,6 +43,24 @@ enum Command {
     Export(ExportArgs),
     /// Greedy episodes of a finished run's saved policy: success rate, return and length.
     Eval(EvalArgs),
+    /// Learning curves: success rate against env steps, mean and min-max band over seeds.
+    Plot(PlotArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct PlotArgs {
+    /// Groups: each a run directory or a folder of run directories (seeds), one colour each.
+    #[arg(required = true)]
+    groups: Vec<PathBuf>,
+    /// Output PNG.
+    #[arg(long, default_value = "curves.png")]
+    out: PathBuf,
+    /// Chart title.
+    #[arg(long, default_value = "ISA: greedy test success rate")]
+    title: String,
+    /// Running mean over this many tests per run (1: raw).
+    #[arg(long, default_value_t = 10)]
+    smooth: usize,
 }
 
 #[derive(clap::Args, Debug)]
@@ -298,6 +316,16 @@ fn run_bench(args: BenchArgs) -> Result<()> {
     Ok(())
 }
 
+fn run_plot(args: PlotArgs) -> Result<()> {
+    let groups = host_trainer::plot::draw(&args.groups, &args.title, args.smooth, &args.out)?;
+    let what: Vec<String> = groups
+        .iter()
+        .map(|(label, n)| format!("{label} ({n} runs)"))
+        .collect();
+    println!("{}: {}", args.out.display(), what.join(", "));
+    Ok(())
+}
+
 fn run_eval(args: EvalArgs) -> Result<()> {
     let r = host_trainer::eval::eval(&args.run, args.policy, args.episodes, args.seed)?;
     if args.json {
@@ -356,6 +384,7 @@ fn main() -> ExitCode {
         Command::Bench(args) => run_bench(args),
         Command::Export(args) => run_export(args),
         Command::Eval(args) => run_eval(args),
+        Command::Plot(args) => run_plot(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,190 @@
+//! `isa plot`: learning curves, the greedy test success rate against env steps, like the
+//! paper's Fig. 2: per group of runs (seeds), the mean and the min-max band, one colour per
+//! group.
+//!
+//! A group is a directory: either one run (it holds `metrics.csv`) or a folder of runs (each
+//! sub-directory holding one). Runs of a group are put on a common grid of env steps (the
+//! union of their test steps, each run holding its last value in between) before the mean,
+//! the minimum and the maximum are taken.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use plotters::prelude::*;
+
+use crate::heatmap::register_fonts;
+
+/// One run's curve: (env step, greedy test success rate), in step order.
+pub type Curve = Vec<(f64, f64)>;
+
+/// Reads `metrics.csv` of one run directory.
+pub fn read_curve(run: &Path) -> Result<Curve> {
+    let path = run.join("metrics.csv");
+    let text = fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let mut lines = text.lines();
+    let header = lines
+        .next()
+        .with_context(|| format!("{} is empty", path.display()))?;
+    let cols: Vec<&str> = header.split(',').collect();
+    let col = |name: &str| {
+        cols.iter()
+            .position(|c| *c == name)
+            .with_context(|| format!("{}: no column {name}", path.display()))
+    };
+    let (step, rate) = (col("env_step")?, col("test_success_rate")?);
+    let mut curve = Curve::new();
+    for (k, line) in lines.enumerate() {
+        let f: Vec<&str> = line.split(',').collect();
+        let parse = |i: usize| -> Result<f64> {
+            f.get(i)
+                .and_then(|v| v.parse::<f64>().ok())
+                .with_context(|| format!("{} line {}: a malformed row", path.display(), k + 2))
+        };
+        curve.push((parse(step)?, parse(rate)?));
+    }
+    if curve.is_empty() {
+        bail!("{} holds no test", path.display());
+    }
+    curve.sort_by(|a, b| a.0.total_cmp(&b.0));
+    Ok(curve)
+}
+
+/// The runs of a group directory: itself, or its sub-directories that hold `metrics.csv`.
+pub fn group_runs(dir: &Path) -> Result<Vec<PathBuf>> {
+    if dir.join("metrics.csv").exists() {
+        return Ok(vec![dir.to_path_buf()]);
+    }
+    let mut runs: Vec<PathBuf> = fs::read_dir(dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.join("metrics.csv").exists())
+        .collect();
+    runs.sort();
+    if runs.is_empty() {
+        bail!("{} is neither a run nor a folder of runs", dir.display());
+    }
+    Ok(runs)
+}
+
+/// Mean, minimum and maximum of `curves` on the union of their steps (each curve holding its
+/// last value after its last test, and its first before its first).
+pub fn band(curves: &[Curve]) -> Vec<(f64, f64, f64, f64)> {
+    let mut steps: Vec<f64> = curves.iter().flatten().map(|p| p.0).collect();
+    steps.sort_by(f64::total_cmp);
+    steps.dedup();
+    let value_at = |c: &Curve, s: f64| -> f64 {
+        match c.iter().rposition(|p| p.0 <= s) {
+            Some(i) => c[i].1,
+            None => c[0].1,
+        }
+    };
+    steps
+        .into_iter()
+        .map(|s| {
+            let vs: Vec<f64> = curves.iter().map(|c| value_at(c, s)).collect();
+            let mean = vs.iter().sum::<f64>() / vs.len() as f64;
+            let lo = vs.iter().cloned().fold(f64::INFINITY, f64::min);
+            let hi = vs.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            (s, mean, lo, hi)
+        })
+        .collect()
+}
+
+const COLOURS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+];
+
+/// The running mean of each point and the `window - 1` tests before it (`window` <= 1: the
+/// curve itself): greedy tests of 16 episodes are noisy.
+pub fn smooth(curve: &Curve, window: usize) -> Curve {
+    let w = window.max(1);
+    (0..curve.len())
+        .map(|i| {
+            let from = (i + 1).saturating_sub(w);
+            let part = &curve[from..=i];
+            let mean = part.iter().map(|p| p.1).sum::<f64>() / part.len() as f64;
+            (curve[i].0, mean)
+        })
+        .collect()
+}
+
+/// Draws every group into one chart, the PNG `out`, titled `title`, each run smoothed over
+/// `window` tests; returns each group's label and number of runs.
+pub fn draw(
+    groups: &[PathBuf],
+    title: &str,
+    window: usize,
+    out: &Path,
+) -> Result<Vec<(String, usize)>> {
+    register_fonts();
+    let mut series = Vec::new();
+    for g in groups {
+        let runs = group_runs(g)?;
+        let curves = runs
+            .iter()
+            .map(|r| read_curve(r).map(|c| smooth(&c, window)))
+            .collect::<Result<Vec<_>>>()?;
+        let label = g
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| g.display().to_string());
+        series.push((label, runs.len(), band(&curves)));
+    }
+    let x_max = series
+        .iter()
+        .flat_map(|s| s.2.iter().map(|p| p.0))
+        .fold(1.0f64, f64::max);
+    let root = BitMapBackend::new(out, (1000, 600)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 26))
+        .margin(16)
+        .x_label_area_size(48)
+        .y_label_area_size(64)
+        .build_cartesian_2d(0.0..x_max, 0.0..1.05)?;
+    chart
+        .configure_mesh()
+        .light_line_style(RGBColor(240, 240, 240))
+        .bold_line_style(RGBColor(215, 215, 215))
+        .x_desc("env steps (millions)")
+        .y_desc("greedy test success rate")
+        .x_label_formatter(&|x| format!("{:.1}", x / 1e6))
+        .label_style(("sans-serif", 16))
+        .axis_desc_style(("sans-serif", 18))
+        .draw()?;
+    for (k, (label, n, pts)) in series.iter().enumerate() {
+        let colour = COLOURS[k % COLOURS.len()];
+        let mut poly: Vec<(f64, f64)> = pts.iter().map(|p| (p.0, p.3)).collect();
+        poly.extend(pts.iter().rev().map(|p| (p.0, p.2)));
+        chart.draw_series(std::iter::once(Polygon::new(
+            poly,
+            colour.mix(0.2).filled(),
+        )))?;
+        chart
+            .draw_series(LineSeries::new(
+                pts.iter().map(|p| (p.0, p.1)),
+                colour.stroke_width(2),
+            ))?
+            .label(format!(
+                "{label} ({n} run{})",
+                if *n == 1 { "" } else { "s" }
+            ))
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 24, y)], colour.stroke_width(3)));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 16))
+        .draw()?;
+    root.present()
+        .with_context(|| format!("writing {}", out.display()))?;
+    Ok(series.into_iter().map(|(l, n, _)| (l, n)).collect())
+}
