@@ -40,11 +40,27 @@ impl EvalReport {
     }
 }
 
-/// Plays `episodes` greedy episodes of run `run`'s `which` policy.
-pub fn eval(run: &Path, which: Which, episodes: u64, seed: u64) -> Result<EvalReport> {
+/// A run's saved policy, loaded into the trainer's network, with what it needs to play.
+pub struct Loaded {
+    /// The run's scopes.
+    pub scopes: RunScopes,
+    /// The task, with the run's agents.
+    pub env: isa_core::grid::GridTask,
+    /// The network (the actor holds the saved weights).
+    pub learner: Learner,
+    /// The goal buffer (empty for the exploration policy).
+    pub goals: Vec<Vec<f32>>,
+    /// G (0 for the exploration policy).
+    pub goal_len: usize,
+    /// The network's input width.
+    pub width: usize,
+}
+
+/// Loads run `run`'s `which` policy.
+pub fn load(run: &Path, which: Which) -> Result<Loaded> {
     let scopes = RunScopes::read(run)?;
     let n = scopes.d_special.len();
-    let mut env = make_task(scopes.task, Some(n))?;
+    let env = make_task(scopes.task, Some(n))?;
     let a_n = env.n_actions();
     let (file, goal_len) = match which {
         Which::Goal => (GOAL_POLICY, scopes.goal_len()),
@@ -85,6 +101,54 @@ pub fn eval(run: &Path, which: Which, episodes: u64, seed: u64) -> Result<EvalRe
     if which == Which::Goal && goals.is_empty() {
         bail!("goals.json holds no goal to draw");
     }
+    if let Some(bad) = goals.iter().find(|g| g.len() != scopes.state_dim) {
+        bail!(
+            "goals.json holds a state of {} values, the task's have {}",
+            bad.len(),
+            scopes.state_dim
+        );
+    }
+    Ok(Loaded {
+        scopes,
+        env,
+        learner,
+        goals,
+        goal_len,
+        width,
+    })
+}
+
+/// Each agent's greedy action: the highest available logit, the lowest index on ties, stay
+/// (0) when none is available.
+pub fn greedy_actions(env: &isa_core::grid::GridTask, logits: &[Vec<f32>]) -> Vec<u8> {
+    logits
+        .iter()
+        .enumerate()
+        .map(|(i, row)| {
+            let mask = env.avail_actions(i);
+            let mut best: Option<usize> = None;
+            for a in (0..row.len()).filter(|&a| mask.contains(a as u8)) {
+                if best.is_none_or(|b| row[a] > row[b]) {
+                    best = Some(a);
+                }
+            }
+            best.unwrap_or(0) as u8
+        })
+        .collect()
+}
+
+/// Plays `episodes` greedy episodes of run `run`'s `which` policy.
+pub fn eval(run: &Path, which: Which, episodes: u64, seed: u64) -> Result<EvalReport> {
+    let Loaded {
+        scopes,
+        mut env,
+        learner,
+        goals,
+        goal_len,
+        width,
+    } = load(run, which)?;
+    let n = scopes.d_special.len();
+    let a_n = env.n_actions();
     let slots = scopes.goal_indices();
     let mut rng = Rng::new(seed);
     let (mut successes, mut ret, mut steps) = (0u64, 0.0f64, 0u64);
@@ -115,20 +179,9 @@ pub fn eval(run: &Path, which: Which, episodes: u64, seed: u64) -> Result<EvalRe
             let xt = Tensor::from_vec(x, (n, width), learner.device())?;
             let (logits, h_new) = learner.actor.step(&xt, &h)?;
             h = h_new;
-            let logits = logits.to_vec2::<f32>()?;
-            let mut acts = Vec::with_capacity(n);
-            for (i, row) in logits.iter().enumerate() {
-                let mask = env.avail_actions(i);
-                // The highest available logit, the lowest index on ties; stay if none.
-                let mut best: Option<usize> = None;
-                for a in (0..a_n).filter(|&a| mask.contains(a as u8)) {
-                    if best.is_none_or(|b| row[a] > row[b]) {
-                        best = Some(a);
-                    }
-                }
-                let a = best.unwrap_or(0);
-                prev[i] = a;
-                acts.push(a as u8);
+            let acts = greedy_actions(&env, &logits.to_vec2::<f32>()?);
+            for (p, &a) in prev.iter_mut().zip(&acts) {
+                *p = a as usize;
             }
             let out = env.step(&acts)?;
             ret += out.reward as f64;

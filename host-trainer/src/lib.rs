@@ -7,10 +7,12 @@
 //! - [`replay`]: stepping a task from JSON lines;
 //! - [`export`]: a trained run's policy as an `.isa` file;
 //! - [`eval`]: greedy episodes of a saved policy;
-//! - [`plot`]: learning curves over seeds.
+//! - [`plot`]: learning curves over seeds;
+//! - [`explain`]: one episode's credit log and its goal's decomposition.
 
 pub mod config;
 pub mod eval;
+pub mod explain;
 pub mod export;
 pub mod fused;
 pub mod heatmap;

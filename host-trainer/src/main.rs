@@ -45,6 +45,24 @@ enum Command {
     Eval(EvalArgs),
     /// Learning curves: success rate against env steps, mean and min-max band over seeds.
     Plot(PlotArgs),
+    /// One greedy episode as a per-step credit log, and the goal's decomposition as a picture.
+    Explain(ExplainArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct ExplainArgs {
+    /// The run directory (`isa train --out`).
+    #[arg(long)]
+    run: PathBuf,
+    /// Seed of the goal draw (as `isa eval`'s first episode).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Also write the log as JSON.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// The picture of the goal's decomposition (default RUN/goal-segments.png).
+    #[arg(long)]
+    picture: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -316,6 +334,42 @@ fn run_bench(args: BenchArgs) -> Result<()> {
     Ok(())
 }
 
+fn run_explain(args: ExplainArgs) -> Result<()> {
+    let e = host_trainer::explain::explain(&args.run, args.seed)?;
+    println!(
+        "{} episode, goal {:?}: {} after {} steps",
+        e.task,
+        e.goal,
+        if e.success { "success" } else { "no success" },
+        e.team_rewards.len()
+    );
+    println!("step agent action D^c    R^c   a1*R^(i-c)    R_i");
+    for s in &e.steps {
+        println!(
+            "{:>4} {:>5} {:<6} {:<4} {:>+7.3}{} {:>+10.3} {:>+7.3}",
+            s.step,
+            s.agent,
+            s.action,
+            if s.touches_common { "yes" } else { "no" },
+            s.common,
+            if s.gated { "*" } else { " " },
+            s.special,
+            s.credit
+        );
+    }
+    println!("(* the common part was withheld: the action cannot move D^c)");
+    let picture = args
+        .picture
+        .unwrap_or_else(|| args.run.join("goal-segments.png"));
+    host_trainer::explain::draw_goal(&e, &picture)?;
+    println!("goal segments: {}", picture.display());
+    if let Some(path) = args.json {
+        std::fs::write(&path, serde_json::to_string_pretty(&e)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}
+
 fn run_plot(args: PlotArgs) -> Result<()> {
     let groups = host_trainer::plot::draw(&args.groups, &args.title, args.smooth, &args.out)?;
     let what: Vec<String> = groups
@@ -385,6 +439,7 @@ fn main() -> ExitCode {
         Command::Export(args) => run_export(args),
         Command::Eval(args) => run_eval(args),
         Command::Plot(args) => run_plot(args),
+        Command::Explain(args) => run_explain(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

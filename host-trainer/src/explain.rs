@@ -1,0 +1,288 @@
+//! `isa explain`: why each agent was paid. One greedy episode of a run's goal-conditioned
+//! policy as a per-step credit log (each agent's action, whether it can move the common scope
+//! D^c, and the common and special parts of its Equation (4) reward: the paper's Fig. 4d),
+//! and a picture of the episode's goal decomposed into the agents' goal segments (Fig. 3).
+
+use std::path::Path;
+
+use anyhow::{anyhow, bail, Context, Result};
+use isa_core::env::MultiAgentEnv;
+use isa_core::goal::goal_reward;
+use isa_core::scope::DimSet;
+use plotters::prelude::*;
+use serde::Serialize;
+use serde_json::Value;
+
+use crate::config::TrainConfig;
+use crate::eval::{greedy_actions, load, Loaded};
+use crate::export::Which;
+use crate::heatmap::register_fonts;
+use crate::task::action_name;
+use crate::train::agent_input;
+
+/// One agent's step in the log.
+#[derive(Debug, Clone, Serialize)]
+pub struct AgentStep {
+    /// Step of the episode.
+    pub step: usize,
+    /// The agent.
+    pub agent: usize,
+    /// Its action's name.
+    pub action: &'static str,
+    /// Whether the action can move D^c (D(a) ∩ D^c ≠ ∅): the gate of R^c.
+    pub touches_common: bool,
+    /// R^c_i paid (0 when gated).
+    pub common: f32,
+    /// alpha_1 · R^(i-c)_i.
+    pub special: f32,
+    /// R_i, the credit.
+    pub credit: f32,
+    /// Whether R^c_i was withheld by the gate.
+    pub gated: bool,
+}
+
+/// A whole explained episode.
+#[derive(Debug, Clone, Serialize)]
+pub struct Explanation {
+    /// The task.
+    pub task: String,
+    /// The success state the episode's goal was.
+    pub goal: Vec<f32>,
+    /// Names of the state dimensions.
+    pub dim_names: Vec<String>,
+    /// D^c.
+    pub d_c: Vec<usize>,
+    /// D^(i-c) per agent.
+    pub d_special: Vec<Vec<usize>>,
+    /// Every agent's every step.
+    pub steps: Vec<AgentStep>,
+    /// The team reward of each step.
+    pub team_rewards: Vec<f32>,
+    /// Whether the episode succeeded.
+    pub success: bool,
+}
+
+fn dims_of(v: &Value, what: &str) -> Result<Vec<usize>> {
+    v.as_array()
+        .ok_or_else(|| anyhow!("scope.json: {what} is not a list"))?
+        .iter()
+        .map(|d| {
+            d.as_u64()
+                .map(|d| d as usize)
+                .ok_or_else(|| anyhow!("scope.json: {what} holds a non-index"))
+        })
+        .collect()
+}
+
+fn set(dims: &[usize]) -> Result<DimSet> {
+    DimSet::from_dims(dims).map_err(|e| anyhow!("a scope dimension: {e}"))
+}
+
+/// One greedy episode of run `run`'s goal-conditioned policy, the goal drawn as `isa eval`
+/// draws the first one with `seed`, explained.
+pub fn explain(run: &Path, seed: u64) -> Result<Explanation> {
+    let Loaded {
+        scopes,
+        mut env,
+        learner,
+        goals,
+        goal_len,
+        width,
+    } = load(run, Which::Goal)?;
+    let n = scopes.d_special.len();
+    let cfg = TrainConfig::from_file(scopes.task, &run.join("config.toml"))?;
+    let text = std::fs::read_to_string(run.join("scope.json")).context("reading scope.json")?;
+    let report: Value = serde_json::from_str(&text).context("parsing scope.json")?;
+    let dim_names: Vec<String> = report["dim_names"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|v| v.as_str().map(String::from))
+                .collect()
+        })
+        .unwrap_or_default();
+    let d_action: Vec<Vec<DimSet>> = report["d_action"]
+        .as_array()
+        .ok_or_else(|| anyhow!("scope.json: no d_action"))?
+        .iter()
+        .map(|agent| {
+            agent
+                .as_array()
+                .ok_or_else(|| anyhow!("scope.json: d_action is not a list of lists"))?
+                .iter()
+                .map(|a| set(&dims_of(a, "d_action")?))
+                .collect::<Result<Vec<_>>>()
+        })
+        .collect::<Result<_>>()?;
+    let d_i: Vec<Vec<usize>> = report["d_i"]
+        .as_array()
+        .ok_or_else(|| anyhow!("scope.json: no d_i"))?
+        .iter()
+        .map(|d| dims_of(d, "d_i"))
+        .collect::<Result<_>>()?;
+    if d_action.len() != n || d_i.len() != n {
+        bail!("scope.json: the scopes do not cover {n} agents");
+    }
+    let d_c = set(&scopes.d_c)?;
+    let d_s: Vec<DimSet> = scopes
+        .d_special
+        .iter()
+        .map(|d| set(d))
+        .collect::<Result<_>>()?;
+    let mut rng = isa_core::rng::Rng::new(seed);
+    let g = goals[rng.below(goals.len() as u32) as usize].clone();
+    let slots = scopes.goal_indices();
+    let agent_goals: Vec<Vec<f32>> = (0..n)
+        .map(|i| {
+            slots[i * goal_len..(i + 1) * goal_len]
+                .iter()
+                .map(|&d| {
+                    if d == isa_core::policy::PAD {
+                        0.0
+                    } else {
+                        g[d as usize]
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    let mut proj = vec![0.0f32; g.len()];
+    let k = d_c.project(&g, &mut proj)?;
+    let goal_common = proj[..k].to_vec();
+    let goal_special: Vec<Vec<f32>> = d_s
+        .iter()
+        .map(|d| {
+            let k = d.project(&g, &mut proj)?;
+            Ok(proj[..k].to_vec())
+        })
+        .collect::<Result<_>>()?;
+
+    env.reset(0);
+    let a_n = env.n_actions();
+    let mut prev = vec![a_n; n];
+    let mut h = learner.actor.zero_hidden(n)?;
+    let (mut state, mut next) = (vec![0.0; env.state_dim()], vec![0.0; env.state_dim()]);
+    let (mut steps, mut team_rewards) = (Vec::new(), Vec::new());
+    let mut success = false;
+    let mut t = 0;
+    while !env.is_done() {
+        let mut x = Vec::with_capacity(n * width);
+        for (i, goal) in agent_goals.iter().enumerate() {
+            agent_input(&env, i, prev[i], Some(goal), &mut x)?;
+        }
+        let xt = candle_core::Tensor::from_vec(x, (n, width), learner.device())?;
+        let (logits, h_new) = learner.actor.step(&xt, &h)?;
+        h = h_new;
+        let acts = greedy_actions(&env, &logits.to_vec2::<f32>()?);
+        env.write_state(&mut state)?;
+        let out = env.step(&acts)?;
+        env.write_state(&mut next)?;
+        for i in 0..n {
+            let a = acts[i] as usize;
+            prev[i] = a;
+            let touches = d_action[i].get(a).is_some_and(|d| d.intersects(&d_c));
+            let r = if d_i[i].is_empty() {
+                None // a dummy agent earns no credit
+            } else {
+                Some(goal_reward(
+                    &state,
+                    &next,
+                    &goal_common,
+                    &goal_special[i],
+                    &d_c,
+                    &d_s[i],
+                    touches,
+                    cfg.alpha_1,
+                    cfg.hamming_lambda,
+                )?)
+            };
+            steps.push(AgentStep {
+                step: t,
+                agent: i,
+                action: action_name(a),
+                touches_common: touches,
+                common: r.map_or(0.0, |r| r.common),
+                special: r.map_or(0.0, |r| r.special),
+                credit: r.map_or(0.0, |r| r.total),
+                gated: r.is_some_and(|r| r.gated),
+            });
+        }
+        team_rewards.push(out.reward);
+        success |= out.success;
+        t += 1;
+    }
+    Ok(Explanation {
+        task: scopes.task.name().to_string(),
+        goal: g,
+        dim_names,
+        d_c: scopes.d_c.clone(),
+        d_special: scopes.d_special.clone(),
+        steps,
+        team_rewards,
+        success,
+    })
+}
+
+/// Draws the goal decomposed into the agents' segments into the PNG `path`: one row per
+/// agent, one column per state dimension; D^c blue (every agent's), D^(i-c) orange (the
+/// agent's own), each cell with the goal's value.
+pub fn draw_goal(e: &Explanation, path: &Path) -> Result<()> {
+    register_fonts();
+    let (n, dims) = (e.d_special.len(), e.goal.len());
+    if n == 0 || dims == 0 {
+        bail!("nothing to draw");
+    }
+    let cell = 44i32;
+    let (left, top) = (70i32, 70i32);
+    let w = left + cell * dims as i32 + 20;
+    let h = top + cell * n as i32 + 60;
+    let root = BitMapBackend::new(path, (w as u32, h as u32)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let title = format!(
+        "{}: the goal state decomposed into the agents' goals (blue D^c, orange D^(i-c))",
+        e.task
+    );
+    root.draw(&Text::new(title, (10, 10), ("sans-serif", 18).into_font()))?;
+    let common = RGBColor(120, 170, 220);
+    let special = RGBColor(250, 180, 110);
+    for (j, name) in e.dim_names.iter().enumerate().take(dims) {
+        let x = left + cell * j as i32 + 6;
+        root.draw(&Text::new(
+            name.clone(),
+            (x, top - 22),
+            ("sans-serif", 13).into_font(),
+        ))?;
+    }
+    for i in 0..n {
+        let y = top + cell * i as i32;
+        root.draw(&Text::new(
+            format!("agent {i}"),
+            (6, y + cell / 2 - 7),
+            ("sans-serif", 14).into_font(),
+        ))?;
+        for j in 0..dims {
+            let x = left + cell * j as i32;
+            let fill = if e.d_c.contains(&j) {
+                common
+            } else if e.d_special[i].contains(&j) {
+                special
+            } else {
+                RGBColor(245, 245, 245)
+            };
+            root.draw(&Rectangle::new(
+                [(x, y), (x + cell - 2, y + cell - 2)],
+                fill.filled(),
+            ))?;
+            if fill != RGBColor(245, 245, 245) {
+                root.draw(&Text::new(
+                    format!("{}", e.goal[j]),
+                    (x + 8, y + cell / 2 - 8),
+                    ("sans-serif", 14).into_font(),
+                ))?;
+            }
+        }
+    }
+    root.present()
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
