@@ -56,7 +56,11 @@ pub fn run_dir(task: TaskName, n: usize, tag: &str) -> (PathBuf, usize) {
     .unwrap();
     let mut config = host_trainer::config::TrainConfig::preset(task);
     config.agents = n;
-    std::fs::write(dir.join("config.toml"), toml::to_string_pretty(&config).unwrap()).unwrap();
+    std::fs::write(
+        dir.join("config.toml"),
+        toml::to_string_pretty(&config).unwrap(),
+    )
+    .unwrap();
     let g = report.scopes.goal_len();
     let base = env.obs_dim() + env.n_actions() + n;
     for (file, width) in [(EXPLORE_POLICY, base), (GOAL_POLICY, base + g)] {
