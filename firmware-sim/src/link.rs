@@ -79,11 +79,12 @@ pub struct Link<M> {
 }
 
 impl<M: Clone> Link<M> {
-    /// A link with `faults`, its randomness from `seed`.
-    pub fn new(faults: Faults, seed: u64) -> Self {
+    /// A link with `faults`, its randomness from stream `stream` of `seed` (one stream per
+    /// link, so that no two links of any two seeds share their draws).
+    pub fn new(faults: Faults, seed: u64, stream: u64) -> Self {
         Link {
             faults,
-            rng: Rng::new(seed),
+            rng: Rng::with_stream(seed, stream),
             in_flight: Vec::new(),
             stats: LinkStats::default(),
         }

@@ -248,8 +248,13 @@ fn main_inner(out: &mut String) -> Result<(), String> {
 fn main() -> ExitCode {
     let mut out = String::new();
     let result = main_inner(&mut out);
-    // A reader that went away (`| head`) is not an error of ours.
-    let _ = std::io::Write::write_all(&mut std::io::stdout(), out.as_bytes());
+    // A reader that went away (`| head`) is not an error of ours; any other write error is.
+    if let Err(e) = std::io::Write::write_all(&mut std::io::stdout(), out.as_bytes()) {
+        if e.kind() != std::io::ErrorKind::BrokenPipe {
+            eprintln!("error: writing the report: {e}");
+            return ExitCode::FAILURE;
+        }
+    }
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

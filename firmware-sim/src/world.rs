@@ -92,7 +92,7 @@ pub enum RunError {
     Task(String),
     /// Bad settings.
     Config(String),
-    /// A node's thread died.
+    /// A node's thread died, or panicked on a message.
     Node(usize),
     /// The nodes' reply channel closed.
     NodesGone,
@@ -217,7 +217,8 @@ pub fn run(file: &PolicyFile<'_>, task: GridTaskKind, cfg: &RunConfig) -> Result
     let n = env.n_agents();
     let h = *file.header();
     // The nodes, each in its own thread with only its own policy copy and state.
-    let (reply_tx, reply_rx) = mpsc::channel::<(usize, Result<Option<Up>, PolicyError>)>();
+    type Reply = (usize, Result<Result<Option<Up>, PolicyError>, usize>);
+    let (reply_tx, reply_rx) = mpsc::channel::<Reply>();
     let mut to_nodes = Vec::with_capacity(n);
     let mut handles = Vec::with_capacity(n);
     for i in 0..n {
@@ -228,7 +229,13 @@ pub fn run(file: &PolicyFile<'_>, task: GridTaskKind, cfg: &RunConfig) -> Result
             while let Ok(cmd) = rx.recv() {
                 match cmd {
                     ToNode::Msg(m) => {
-                        if reply.send((i, node.handle(m))).is_err() {
+                        // A panicking node answers with an error rather than leaving the world
+                        // waiting for its reply.
+                        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                            node.handle(m)
+                        }))
+                        .map_err(|_| i);
+                        if reply.send((i, r)).is_err() {
                             break;
                         }
                     }
@@ -240,11 +247,13 @@ pub fn run(file: &PolicyFile<'_>, task: GridTaskKind, cfg: &RunConfig) -> Result
         }));
         to_nodes.push(tx);
     }
+    // Only the nodes hold senders now: if they all stop, `recv` fails instead of waiting.
+    drop(reply_tx);
     let mut down: Vec<Link<Down>> = (0..n)
-        .map(|i| Link::new(cfg.faults, cfg.seed ^ (0x1000 + i as u64)))
+        .map(|i| Link::new(cfg.faults, cfg.seed, 0x1000 + i as u64))
         .collect();
     let mut up: Vec<Link<Up>> = (0..n)
-        .map(|i| Link::new(cfg.faults, cfg.seed ^ (0x2000 + i as u64)))
+        .map(|i| Link::new(cfg.faults, cfg.seed, 0x2000 + i as u64))
         .collect();
     let mut goal_rng = Rng::new(cfg.seed);
     let mut fault_rng = Rng::with_stream(cfg.seed, 7);
@@ -272,7 +281,7 @@ pub fn run(file: &PolicyFile<'_>, task: GridTaskKind, cfg: &RunConfig) -> Result
             send(i, ToNode::Msg(Down::Goal { episode, goal: g }))?;
         }
         for _ in 0..n {
-            recv()?.1?;
+            recv()?.1.map_err(RunError::Node)??;
         }
         let mut step = 0u64;
         while !env.is_done() {
@@ -301,7 +310,7 @@ pub fn run(file: &PolicyFile<'_>, task: GridTaskKind, cfg: &RunConfig) -> Result
             }
             for _ in 0..expected {
                 let (i, r) = recv()?;
-                if let Some(a) = r? {
+                if let Some(a) = r.map_err(RunError::Node)?? {
                     up[i].send(now, a);
                 }
             }

@@ -92,6 +92,7 @@ fn the_link_drops_delays_duplicates_and_reorders() {
             ..Faults::NONE
         },
         1,
+        0,
     );
     lost.send(0, 7);
     assert!(lost.deliver(10).is_empty());
@@ -103,6 +104,7 @@ fn the_link_drops_delays_duplicates_and_reorders() {
             ..Faults::NONE
         },
         1,
+        0,
     );
     twice.send(3, 9);
     assert_eq!(twice.deliver(3), vec![9, 9]);
@@ -114,6 +116,7 @@ fn the_link_drops_delays_duplicates_and_reorders() {
             ..Faults::NONE
         },
         2,
+        0,
     );
     let mut arrivals = Vec::new();
     for t in 0..50u64 {

@@ -3,7 +3,9 @@
 //! Goals are drawn as the decentralised executor draws them (`firmware-sim run`): one stored
 //! success state per episode, `Rng::new(seed).below(K)` in episode order from `goals.json`,
 //! decomposed into each agent's slots (D^c, then D^(i-c)). So with no faults, `firmware-sim`
-//! on the exported policy and `isa eval` on the run play the same episodes.
+//! on the exported policy and `isa eval` on the run play the same episodes, as long as no
+//! greedy choice hangs on logits tied within the 1e-5 by which the two networks' arithmetic
+//! may differ (none did in the tests).
 
 use std::fs;
 use std::path::Path;

@@ -78,6 +78,23 @@ impl RunScopes {
             .iter()
             .map(|a| dims(a, "d_special"))
             .collect::<Result<Vec<_>>>()?;
+        if state_dim > PAD as usize {
+            bail!(
+                "{}: {state_dim} state dimensions, at most {}",
+                path.display(),
+                PAD
+            );
+        }
+        if let Some(&d) = d_c
+            .iter()
+            .chain(d_special.iter().flatten())
+            .find(|&&d| d >= state_dim)
+        {
+            bail!(
+                "{}: scope dimension {d} is beyond the state's {state_dim}",
+                path.display()
+            );
+        }
         Ok(RunScopes {
             task,
             state_dim,
@@ -157,6 +174,12 @@ pub fn export(run: &Path, which: Which) -> Result<(PolicyHeader, Vec<u8>)> {
             serde_json::from_str(&text).with_context(|| format!("parsing {}", gp.display()))?
         }
     };
+    if which == Which::Goal && goals.is_empty() {
+        bail!(
+            "{}: the goal buffer is empty, and a goal-conditioned policy needs goals to draw",
+            run.join("goals.json").display()
+        );
+    }
     if let Some(bad) = goals.iter().find(|g| g.len() != scopes.state_dim) {
         bail!(
             "goals.json holds a state of {} values, the task's have {}",

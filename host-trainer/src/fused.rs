@@ -63,6 +63,9 @@ struct Objective {
     loss: Loss,
     data: Arc<UpdateBatch>,
     work: Arc<Mutex<Workspace>>,
+    /// The gradient this application's forward pass computed (its own, so that a later
+    /// application on the same workspace cannot change it).
+    grad: Mutex<Vec<f32>>,
 }
 
 fn lock(work: &Mutex<Workspace>) -> candle_core::Result<std::sync::MutexGuard<'_, Workspace>> {
@@ -116,6 +119,12 @@ impl CustomOp1 for Objective {
         };
         w.grad.resize(p.len(), 0.0);
         kernel::backward(self.dims, p, &data.batch, &mut w.tape, &mut w.grad);
+        let mut mine = self
+            .grad
+            .lock()
+            .map_err(|_| candle_core::Error::Msg("ppo objective: a lock was poisoned".into()))?;
+        mine.clear();
+        mine.extend_from_slice(&w.grad);
         Ok((CpuStorage::F32(vec![w.loss as f32]), Shape::from(())))
     }
 
@@ -125,7 +134,11 @@ impl CustomOp1 for Objective {
         _res: &Tensor,
         grad_res: &Tensor,
     ) -> candle_core::Result<Option<Tensor>> {
-        let grad = lock(&self.work)?.grad.clone();
+        let grad = self
+            .grad
+            .lock()
+            .map_err(|_| candle_core::Error::Msg("ppo objective: a lock was poisoned".into()))?
+            .clone();
         let grad = Tensor::from_vec(grad, arg.shape(), arg.device())?;
         Ok(Some(grad.broadcast_mul(grad_res)?))
     }
@@ -163,5 +176,6 @@ pub fn objective(
         loss,
         data: data.clone(),
         work: work.clone(),
+        grad: Mutex::new(Vec::new()),
     })
 }

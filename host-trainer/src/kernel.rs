@@ -16,6 +16,11 @@
 //!
 //! Parameters are one flat vector, in the order of [`Dims::params`] (PyTorch's names and
 //! layouts, gate order r, z, n).
+//!
+//! The gradients equal candle's autograd through the primitive steps except at exact ties of
+//! measure zero, where the two pick different subgradients: a ratio exactly at 1 +- clip (or a
+//! value change exactly at +-clip), where candle's `clamp` splits the gradient, and a ReLU
+//! input exactly 0, where candle passes it and this kernel does not.
 
 // The loops walk several parallel slices of one length; indexing them reads more plainly than
 // zipping six iterators, and the slices are cut to that length so that no bounds check remains.
@@ -227,7 +232,7 @@ fn sized(v: &mut Vec<f32>, n: usize) {
 // ---------------------------------------------------------------------------------------------
 
 /// `e^x` by range reduction and a degree-6 polynomial, branch-free so that loops over it
-/// vectorise; relative error below 2e-7 on the whole range, `e^x` saturating below -87 and
+/// vectorise; relative error below 3e-7 on the whole range, `e^x` saturating below -87 and
 /// above 88, NaN kept.
 #[inline(always)]
 pub fn exp(x: f32) -> f32 {

@@ -470,6 +470,10 @@ impl Learner {
         let tmp = path.with_extension("safetensors.tmp");
         candle_core::safetensors::save(&tensors, &tmp)
             .map_err(|e| anyhow::anyhow!("writing {}: {e}", tmp.display()))?;
+        // On disk before the rename, so that not even a power loss leaves a torn file.
+        std::fs::File::open(&tmp)
+            .and_then(|f| f.sync_all())
+            .map_err(|e| anyhow::anyhow!("syncing {}: {e}", tmp.display()))?;
         std::fs::rename(&tmp, path).map_err(|e| {
             anyhow::anyhow!("renaming {} to {}: {e}", tmp.display(), path.display())
         })?;

@@ -93,7 +93,24 @@ impl PolicyHeader {
             .sum()
     }
 
-    /// Total length of a file with this header.
+    /// Total length of a file with this header, in 64 bits: every header field is a `u16`,
+    /// so this cannot overflow, where `usize` arithmetic can on a 32-bit target.
+    pub fn file_len_u64(&self) -> u64 {
+        let (n, a, i, h, g, s, k) = (
+            self.n_agents as u64,
+            self.n_actions as u64,
+            self.input as u64,
+            self.hidden as u64,
+            self.goal_len as u64,
+            self.state_dim as u64,
+            self.n_goals as u64,
+        );
+        let params = h * i + h + 6 * h * h + 6 * h + 2 * h + a * h + a;
+        HEADER_LEN as u64 + 2 * n * g + 4 * k * s + 4 * params + 4
+    }
+
+    /// Total length of a file with this header (for a header of a file that fits in memory,
+    /// e.g. one [`PolicyFile::parse`] accepted; see [`PolicyHeader::file_len_u64`]).
     pub fn file_len(&self) -> usize {
         HEADER_LEN
             + 2 * self.n_agents * self.goal_len
@@ -322,13 +339,16 @@ impl<'a> PolicyFile<'a> {
             state_dim: field(24),
             n_goals: field(26),
         };
-        let needed = header.file_len();
-        if bytes.len() < needed {
+        // In 64 bits: once it is known not to exceed the slice, the `usize` offsets below
+        // cannot overflow either.
+        let needed = header.file_len_u64();
+        if (bytes.len() as u64) < needed {
             return Err(PolicyError::Truncated {
-                needed,
+                needed: usize::try_from(needed).unwrap_or(usize::MAX),
                 got: bytes.len(),
             });
         }
+        let needed = needed as usize;
         if bytes.len() > needed {
             return Err(PolicyError::TrailingBytes {
                 expected: needed,
@@ -481,9 +501,12 @@ pub fn encode(
     check_len("goals", header.n_goals * header.state_dim, goals.len())?;
     check_len("weights", header.param_count(), weights.len())?;
     check_len("policy file buffer", header.file_len(), out.len())?;
-    for &index in indices {
+    for (k, &index) in indices.iter().enumerate() {
         if index != PAD && index as usize >= header.state_dim {
-            return Err(PolicyError::GoalIndex { agent: 0, index });
+            return Err(PolicyError::GoalIndex {
+                agent: k / header.goal_len.max(1),
+                index,
+            });
         }
     }
     let fields = [

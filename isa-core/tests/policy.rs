@@ -56,6 +56,7 @@ fn a_file_round_trips() {
     let h = header();
     let (bytes, _, goals, weights) = file(&h);
     assert_eq!(bytes.len(), h.file_len());
+    assert_eq!(h.file_len_u64(), h.file_len() as u64);
     assert_eq!(&bytes[..8], b"ISAPOLCY");
     let f = PolicyFile::parse(&bytes).unwrap();
     assert_eq!(*f.header(), h);
@@ -337,4 +338,35 @@ fn inputs_are_checked() {
     let mut st = AgentState::<16>::default();
     assert!(p.forward(&mut st, &out[1..], &mut [0.0; 5]).is_err());
     assert!(p.forward(&mut st, &out, &mut [0.0; 4]).is_err());
+}
+
+/// A header whose length overflows 32-bit arithmetic is refused as truncated, not wrapped.
+#[test]
+fn huge_headers_are_truncated_not_wrapped() {
+    let h = PolicyHeader {
+        task: GridTaskKind::Navigation,
+        kind: PolicyKind::GoalConditioned,
+        n_agents: 2,
+        n_actions: 5,
+        obs_dim: 10,
+        input: 1017,
+        hidden: 1,
+        goal_len: 1000,
+        state_dim: 65534,
+        n_goals: 32769,
+    };
+    assert!(h.file_len_u64() > u32::MAX as u64);
+    let mut bytes = vec![0u8; 8192];
+    bytes[..8].copy_from_slice(b"ISAPOLCY");
+    bytes[8..10].copy_from_slice(&1u16.to_le_bytes());
+    for (k, v) in [2u16, 5, 10, 1017, 1, 1000, 65534, 32769]
+        .iter()
+        .enumerate()
+    {
+        bytes[12 + 2 * k..14 + 2 * k].copy_from_slice(&v.to_le_bytes());
+    }
+    assert!(matches!(
+        PolicyFile::parse(&bytes),
+        Err(PolicyError::Truncated { got: 8192, .. })
+    ));
 }

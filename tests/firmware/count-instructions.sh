@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Counts the instructions of each decision of the agent image, exactly: QEMU runs it one
 # instruction per translation block (-singlestep) and logs every block it executes
-# (-d exec,nochain); the instructions between a call of `isa_decision_start` and the next of
-# `isa_decision_end` are one decision (the markers' own two instructions excluded).
+# (-d exec,nochain); the instructions after the start marker's last one and before the end
+# marker's first are one decision (the call into the end marker included).
 # Prints flash and RAM of the image, and the per-decision count (min / median / max).
 set -euo pipefail
 cd "$(dirname "$0")"
@@ -24,9 +24,7 @@ for line in open(log):
     if re.search(r"\] isa_decision_start\s*$", line):
         inside, n = True, 0
     elif re.search(r"\] isa_decision_end\s*$", line) and inside:
-        # The lines counted since the start marker's first one include its own two
-        # instructions (nop, return); the end marker's first line is not counted.
-        counts.append(n - 2)
+        counts.append(n)
         inside = False
     elif inside:
         n += 1

@@ -69,7 +69,9 @@ fn main() -> ! {
         semihosting::process::exit(0)
     }
     let (mut passed, mut failed) = (0u32, 0u32);
-    for (name, case) in isa_tests::ALL.iter().filter(|(n, _)| selected(n)) {
+    // No case is ignored, so `--ignored` (run only the ignored ones) runs none.
+    let run = |name: &str| !ignored && selected(name);
+    for (name, case) in isa_tests::ALL.iter().filter(|(n, _)| run(n)) {
         match case() {
             Ok(()) => {
                 passed += 1;
