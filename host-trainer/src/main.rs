@@ -22,6 +22,15 @@ use host_trainer::{heatmap, replay};
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 /// ISA (Influence Scope of Agents) for sparse-reward multi-agent reinforcement learning.
+/// `println!` that returns the write error instead of panicking on it (so that a closed
+/// pipe ends the program quietly, see [`is_broken_pipe`]).
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout(), $($arg)*)?;
+    }};
+}
+
 #[derive(Parser, Debug)]
 #[command(name = "isa", version, about)]
 struct Cli {
@@ -273,8 +282,8 @@ fn run_train(args: TrainArgs) -> Result<()> {
     };
     let s = train::train(&opts)?;
     let share = |x: f64| 100.0 * x / s.wall_seconds.max(1e-9);
-    println!("run {}:", out.display());
-    println!(
+    say!("run {}:", out.display());
+    say!(
         "  final greedy test success rate {:.2} after {} env steps in {:.1} s ({:.0} steps/s)",
         s.final_success_rate,
         s.env_steps,
@@ -282,12 +291,12 @@ fn run_train(args: TrainArgs) -> Result<()> {
         s.env_steps as f64 / s.wall_seconds.max(1e-9)
     );
     let at = |x: Option<usize>| x.map_or("never".to_string(), |v| v.to_string());
-    println!(
+    say!(
         "  first reached 0.5 at env step {}, 0.9 at {}",
         at(s.first_step_at_0_5),
         at(s.first_step_at_0_9)
     );
-    println!(
+    say!(
         "  wall time: influence scope {:.1}%, data collection {:.1}%, credit assignment {:.1}%, \
          training {:.1}%, evaluation {:.1}%",
         share(s.time.influence_scope),
@@ -306,26 +315,30 @@ fn run_bench(args: BenchArgs) -> Result<()> {
     };
     let r = train::bench(args.task, args.seed, &config, args.repeats)?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
+        say!("{}", serde_json::to_string_pretty(&r)?);
         return Ok(());
     }
-    println!(
+    say!(
         "bench {} ({} agents, {} envs, hidden {}), medians of {} rounds:",
-        r.task, r.agents, config.num_envs, config.hidden, r.repeats
+        r.task,
+        r.agents,
+        config.num_envs,
+        config.hidden,
+        r.repeats
     );
-    println!(
+    say!(
         "  rollout batch: {} episodes, {} env steps in {:.1} ms",
         config.episodes_per_update,
         r.rollout_batch_steps,
         r.rollout_batch_seconds * 1e3
     );
-    println!(
+    say!(
         "  PPO update:    {} episodes x {} epochs in {:.1} ms",
         config.buffer_episodes,
         config.update_epochs,
         r.update_seconds * 1e3
     );
-    println!(
+    say!(
         "  => {:.0} env steps/s: {} steps in about {:.1} min",
         r.steps_per_second,
         config.total_steps,
@@ -336,16 +349,16 @@ fn run_bench(args: BenchArgs) -> Result<()> {
 
 fn run_explain(args: ExplainArgs) -> Result<()> {
     let e = host_trainer::explain::explain(&args.run, args.seed)?;
-    println!(
+    say!(
         "{} episode, goal {:?}: {} after {} steps",
         e.task,
         e.goal,
         if e.success { "success" } else { "no success" },
         e.team_rewards.len()
     );
-    println!("step agent action D^c    R^c   a1*R^(i-c)    R_i");
+    say!("step agent action D^c    R^c   a1*R^(i-c)    R_i");
     for s in &e.steps {
-        println!(
+        say!(
             "{:>4} {:>5} {:<6} {:<4} {:>+7.3}{} {:>+10.3} {:>+7.3}",
             s.step,
             s.agent,
@@ -357,12 +370,12 @@ fn run_explain(args: ExplainArgs) -> Result<()> {
             s.credit
         );
     }
-    println!("(* the common part was withheld: the action cannot move D^c)");
+    say!("(* the common part was withheld: the action cannot move D^c)");
     let picture = args
         .picture
         .unwrap_or_else(|| args.run.join("goal-segments.png"));
     host_trainer::explain::draw_goal(&e, &picture)?;
-    println!("goal segments: {}", picture.display());
+    say!("goal segments: {}", picture.display());
     if let Some(path) = args.json {
         std::fs::write(&path, serde_json::to_string_pretty(&e)?)
             .with_context(|| format!("writing {}", path.display()))?;
@@ -376,16 +389,16 @@ fn run_plot(args: PlotArgs) -> Result<()> {
         .iter()
         .map(|(label, n)| format!("{label} ({n} runs)"))
         .collect();
-    println!("{}: {}", args.out.display(), what.join(", "));
+    say!("{}: {}", args.out.display(), what.join(", "));
     Ok(())
 }
 
 fn run_eval(args: EvalArgs) -> Result<()> {
     let r = host_trainer::eval::eval(&args.run, args.policy, args.episodes, args.seed)?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
+        say!("{}", serde_json::to_string_pretty(&r)?);
     } else {
-        println!(
+        say!(
             "{}: {:?} policy, {} greedy episodes (seed {}): success rate {:.3}, mean return \
              {:.2}, mean length {:.1}",
             args.run.display(),
@@ -406,7 +419,7 @@ fn run_export(args: ExportArgs) -> Result<()> {
         .out
         .unwrap_or_else(|| export::default_out(&args.run, args.policy));
     std::fs::write(&out, &bytes).with_context(|| format!("writing {}", out.display()))?;
-    println!(
+    say!(
         "{}: {:?} policy of {:?}, {} agents, input {}, hidden {}, {} actions, goal {}, \
          {} stored goals, {} parameters, {} bytes",
         out.display(),
@@ -422,6 +435,14 @@ fn run_export(args: ExportArgs) -> Result<()> {
         bytes.len()
     );
     Ok(())
+}
+
+/// Whether `e` comes from writing to a closed pipe (`isa scope | head`): not a failure.
+fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
 }
 
 fn main() -> ExitCode {
@@ -443,6 +464,7 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if is_broken_pipe(&e) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
