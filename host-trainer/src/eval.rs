@@ -7,20 +7,18 @@
 //! greedy choice hangs on logits tied within the 1e-5 by which the two networks' arithmetic
 //! may differ (none did in the tests).
 
-use std::fs;
 use std::path::Path;
 
 use anyhow::{anyhow, bail, Context, Result};
 use candle_core::Tensor;
 use isa_core::env::MultiAgentEnv;
-use isa_core::policy::PAD;
 use isa_core::rng::Rng;
 use serde::Serialize;
 
-use crate::export::{RunScopes, Which};
+use crate::export::{policy_path, read_goals, RunScopes, Which};
 use crate::ppo::Learner;
 use crate::task::make_task;
-use crate::train::{agent_input, EXPLORE_POLICY, GOAL_POLICY};
+use crate::train::agent_input;
 
 /// What `isa eval` measured.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -52,8 +50,6 @@ pub struct Loaded {
     pub learner: Learner,
     /// The goal buffer (empty for the exploration policy).
     pub goals: Vec<Vec<f32>>,
-    /// G (0 for the exploration policy).
-    pub goal_len: usize,
     /// The network's input width.
     pub width: usize,
 }
@@ -64,14 +60,8 @@ pub fn load(run: &Path, which: Which) -> Result<Loaded> {
     let n = scopes.d_special.len();
     let env = make_task(scopes.task, Some(n))?;
     let a_n = env.n_actions();
-    let (file, goal_len) = match which {
-        Which::Goal => (GOAL_POLICY, scopes.goal_len()),
-        Which::Explore => (EXPLORE_POLICY, 0),
-    };
-    let path = run.join(file);
-    if !path.exists() {
-        bail!("{} does not exist (has the run finished?)", path.display());
-    }
+    let goal_len = scopes.input_goal_len(which);
+    let path = policy_path(run, which)?;
     let tensors = candle_core::safetensors::load(&path, &candle_core::Device::Cpu)
         .with_context(|| format!("reading {}", path.display()))?;
     let fc = tensors
@@ -91,31 +81,12 @@ pub fn load(run: &Path, which: Which) -> Result<Loaded> {
         .actor_vars
         .load(&path)
         .map_err(|e| anyhow!("loading {}: {e}", path.display()))?;
-    let goals: Vec<Vec<f32>> = match which {
-        Which::Explore => Vec::new(),
-        Which::Goal => {
-            let gp = run.join("goals.json");
-            let text =
-                fs::read_to_string(&gp).with_context(|| format!("reading {}", gp.display()))?;
-            serde_json::from_str(&text).with_context(|| format!("parsing {}", gp.display()))?
-        }
-    };
-    if which == Which::Goal && goals.is_empty() {
-        bail!("goals.json holds no goal to draw");
-    }
-    if let Some(bad) = goals.iter().find(|g| g.len() != scopes.state_dim) {
-        bail!(
-            "goals.json holds a state of {} values, the task's have {}",
-            bad.len(),
-            scopes.state_dim
-        );
-    }
+    let goals = read_goals(run, which, scopes.state_dim)?;
     Ok(Loaded {
         scopes,
         env,
         learner,
         goals,
-        goal_len,
         width,
     })
 }
@@ -146,27 +117,17 @@ pub fn eval(run: &Path, which: Which, episodes: u64, seed: u64) -> Result<EvalRe
         mut env,
         learner,
         goals,
-        goal_len,
         width,
     } = load(run, which)?;
     let n = scopes.d_special.len();
     let a_n = env.n_actions();
-    let slots = scopes.goal_indices();
     let mut rng = Rng::new(seed);
     let (mut successes, mut ret, mut steps) = (0u64, 0.0f64, 0u64);
     for episode in 0..episodes {
         env.reset(episode);
         // Each agent's slots of this episode's goal.
         let agent_goals: Vec<Vec<f32>> = if which == Which::Goal {
-            let g = &goals[rng.below(goals.len() as u32) as usize];
-            (0..n)
-                .map(|i| {
-                    slots[i * goal_len..(i + 1) * goal_len]
-                        .iter()
-                        .map(|&d| if d == PAD { 0.0 } else { g[d as usize] })
-                        .collect()
-                })
-                .collect()
+            scopes.agent_goals(&goals[rng.below(goals.len() as u32) as usize])
         } else {
             vec![Vec::new(); n]
         };

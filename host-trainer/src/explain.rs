@@ -11,7 +11,6 @@ use isa_core::goal::goal_reward;
 use isa_core::scope::DimSet;
 use plotters::prelude::*;
 use serde::Serialize;
-use serde_json::Value;
 
 use crate::config::TrainConfig;
 use crate::eval::{greedy_actions, load, Loaded};
@@ -62,18 +61,6 @@ pub struct Explanation {
     pub success: bool,
 }
 
-fn dims_of(v: &Value, what: &str) -> Result<Vec<usize>> {
-    v.as_array()
-        .ok_or_else(|| anyhow!("scope.json: {what} is not a list"))?
-        .iter()
-        .map(|d| {
-            d.as_u64()
-                .map(|d| d as usize)
-                .ok_or_else(|| anyhow!("scope.json: {what} holds a non-index"))
-        })
-        .collect()
-}
-
 fn set(dims: &[usize]) -> Result<DimSet> {
     DimSet::from_dims(dims).map_err(|e| anyhow!("a scope dimension: {e}"))
 }
@@ -86,43 +73,15 @@ pub fn explain(run: &Path, seed: u64) -> Result<Explanation> {
         mut env,
         learner,
         goals,
-        goal_len,
         width,
     } = load(run, Which::Goal)?;
     let n = scopes.d_special.len();
     let cfg = TrainConfig::from_file(scopes.task, &run.join("config.toml"))?;
-    let text = std::fs::read_to_string(run.join("scope.json")).context("reading scope.json")?;
-    let report: Value = serde_json::from_str(&text).context("parsing scope.json")?;
-    let dim_names: Vec<String> = report["dim_names"]
-        .as_array()
-        .map(|a| {
-            a.iter()
-                .filter_map(|v| v.as_str().map(String::from))
-                .collect()
-        })
-        .unwrap_or_default();
-    let d_action: Vec<Vec<DimSet>> = report["d_action"]
-        .as_array()
-        .ok_or_else(|| anyhow!("scope.json: no d_action"))?
+    let d_action: Vec<Vec<DimSet>> = scopes
+        .d_action
         .iter()
-        .map(|agent| {
-            agent
-                .as_array()
-                .ok_or_else(|| anyhow!("scope.json: d_action is not a list of lists"))?
-                .iter()
-                .map(|a| set(&dims_of(a, "d_action")?))
-                .collect::<Result<Vec<_>>>()
-        })
+        .map(|agent| agent.iter().map(|a| set(a)).collect::<Result<Vec<_>>>())
         .collect::<Result<_>>()?;
-    let d_i: Vec<Vec<usize>> = report["d_i"]
-        .as_array()
-        .ok_or_else(|| anyhow!("scope.json: no d_i"))?
-        .iter()
-        .map(|d| dims_of(d, "d_i"))
-        .collect::<Result<_>>()?;
-    if d_action.len() != n || d_i.len() != n {
-        bail!("scope.json: the scopes do not cover {n} agents");
-    }
     let d_c = set(&scopes.d_c)?;
     let d_s: Vec<DimSet> = scopes
         .d_special
@@ -131,21 +90,7 @@ pub fn explain(run: &Path, seed: u64) -> Result<Explanation> {
         .collect::<Result<_>>()?;
     let mut rng = isa_core::rng::Rng::new(seed);
     let g = goals[rng.below(goals.len() as u32) as usize].clone();
-    let slots = scopes.goal_indices();
-    let agent_goals: Vec<Vec<f32>> = (0..n)
-        .map(|i| {
-            slots[i * goal_len..(i + 1) * goal_len]
-                .iter()
-                .map(|&d| {
-                    if d == isa_core::policy::PAD {
-                        0.0
-                    } else {
-                        g[d as usize]
-                    }
-                })
-                .collect()
-        })
-        .collect();
+    let agent_goals = scopes.agent_goals(&g);
     let mut proj = vec![0.0f32; g.len()];
     let k = d_c.project(&g, &mut proj)?;
     let goal_common = proj[..k].to_vec();
@@ -181,7 +126,7 @@ pub fn explain(run: &Path, seed: u64) -> Result<Explanation> {
             let a = acts[i] as usize;
             prev[i] = a;
             let touches = d_action[i].get(a).is_some_and(|d| d.intersects(&d_c));
-            let r = if d_i[i].is_empty() {
+            let r = if scopes.d_i[i].is_empty() {
                 None // a dummy agent earns no credit
             } else {
                 Some(goal_reward(
@@ -214,7 +159,7 @@ pub fn explain(run: &Path, seed: u64) -> Result<Explanation> {
     Ok(Explanation {
         task: scopes.task.name().to_string(),
         goal: g,
-        dim_names,
+        dim_names: scopes.dim_names.clone(),
         d_c: scopes.d_c.clone(),
         d_special: scopes.d_special.clone(),
         steps,

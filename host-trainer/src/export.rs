@@ -37,6 +37,22 @@ pub struct RunScopes {
     pub d_c: Vec<usize>,
     /// D^(i-c) of each agent, ascending.
     pub d_special: Vec<Vec<usize>>,
+    /// D_i of each agent, ascending.
+    pub d_i: Vec<Vec<usize>>,
+    /// D(a) of each agent and action, ascending.
+    pub d_action: Vec<Vec<Vec<usize>>>,
+    /// Names of the state dimensions.
+    pub dim_names: Vec<String>,
+}
+
+impl Which {
+    /// The run file holding this policy's networks.
+    pub fn file(self) -> &'static str {
+        match self {
+            Which::Goal => GOAL_POLICY,
+            Which::Explore => EXPLORE_POLICY,
+        }
+    }
 }
 
 impl RunScopes {
@@ -72,12 +88,43 @@ impl RunScopes {
             .ok_or_else(|| anyhow!("{}: no state_dims", path.display()))?
             as usize;
         let d_c = dims(&v["d_c"], "d_c")?;
-        let d_special = v["d_special"]
+        let per_agent = |key: &str| -> Result<Vec<Vec<usize>>> {
+            v[key]
+                .as_array()
+                .ok_or_else(|| anyhow!("{}: no {key}", path.display()))?
+                .iter()
+                .map(|a| dims(a, key))
+                .collect()
+        };
+        let d_special = per_agent("d_special")?;
+        let d_i = per_agent("d_i")?;
+        let d_action = v["d_action"]
             .as_array()
-            .ok_or_else(|| anyhow!("{}: no d_special", path.display()))?
+            .ok_or_else(|| anyhow!("{}: no d_action", path.display()))?
             .iter()
-            .map(|a| dims(a, "d_special"))
+            .map(|agent| {
+                agent
+                    .as_array()
+                    .ok_or_else(|| anyhow!("{}: d_action is not a list of lists", path.display()))?
+                    .iter()
+                    .map(|a| dims(a, "d_action"))
+                    .collect::<Result<Vec<_>>>()
+            })
             .collect::<Result<Vec<_>>>()?;
+        if d_i.len() != d_special.len() || d_action.len() != d_special.len() {
+            bail!(
+                "{}: the scopes do not cover the same agents",
+                path.display()
+            );
+        }
+        let dim_names = v["dim_names"]
+            .as_array()
+            .map(|a| {
+                a.iter()
+                    .filter_map(|n| n.as_str().map(String::from))
+                    .collect()
+            })
+            .unwrap_or_default();
         if state_dim > PAD as usize {
             bail!(
                 "{}: {state_dim} state dimensions, at most {}",
@@ -88,6 +135,8 @@ impl RunScopes {
         if let Some(&d) = d_c
             .iter()
             .chain(d_special.iter().flatten())
+            .chain(d_i.iter().flatten())
+            .chain(d_action.iter().flatten().flatten())
             .find(|&&d| d >= state_dim)
         {
             bail!(
@@ -100,6 +149,9 @@ impl RunScopes {
             state_dim,
             d_c,
             d_special,
+            d_i,
+            d_action,
+            dim_names,
         })
     }
 
@@ -110,6 +162,31 @@ impl RunScopes {
             .map(|s| self.d_c.len() + s.len())
             .max()
             .unwrap_or(0)
+    }
+
+    /// The goal length in `which`'s input: G for the goal-conditioned policy, 0 for the
+    /// exploration policy.
+    pub fn input_goal_len(&self, which: Which) -> usize {
+        match which {
+            Which::Goal => self.goal_len(),
+            Which::Explore => 0,
+        }
+    }
+
+    /// Each agent's individual goal g_i of the success state `g`: its slots of
+    /// [`RunScopes::goal_indices`], padding 0.
+    pub fn agent_goals(&self, g: &[f32]) -> Vec<Vec<f32>> {
+        let (len, slots) = (self.goal_len(), self.goal_indices());
+        slots
+            .chunks(len.max(1))
+            .take(self.d_special.len())
+            .map(|agent| {
+                agent
+                    .iter()
+                    .map(|&d| if d == PAD { 0.0 } else { g[d as usize] })
+                    .collect()
+            })
+            .collect()
     }
 
     /// Every agent's goal slots (agent-major, G each): D^c, then D^(i-c), then [`PAD`].
@@ -126,16 +203,9 @@ impl RunScopes {
     }
 }
 
-/// The policy file of run `run`'s `which` policy, and its header.
-pub fn export(run: &Path, which: Which) -> Result<(PolicyHeader, Vec<u8>)> {
-    let scopes = RunScopes::read(run)?;
-    let n = scopes.d_special.len();
-    let env = make_task(scopes.task, Some(n))?;
-    let (kind, file, goal_len) = match which {
-        Which::Goal => (PolicyKind::GoalConditioned, GOAL_POLICY, scopes.goal_len()),
-        Which::Explore => (PolicyKind::Exploration, EXPLORE_POLICY, 0),
-    };
-    let path = run.join(file);
+/// The networks file of run `run`'s `which` policy; an error naming why when it is missing.
+pub fn policy_path(run: &Path, which: Which) -> Result<PathBuf> {
+    let path = run.join(which.file());
     if !path.exists() {
         bail!(
             "{} does not exist: {}",
@@ -146,6 +216,46 @@ pub fn export(run: &Path, which: Which) -> Result<(PolicyHeader, Vec<u8>)> {
             }
         );
     }
+    Ok(path)
+}
+
+/// The run's goal buffer (`goals.json`) for `which`: empty for the exploration policy; for
+/// the goal-conditioned one, at least one state, each of `state_dim` values.
+pub fn read_goals(run: &Path, which: Which, state_dim: usize) -> Result<Vec<Vec<f32>>> {
+    if which == Which::Explore {
+        return Ok(Vec::new());
+    }
+    let gp = run.join("goals.json");
+    let text = fs::read_to_string(&gp).with_context(|| format!("reading {}", gp.display()))?;
+    let goals: Vec<Vec<f32>> =
+        serde_json::from_str(&text).with_context(|| format!("parsing {}", gp.display()))?;
+    if goals.is_empty() {
+        bail!(
+            "{}: the goal buffer is empty, and a goal-conditioned policy needs goals to draw",
+            gp.display()
+        );
+    }
+    if let Some(bad) = goals.iter().find(|g| g.len() != state_dim) {
+        bail!(
+            "{}: a state of {} values, the task's have {state_dim}",
+            gp.display(),
+            bad.len()
+        );
+    }
+    Ok(goals)
+}
+
+/// The policy file of run `run`'s `which` policy, and its header.
+pub fn export(run: &Path, which: Which) -> Result<(PolicyHeader, Vec<u8>)> {
+    let scopes = RunScopes::read(run)?;
+    let n = scopes.d_special.len();
+    let env = make_task(scopes.task, Some(n))?;
+    let kind = match which {
+        Which::Goal => PolicyKind::GoalConditioned,
+        Which::Explore => PolicyKind::Exploration,
+    };
+    let goal_len = scopes.input_goal_len(which);
+    let path = policy_path(run, which)?;
     let tensors = candle_core::safetensors::load(&path, &Device::Cpu)
         .with_context(|| format!("reading {}", path.display()))?;
     let get = |name: &str| {
@@ -165,28 +275,7 @@ pub fn export(run: &Path, which: Which) -> Result<(PolicyHeader, Vec<u8>)> {
             env.n_actions()
         );
     }
-    let goals: Vec<Vec<f32>> = match which {
-        Which::Explore => Vec::new(),
-        Which::Goal => {
-            let gp = run.join("goals.json");
-            let text =
-                fs::read_to_string(&gp).with_context(|| format!("reading {}", gp.display()))?;
-            serde_json::from_str(&text).with_context(|| format!("parsing {}", gp.display()))?
-        }
-    };
-    if which == Which::Goal && goals.is_empty() {
-        bail!(
-            "{}: the goal buffer is empty, and a goal-conditioned policy needs goals to draw",
-            run.join("goals.json").display()
-        );
-    }
-    if let Some(bad) = goals.iter().find(|g| g.len() != scopes.state_dim) {
-        bail!(
-            "goals.json holds a state of {} values, the task's have {}",
-            bad.len(),
-            scopes.state_dim
-        );
-    }
+    let goals = read_goals(run, which, scopes.state_dim)?;
     let header = PolicyHeader {
         task: scopes.task.kind(),
         kind,

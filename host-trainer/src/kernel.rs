@@ -231,34 +231,9 @@ fn sized(v: &mut Vec<f32>, n: usize) {
 // Vectorisable helpers (inlined into both compilations of the passes)
 // ---------------------------------------------------------------------------------------------
 
-/// `e^x` by range reduction and a degree-6 polynomial, branch-free so that loops over it
-/// vectorise; relative error below 3e-7 on the whole range, `e^x` saturating below -87 and
-/// above 88, NaN kept.
-#[inline(always)]
-pub fn exp(x: f32) -> f32 {
-    const LOG2E: f32 = std::f32::consts::LOG2_E;
-    const LN2_HI: f32 = 0.693_145_75;
-    const LN2_LO: f32 = 1.428_606_8e-6;
-    const ROUND: f32 = 12_582_912.0; // 1.5 * 2^23: adding it rounds to an integer
-    let x = x.clamp(-87.0, 88.0);
-    let k = (x * LOG2E + ROUND) - ROUND;
-    let r = x - k * LN2_HI - k * LN2_LO;
-    let p = 1.0
-        + r * (1.0
-            + r * (0.5
-                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
-    p * f32::from_bits(((k as i32 + 127) << 23) as u32)
-}
-
-#[inline(always)]
-fn sigmoid(x: f32) -> f32 {
-    1.0 / (1.0 + exp(-x))
-}
-
-#[inline(always)]
-fn tanh(x: f32) -> f32 {
-    1.0 - 2.0 / (exp(2.0 * x) + 1.0)
-}
+/// The exponential, logistic and tanh of `isa-core`'s policy: branch-free, always inlined,
+/// so that loops over them vectorise here too.
+pub use isa_core::policy::{exp, sigmoid, tanh};
 
 /// `a * b + c`, fused when compiled for FMA.
 #[inline(always)]

@@ -593,7 +593,9 @@ pub struct PolicyRef<'a, const H: usize> {
 
 /// `e^x` by range reduction and a degree-6 polynomial: relative error below 3e-7, no table,
 /// no branch, saturating below -87 and above 88 (a microcontroller's `expf` costs several times
-/// more). The same function on every target, so decisions are identical everywhere.
+/// more). The same function on every target, so decisions are identical everywhere. Always
+/// inlined: the host trainer's vectorised kernel uses it inside its loops too.
+#[inline(always)]
 pub fn exp(x: f32) -> f32 {
     const LOG2E: f32 = core::f32::consts::LOG2_E;
     const LN2_HI: f32 = 0.693_145_75;
@@ -635,12 +637,15 @@ fn mat_vec<const N: usize>(w: &[f32], b: &[f32], v: &[f32; N], cols: usize, out:
     }
 }
 
-fn sigmoid(x: f32) -> f32 {
+/// The logistic function through one [`exp`].
+#[inline(always)]
+pub fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + exp(-x))
 }
 
 /// tanh through one [`exp`].
-fn tanh(x: f32) -> f32 {
+#[inline(always)]
+pub fn tanh(x: f32) -> f32 {
     1.0 - 2.0 / (exp(2.0 * x) + 1.0)
 }
 
