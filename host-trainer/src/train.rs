@@ -213,6 +213,16 @@ struct Features {
 }
 
 impl Features {
+    /// The inputs of `env`'s agents under `scopes` (G = the padded goal length).
+    fn new(env: &GridTask, scopes: &TeamScopes) -> Self {
+        Features {
+            n_agents: env.n_agents(),
+            n_actions: env.n_actions(),
+            obs_dim: env.obs_dim(),
+            goal_len: scopes.goal_len(),
+        }
+    }
+
     fn width(&self, with_goal: bool) -> usize {
         self.obs_dim + self.n_actions + self.n_agents + if with_goal { self.goal_len } else { 0 }
     }
@@ -228,7 +238,7 @@ impl Features {
         avail: Option<&mut Vec<f32>>,
     ) -> Result<()> {
         for (i, &prev) in prevs.iter().enumerate().take(self.n_agents) {
-            self.write(env, i, prev, goal.map(|g| g.padded[i].as_slice()), x)?;
+            agent_input(env, i, prev, goal.map(|g| g.padded[i].as_slice()), x)?;
         }
         if let Some(avail) = avail {
             for i in 0..self.n_agents {
@@ -237,18 +247,6 @@ impl Features {
             }
         }
         Ok(())
-    }
-
-    /// `[obs_i, onehot(prev action), onehot(i), g_i]` into `out` (see [`agent_input`]).
-    fn write(
-        &self,
-        env: &GridTask,
-        agent: usize,
-        prev: usize,
-        goal: Option<&[f32]>,
-        out: &mut Vec<f32>,
-    ) -> Result<()> {
-        agent_input(env, agent, prev, goal, out)
     }
 }
 
@@ -900,12 +898,7 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
     // ---- B) and C) --------------------------------------------------------------------------
     let mut rng = Rng::with_stream(opts.seed, 1_000);
     let mut test_rng = Rng::with_stream(opts.seed, 1_001);
-    let features = Features {
-        n_agents: n,
-        n_actions,
-        obs_dim: env.obs_dim(),
-        goal_len: scopes.goal_len(),
-    };
+    let features = Features::new(&env, scopes);
     let ppo = ppo_params(cfg);
     let new_trainee = |with_goal: bool, rng: &mut Rng| Trainee::new(&features, cfg, with_goal, rng);
     let mut trainee = new_trainee(false, &mut rng)?;
@@ -1143,12 +1136,7 @@ pub fn bench(task: TaskName, seed: u64, cfg: &TrainConfig, repeats: usize) -> Re
     let scope_cfg = scope_config(task, n, seed, cfg);
     let report = scope::analyse(&scope::collect(&mut env, &scope_cfg)?, &scope_cfg)?;
     let scopes = &*report.scopes;
-    let features = Features {
-        n_agents: n,
-        n_actions,
-        obs_dim: env.obs_dim(),
-        goal_len: scopes.goal_len(),
-    };
+    let features = Features::new(&env, scopes);
     let ppo = ppo_params(cfg);
     let mut rng = Rng::with_stream(seed, 1_000);
     let mut trainee = Trainee::new(&features, cfg, false, &mut rng)?;
