@@ -134,9 +134,4 @@ impl<M: Clone> Link<M> {
         self.stats.delivered += due.len() as u64;
         due.into_iter().map(|(_, _, m)| m).collect()
     }
-
-    /// Forgets everything in flight (between episodes).
-    pub fn clear(&mut self) {
-        self.in_flight.clear();
-    }
 }

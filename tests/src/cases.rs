@@ -247,62 +247,34 @@ const POLICY: &[u8] = include_bytes!("../../firmware-sim/tests/fixtures/navigati
 const TRACE: &[u8] =
     include_bytes!("../../firmware-sim/tests/fixtures/navigation-goal-agent0.trace");
 
-fn le_u16(b: &[u8], at: usize) -> usize {
-    u16::from_le_bytes([b[at], b[at + 1]]) as usize
-}
-
-fn le_f32(b: &[u8], at: usize) -> f32 {
-    f32::from_le_bytes([b[at], b[at + 1], b[at + 2], b[at + 3]])
-}
-
 /// The exported policy parses (checksum included) and, fed the trace's observations and goal,
 /// makes every decision the host made: the same agent, bit for bit, on any target.
 pub fn policy_decisions_match_the_host() -> CaseResult {
     let file = PolicyFile::parse(POLICY).map_err(|_| "the policy file does not parse")?;
     let policy = Policy::<1600, 16, 40>::load(&file).map_err(|_| "the policy does not load")?;
     let h = *policy.header();
-    check(&TRACE[..8] == b"ISATRACE", "not a trace")?;
-    let (agent, obs_dim, goal_len) = (le_u16(TRACE, 10), le_u16(TRACE, 12), le_u16(TRACE, 14));
+    let trace = crate::trace::Trace::parse(TRACE)?;
     check(
-        obs_dim == h.obs_dim && goal_len == h.goal_len,
+        trace.obs_dim == h.obs_dim && trace.goal_len == h.goal_len,
         "the trace's sizes are not the policy's",
     )?;
-    let records = u32::from_le_bytes([TRACE[16], TRACE[17], TRACE[18], TRACE[19]]) as usize;
-    let size = 1 + 4 * goal_len + 4 * obs_dim + 4 + 1;
-    check(TRACE.len() == 20 + records * size, "truncated trace")?;
-    check(records > 20, "too short a trace")?;
+    check(trace.len() > 20, "too short a trace")?;
     let mut state = AgentState::<16>::default();
     let (mut goal, mut obs, mut x) = ([0.0f32; 16], [0.0f32; 32], [0.0f32; 40]);
-    for r in 0..records {
-        let at = 20 + r * size;
-        if TRACE[at] == 1 {
+    let (goal, obs) = (&mut goal[..trace.goal_len], &mut obs[..trace.obs_dim]);
+    for r in 0..trace.len() {
+        let d = trace.decision(r, goal, obs)?;
+        if d.first {
             state.reset();
         }
-        for (k, g) in goal[..goal_len].iter_mut().enumerate() {
-            *g = le_f32(TRACE, at + 1 + 4 * k);
-        }
-        let o_at = at + 1 + 4 * goal_len;
-        for (k, o) in obs[..obs_dim].iter_mut().enumerate() {
-            *o = le_f32(TRACE, o_at + 4 * k);
-        }
-        let a_at = o_at + 4 * obs_dim;
-        let avail = u32::from_le_bytes([
-            TRACE[a_at],
-            TRACE[a_at + 1],
-            TRACE[a_at + 2],
-            TRACE[a_at + 3],
-        ]);
         let input = &mut x[..h.input];
         policy
-            .write_input(agent, &state, &obs[..obs_dim], &goal[..goal_len], input)
+            .write_input(trace.agent, &state, obs, goal, input)
             .map_err(|_| "the input does not build")?;
         let action = policy
-            .act(&mut state, input, isa_core::env::ActionMask(avail), None)
+            .act(&mut state, input, isa_core::env::ActionMask(d.avail), None)
             .map_err(|_| "no decision")?;
-        check(
-            action == TRACE[a_at + 4],
-            "a decision differs from the host's",
-        )?;
+        check(action == d.action, "a decision differs from the host's")?;
     }
     Ok(())
 }

@@ -9,6 +9,7 @@
 #![deny(missing_docs)]
 
 pub mod cases;
+pub mod trace;
 
 /// The outcome of one case: `Err` carries a message saying what did not hold.
 pub type CaseResult = Result<(), &'static str>;

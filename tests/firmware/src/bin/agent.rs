@@ -16,6 +16,7 @@ use cortex_m_semihosting::debug::{self, EXIT_FAILURE, EXIT_SUCCESS};
 use cortex_m_semihosting::hprintln;
 use isa_core::env::ActionMask;
 use isa_core::policy::{AgentState, PolicyFile, PolicyRef};
+use isa_tests::trace::Trace;
 
 include!(concat!(env!("OUT_DIR"), "/policy_weights.rs"));
 
@@ -60,14 +61,6 @@ pub extern "C" fn isa_decision_end() {
     cortex_m::asm::nop();
 }
 
-fn le_u16(at: usize) -> usize {
-    u16::from_le_bytes([TRACE[at], TRACE[at + 1]]) as usize
-}
-
-fn le_f32(at: usize) -> f32 {
-    f32::from_le_bytes([TRACE[at], TRACE[at + 1], TRACE[at + 2], TRACE[at + 3]])
-}
-
 /// Everything the agent changes while it runs.
 struct Mutable {
     state: AgentState<H>,
@@ -102,15 +95,18 @@ fn main() -> ! {
         Err(_) => fail("the policy does not fit"),
     };
     let h = *policy.header();
-    let (agent, obs_dim, goal_len) = (le_u16(10), le_u16(12), le_u16(14));
-    if &TRACE[..8] != b"ISATRACE" || obs_dim != h.obs_dim || goal_len != h.goal_len {
+    let trace = match Trace::parse(TRACE) {
+        Ok(t) => t,
+        Err(msg) => fail(msg),
+    };
+    let (agent, obs_dim, goal_len) = (trace.agent, trace.obs_dim, trace.goal_len);
+    if obs_dim != h.obs_dim || goal_len != h.goal_len {
         fail("the trace is not this policy's");
     }
-    let records = u32::from_le_bytes([TRACE[16], TRACE[17], TRACE[18], TRACE[19]]) as usize;
-    let size = 1 + 4 * goal_len + 4 * obs_dim + 4 + 1;
-    if TRACE.len() != 20 + records * size || goal_len > 8 || obs_dim > 16 || h.input > 32 {
+    if goal_len > 8 || obs_dim > 16 || h.input > 32 {
         fail("the trace does not fit");
     }
+    let records = trace.len();
     let mut m = Mutable {
         state: AgentState::default(),
         goal: [0.0; 8],
@@ -119,24 +115,13 @@ fn main() -> ! {
     };
     let mut mismatches = 0usize;
     for r in 0..records {
-        let at = 20 + r * size;
-        if TRACE[at] == 1 {
+        let d = match trace.decision(r, &mut m.goal[..goal_len], &mut m.obs[..obs_dim]) {
+            Ok(d) => d,
+            Err(msg) => fail(msg),
+        };
+        if d.first {
             m.state.reset();
         }
-        for k in 0..goal_len {
-            m.goal[k] = le_f32(at + 1 + 4 * k);
-        }
-        let o_at = at + 1 + 4 * goal_len;
-        for k in 0..obs_dim {
-            m.obs[k] = le_f32(o_at + 4 * k);
-        }
-        let a_at = o_at + 4 * obs_dim;
-        let avail = u32::from_le_bytes([
-            TRACE[a_at],
-            TRACE[a_at + 1],
-            TRACE[a_at + 2],
-            TRACE[a_at + 3],
-        ]);
         isa_decision_start();
         let input = &mut m.input[..h.input];
         let decided = policy
@@ -147,10 +132,10 @@ fn main() -> ! {
                 &m.goal[..goal_len],
                 input,
             )
-            .and_then(|()| policy.act(&mut m.state, input, ActionMask(avail), None));
+            .and_then(|()| policy.act(&mut m.state, input, ActionMask(d.avail), None));
         isa_decision_end();
         match decided {
-            Ok(a) if a == TRACE[a_at + 4] => {}
+            Ok(a) if a == d.action => {}
             Ok(_) => mismatches += 1,
             Err(_) => fail("a decision failed"),
         }
