@@ -54,21 +54,10 @@ struct Offsets {
 
 impl Dims {
     /// The parameters in flat order: name (as registered by [`crate::net::RecurrentNet`]) and
-    /// number of values.
+    /// number of values; the layout of the exported policy file too
+    /// ([`isa_core::policy::param_layout`]).
     pub fn params(&self) -> [(&'static str, usize); 10] {
-        let (i, h, o) = (self.input, self.hidden, self.output);
-        [
-            ("fc.weight", h * i),
-            ("fc.bias", h),
-            ("gru.weight_ih_l0", 3 * h * h),
-            ("gru.weight_hh_l0", 3 * h * h),
-            ("gru.bias_ih_l0", 3 * h),
-            ("gru.bias_hh_l0", 3 * h),
-            ("norm.weight", h),
-            ("norm.bias", h),
-            ("head.weight", o * h),
-            ("head.bias", o),
-        ]
+        isa_core::policy::param_layout(self.input, self.hidden, self.output)
     }
 
     /// Length of the flat parameter vector.
