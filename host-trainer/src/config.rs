@@ -8,10 +8,69 @@ use serde::{Deserialize, Serialize};
 
 use crate::task::TaskName;
 
+/// The learning algorithm of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Algo {
+    /// ISA: influence scope, focused exploration (Eq. 5), goal-conditioned credit (Eq. 4).
+    #[default]
+    Isa,
+    /// The IPPO baseline: the same learner on the team reward alone, no scope phase, no goals.
+    Ippo,
+}
+
+/// The ablations of ISA (the spec's section 6, the paper's Fig. 4c).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Ablation {
+    /// The full method.
+    #[default]
+    None,
+    /// Without influence scope: D_i = every dimension for every agent and action (count-based
+    /// exploration over the full state, the goal = the full state); no scope phase.
+    NoScope,
+    /// Individual goal without segmentation: the reward is the distance change on the whole
+    /// g_i, ungated.
+    IndividualGoal,
+    /// Without Eq. 4's gate: the goal reward is always R^c_i + alpha_1 R^(i-c)_i.
+    NoEq4,
+    /// Without Eq. 5's gate: the exploration bonus always has the common term.
+    NoEq5,
+}
+
+impl Algo {
+    /// The name used on the command line and in run names.
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::Isa => "isa",
+            Algo::Ippo => "ippo",
+        }
+    }
+}
+
+impl Ablation {
+    /// The name used on the command line and in run names.
+    pub fn name(self) -> &'static str {
+        match self {
+            Ablation::None => "none",
+            Ablation::NoScope => "no-scope",
+            Ablation::IndividualGoal => "individual-goal",
+            Ablation::NoEq4 => "no-eq4",
+            Ablation::NoEq5 => "no-eq5",
+        }
+    }
+}
+
 /// Every hyperparameter of an ISA run (CleanRL's names where it has one).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainConfig {
+    /// The algorithm (`isa`, or the `ippo` baseline); runs written before it existed are ISA.
+    #[serde(default)]
+    pub algo: Algo,
+    /// The ablation of ISA (`none` for the full method).
+    #[serde(default)]
+    pub ablation: Ablation,
     /// Number of agents.
     pub agents: usize,
     /// Influence-scope threshold on the normalised conditional score.
@@ -71,6 +130,20 @@ pub struct TrainConfig {
 }
 
 impl TrainConfig {
+    /// The method's name: `isa`, `ippo`, or `isa-` and the ablation (`isa-no-eq4`).
+    pub fn method(&self) -> String {
+        match (self.algo, self.ablation) {
+            (Algo::Isa, Ablation::None) => "isa".to_string(),
+            (Algo::Isa, a) => format!("isa-{}", a.name()),
+            (Algo::Ippo, _) => "ippo".to_string(),
+        }
+    }
+
+    /// Whether the run has a scope phase (ISA with measured scopes).
+    pub fn measures_scope(&self) -> bool {
+        self.algo == Algo::Isa && self.ablation != Ablation::NoScope
+    }
+
     /// The preset of `task` (the authors' configs, `hyperparameters.md`).
     pub fn preset(task: TaskName) -> Self {
         let (agents, alpha_1) = match task {
@@ -79,6 +152,8 @@ impl TrainConfig {
             TaskName::Shooting => (3, 0.2),
         };
         TrainConfig {
+            algo: Algo::Isa,
+            ablation: Ablation::None,
             agents,
             delta: 0.3,
             scope_transitions: 2_000,
@@ -138,6 +213,12 @@ impl TrainConfig {
 
     /// Checks the values a user can get wrong.
     pub fn validate(&self) -> Result<()> {
+        if self.algo == Algo::Ippo && self.ablation != Ablation::None {
+            bail!(
+                "the ablation `{}` is one of ISA; the `ippo` baseline has none",
+                self.ablation.name()
+            );
+        }
         let positive = [
             ("agents", self.agents),
             ("scope_transitions", self.scope_transitions),

@@ -12,7 +12,7 @@ use isa_core::scope::DimSet;
 use plotters::prelude::*;
 use serde::Serialize;
 
-use crate::config::TrainConfig;
+use crate::config::{Ablation, TrainConfig};
 use crate::eval::{greedy_actions, load, Loaded};
 use crate::export::Which;
 use crate::heatmap::register_fonts;
@@ -77,6 +77,15 @@ pub fn explain(run: &Path, seed: u64) -> Result<Explanation> {
     } = load(run, Which::Goal)?;
     let n = scopes.d_special.len();
     let cfg = TrainConfig::from_file(scopes.task, &run.join("config.toml"))?;
+    if cfg.ablation == Ablation::IndividualGoal {
+        bail!(
+            "{} is the individual-goal ablation: its agents were paid the distance change on \
+             the whole g_i, which has no common and special parts to show",
+            run.display()
+        );
+    }
+    // "w/o Eq. 4" pays the common part whatever the action.
+    let ungated = cfg.ablation == Ablation::NoEq4;
     let d_action: Vec<Vec<DimSet>> = scopes
         .d_action
         .iter()
@@ -136,7 +145,7 @@ pub fn explain(run: &Path, seed: u64) -> Result<Explanation> {
                     &goal_special[i],
                     &d_c,
                     &d_s[i],
-                    touches,
+                    touches || ungated,
                     cfg.alpha_1,
                     cfg.hamming_lambda,
                 )?)

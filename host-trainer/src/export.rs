@@ -14,6 +14,7 @@ use isa_core::env::MultiAgentEnv;
 use isa_core::policy::{encode, param_layout, PolicyHeader, PolicyKind, PAD};
 use serde_json::Value;
 
+use crate::config::Algo;
 use crate::task::{make_task, TaskName};
 use crate::train::{EXPLORE_POLICY, GOAL_POLICY};
 
@@ -206,6 +207,13 @@ impl RunScopes {
 /// The networks file of run `run`'s `which` policy; an error naming why when it is missing.
 pub fn policy_path(run: &Path, which: Which) -> Result<PathBuf> {
     let path = run.join(which.file());
+    if !path.exists() && which == Which::Goal && run_algo(run) == Some(Algo::Ippo) {
+        bail!(
+            "{} is an IPPO baseline run: it has no goal-conditioned policy, only the one \
+             trained on the team reward (`--policy explore`)",
+            run.display()
+        );
+    }
     if !path.exists() {
         bail!(
             "{} does not exist: {}",
@@ -217,6 +225,17 @@ pub fn policy_path(run: &Path, which: Which) -> Result<PathBuf> {
         );
     }
     Ok(path)
+}
+
+/// The algorithm a run's `config.toml` names (ISA for runs written before the key existed),
+/// or `None` when the file cannot be read.
+pub fn run_algo(run: &Path) -> Option<Algo> {
+    let text = fs::read_to_string(run.join("config.toml")).ok()?;
+    let table: toml::Table = toml::from_str(&text).ok()?;
+    match table.get("algo") {
+        None => Some(Algo::Isa),
+        Some(v) => v.clone().try_into().ok(),
+    }
 }
 
 /// The run's goal buffer (`goals.json`) for `which`: empty for the exploration policy; for

@@ -8,7 +8,8 @@
 //! - [`export`]: a trained run's policy as an `.isa` file;
 //! - [`eval`]: greedy episodes of a saved policy;
 //! - [`plot`]: learning curves over seeds;
-//! - [`explain`]: one episode's credit log and its goal's decomposition.
+//! - [`explain`]: one episode's credit log and its goal's decomposition;
+//! - [`seeds`]: one configuration over several seeds into one folder.
 
 pub mod config;
 pub mod eval;
@@ -22,5 +23,6 @@ pub mod plot;
 pub mod ppo;
 pub mod replay;
 pub mod scope;
+pub mod seeds;
 pub mod task;
 pub mod train;

@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use host_trainer::config::TrainConfig;
+use host_trainer::config::{Ablation, Algo, TrainConfig};
 use host_trainer::export;
 use host_trainer::scope::{self, ScopeConfig, Scoring};
 use host_trainer::task::{make_task, TaskName};
@@ -147,15 +147,28 @@ struct TrainArgs {
     #[arg(long, value_enum, default_value_t = TaskName::Navigation)]
     task: TaskName,
     /// Seed of everything random in the run.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, conflicts_with = "seeds")]
     seed: u64,
+    /// Several seeds, one run each into OUT/seed-{s}: `0..5` (0 to 4), `0..=4`, or `0,3,7`.
+    #[arg(long)]
+    seeds: Option<String>,
+    /// With `--seeds`: runs at a time (each on its own core).
+    #[arg(long, default_value_t = 1, requires = "seeds")]
+    jobs: usize,
+    /// The algorithm: ISA, or the IPPO baseline (the same learner on the team reward alone).
+    #[arg(long, value_enum)]
+    algo: Option<Algo>,
+    /// An ablation of ISA (the spec's section 6).
+    #[arg(long, value_enum)]
+    ablation: Option<Ablation>,
     /// Env-step budget (default: the preset's 2,100,000), every phase counted.
     #[arg(long)]
     steps: Option<usize>,
     /// TOML file whose keys override the task's preset (an unknown key is an error).
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Run directory (default: runs/{task}__isa__{seed}__{unix time}).
+    /// Run directory (default: runs/{task}__{method}__{seed}__{unix time}); with `--seeds`, the
+    /// folder of the seeds' runs.
     #[arg(long)]
     out: Option<PathBuf>,
     /// No progress bar (for logs and CI).
@@ -268,21 +281,88 @@ fn run_train(args: TrainArgs) -> Result<()> {
     if let Some(steps) = args.steps {
         config.total_steps = steps;
     }
+    if let Some(algo) = args.algo {
+        config.algo = algo;
+    }
+    if let Some(ablation) = args.ablation {
+        config.ablation = ablation;
+    }
     config.validate()?;
+    let method = config.method();
+    let seeds = args
+        .seeds
+        .as_deref()
+        .map(host_trainer::seeds::parse_seeds)
+        .transpose()?;
+    let seed_name = match &args.seeds {
+        Some(_) => "seeds".to_string(),
+        None => args.seed.to_string(),
+    };
     let out = args
         .out
         .clone()
-        .unwrap_or_else(|| train::default_run_dir(args.task, args.seed));
+        .unwrap_or_else(|| train::default_run_dir(args.task, &method, &seed_name));
     let opts = TrainOptions {
         task: args.task,
         seed: args.seed,
         config,
         out: out.clone(),
         progress: !args.no_progress,
+        shared_bars: None,
     };
-    let s = train::train(&opts)?;
+    let Some(seeds) = seeds else {
+        let s = train::train(&opts)?;
+        say!("run {} ({method}):", out.display());
+        return print_summary(&s);
+    };
+    say!(
+        "{method} on {} seeds ({}), {} at a time, into {}",
+        seeds.len(),
+        args.seeds.as_deref().unwrap_or_default(),
+        args.jobs.clamp(1, seeds.len()),
+        out.display()
+    );
+    let outcomes = host_trainer::seeds::run(&opts, &out, &seeds, args.jobs);
+    let mut failed = Vec::new();
+    let mut finals = Vec::new();
+    for (seed, outcome) in &outcomes {
+        match outcome {
+            Ok(s) => {
+                say!(
+                    "seed {seed} ({}):",
+                    host_trainer::seeds::seed_dir(&out, *seed).display()
+                );
+                print_summary(s)?;
+                finals.push(s.final_success_rate);
+            }
+            Err(e) => {
+                say!("seed {seed} failed: {e:#}");
+                failed.push(*seed);
+            }
+        }
+    }
+    if !finals.is_empty() {
+        let mean = finals.iter().sum::<f32>() / finals.len() as f32;
+        let lo = finals.iter().cloned().fold(f32::INFINITY, f32::min);
+        let hi = finals.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
+        say!(
+            "final greedy test success rate over {} seeds: mean {mean:.2}, min {lo:.2}, max {hi:.2}",
+            finals.len()
+        );
+    }
+    if !failed.is_empty() {
+        anyhow::bail!(
+            "{} of {} seeds failed: {failed:?}",
+            failed.len(),
+            seeds.len()
+        );
+    }
+    Ok(())
+}
+
+/// The end of one run, as `isa train` prints it.
+fn print_summary(s: &train::Summary) -> Result<()> {
     let share = |x: f64| 100.0 * x / s.wall_seconds.max(1e-9);
-    say!("run {}:", out.display());
     say!(
         "  final greedy test success rate {:.2} after {} env steps in {:.1} s ({:.0} steps/s)",
         s.final_success_rate,

@@ -358,32 +358,30 @@ pub fn analyse(data: &TeamData, cfg: &ScopeConfig) -> Result<ScopeReport> {
             })
             .collect()
     };
-    let kind = cfg.task.kind();
     Ok(ScopeReport {
-        config: cfg.clone(),
-        state_dims: dims,
-        n_actions,
         transitions: data.agents.iter().map(|a| a.transitions).collect(),
         contexts: data.agents.iter().map(|a| a.n_contexts).collect(),
-        action_names: (0..n_actions).map(|a| action_name(a).to_string()).collect(),
-        dim_names: (0..dims).map(|k| dim_name(kind, n_agents, k)).collect(),
-        d_action: (0..n_agents)
-            .map(|i| {
-                (0..n_actions)
-                    .map(|a| dims_of(scopes.d_action(i, a)))
-                    .collect()
-            })
-            .collect(),
-        d_i: (0..n_agents).map(|i| dims_of(scopes.d_i(i))).collect(),
-        d_c: dims_of(Some(scopes.d_c())),
-        d_special: (0..n_agents)
-            .map(|i| dims_of(scopes.d_special(i)))
-            .collect(),
-        dummy_agents: (0..n_agents).filter(|&i| scopes.is_dummy(i)).collect(),
         scores_conditioned: table(|s| s.conditioned),
         scores_pooled: table(|s| s.pooled),
         scores_mi: table(|s| s.conditional_mi),
-        scopes,
+        ..ScopeReport::of_sets(cfg, dims, n_actions, scopes)
+    })
+}
+
+/// The report of the "w/o influence scope" ablation and of the IPPO baseline: nothing
+/// measured, every action of every agent in the scope of every dimension (so D^c is the whole
+/// state, every D^(i-c) is empty and every action touches D^c). No env step is taken; the
+/// score tables and transition counts are empty.
+pub fn unscoped(cfg: &ScopeConfig, state_dims: usize, n_actions: usize) -> Result<ScopeReport> {
+    let n = cfg.agents;
+    let every = vec![1.0f32; n * n_actions * state_dims];
+    let scopes = Box::new(TeamScopes::from_scores(
+        n, n_actions, state_dims, &every, 0.0,
+    )?);
+    Ok(ScopeReport {
+        transitions: vec![0; n],
+        contexts: vec![0; n],
+        ..ScopeReport::of_sets(cfg, state_dims, n_actions, scopes)
     })
 }
 
@@ -396,6 +394,38 @@ pub fn estimate(cfg: &ScopeConfig) -> Result<ScopeReport> {
 }
 
 impl ScopeReport {
+    /// The report of the sets `scopes` with empty score tables.
+    fn of_sets(cfg: &ScopeConfig, dims: usize, n_actions: usize, scopes: Box<TeamScopes>) -> Self {
+        let n_agents = scopes.n_agents();
+        let kind = cfg.task.kind();
+        ScopeReport {
+            config: cfg.clone(),
+            state_dims: dims,
+            n_actions,
+            transitions: Vec::new(),
+            contexts: Vec::new(),
+            action_names: (0..n_actions).map(|a| action_name(a).to_string()).collect(),
+            dim_names: (0..dims).map(|k| dim_name(kind, n_agents, k)).collect(),
+            d_action: (0..n_agents)
+                .map(|i| {
+                    (0..n_actions)
+                        .map(|a| dims_of(scopes.d_action(i, a)))
+                        .collect()
+                })
+                .collect(),
+            d_i: (0..n_agents).map(|i| dims_of(scopes.d_i(i))).collect(),
+            d_c: dims_of(Some(scopes.d_c())),
+            d_special: (0..n_agents)
+                .map(|i| dims_of(scopes.d_special(i)))
+                .collect(),
+            dummy_agents: (0..n_agents).filter(|&i| scopes.is_dummy(i)).collect(),
+            scores_conditioned: Vec::new(),
+            scores_pooled: Vec::new(),
+            scores_mi: Vec::new(),
+            scopes,
+        }
+    }
+
     fn set_text(&self, dims: &[usize]) -> String {
         let names: Vec<&str> = dims.iter().map(|&k| self.dim_names[k].as_str()).collect();
         format!("{{{}}}", names.join(", "))

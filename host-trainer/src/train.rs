@@ -15,16 +15,16 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use candle_core::Tensor;
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use isa_core::counter::VisitCounter;
 use isa_core::env::MultiAgentEnv;
-use isa_core::goal::{exploration_bonus, goal_reward, individual_goal};
+use isa_core::goal::{exploration_bonus, goal_reward, individual_goal, segment_distance};
 use isa_core::goal_buffer::GoalBuffer;
 use isa_core::grid::GridTask;
 use isa_core::rng::Rng;
 use serde::Serialize;
 
-use crate::config::TrainConfig;
+use crate::config::{Ablation, Algo, TrainConfig};
 use crate::ppo::{Learner, PpoParams, Sequence, UpdateStats, MASKED_LOGIT};
 use crate::scope::{self, ScopeConfig, ScopeReport, Scoring, TeamScopes};
 use crate::task::{make_task, TaskName};
@@ -54,6 +54,8 @@ pub enum Phase {
     Explore,
     /// C: goal-conditioned learning.
     Goal,
+    /// The IPPO baseline's only phase: learning on the team reward alone.
+    Team,
 }
 
 impl Phase {
@@ -62,6 +64,7 @@ impl Phase {
             Phase::Scope => "scope",
             Phase::Explore => "explore",
             Phase::Goal => "goal",
+            Phase::Team => "team",
         }
     }
 }
@@ -181,6 +184,8 @@ pub struct TrainOptions {
     pub out: PathBuf,
     /// Whether to draw a progress bar.
     pub progress: bool,
+    /// Several runs at once ([`crate::seeds`]): their bars share the terminal, each labelled.
+    pub shared_bars: Option<(MultiProgress, String)>,
 }
 
 /// One environment with its in-flight episode.
@@ -285,6 +290,8 @@ struct Isa<'a> {
     goals: Box<Goals>,
     scratch: Vec<i32>,
     proj: Vec<f32>,
+    /// The individual-goal ablation's achieved vectors of s and s' (padded as g_i).
+    achieved: [Vec<f32>; 2],
 }
 
 impl<'a> Isa<'a> {
@@ -303,6 +310,7 @@ impl<'a> Isa<'a> {
             goals: Box::new(Goals::new(state_dim).map_err(|e| anyhow::anyhow!("{e}"))?),
             scratch: vec![0; state_dim.max(1)],
             proj: Vec::new(),
+            achieved: [Vec::new(), Vec::new()],
         })
     }
 
@@ -311,8 +319,32 @@ impl<'a> Isa<'a> {
         Ok(dims.project(state, &mut self.proj)?)
     }
 
+    /// Each agent's training reward for the step `state` -> `next_state` under joint `actions`
+    /// with team reward `team`: the IPPO baseline's team reward, else ISA's Equation (4) credit
+    /// when the episode has a goal and its Equation (5) bonus when it has none.
+    fn rewards(
+        &mut self,
+        state: &[f32],
+        next_state: &[f32],
+        goal: Option<&EpisodeGoal>,
+        actions: &[usize],
+        team: f32,
+        out: &mut [f32],
+    ) -> Result<()> {
+        match (self.cfg.algo, goal) {
+            (Algo::Ippo, _) => {
+                out.fill(team);
+                Ok(())
+            }
+            (Algo::Isa, Some(goal)) => {
+                self.goal_rewards(state, next_state, goal, actions, team, out)
+            }
+            (Algo::Isa, None) => self.exploration_rewards(next_state, actions, team, out),
+        }
+    }
+
     /// Counts the visit of `next_state` and returns each agent's Equation (5) bonus plus the
-    /// weighted team reward.
+    /// weighted team reward ("w/o Eq. 5": the common term ungated).
     fn exploration_rewards(
         &mut self,
         next_state: &[f32],
@@ -335,20 +367,18 @@ impl<'a> Isa<'a> {
             let n_special = self.special_counters[i]
                 .observe(&self.proj[..n], scale, &mut self.scratch)
                 .with_context(|| format!("agent {i}'s visit counter"))?;
-            let bonus = exploration_bonus(
-                n_common,
-                n_special,
-                self.scopes.touches_common(i, actions[i]),
-                self.cfg.beta_1,
-            )?;
+            let gate =
+                self.cfg.ablation == Ablation::NoEq5 || self.scopes.touches_common(i, actions[i]);
+            let bonus = exploration_bonus(n_common, n_special, gate, self.cfg.beta_1)?;
             *r = bonus.with_team(team, self.cfg.team_reward_weight);
         }
         Ok(())
     }
 
-    /// Each agent's Equation (4) credit plus the weighted team reward.
+    /// Each agent's Equation (4) credit plus the weighted team reward ("w/o Eq. 4": the common
+    /// part ungated; "individual goal": the distance change on the whole g_i, ungated).
     fn goal_rewards(
-        &self,
+        &mut self,
         state: &[f32],
         next_state: &[f32],
         goal: &EpisodeGoal,
@@ -363,6 +393,18 @@ impl<'a> Isa<'a> {
                 .context("agent beyond the scopes")?;
             let credit = if self.scopes.is_dummy(i) {
                 0.0
+            } else if self.cfg.ablation == Ablation::IndividualGoal {
+                let d_c = self.scopes.d_c();
+                let g_i = &goal.padded[i];
+                let lambda = self.cfg.hamming_lambda;
+                let mut d = [0.0f32; 2];
+                for (k, s) in [state, next_state].into_iter().enumerate() {
+                    let achieved = &mut self.achieved[k];
+                    achieved.resize(g_i.len(), 0.0);
+                    individual_goal(s, d_c, special, achieved)?;
+                    d[k] = segment_distance(achieved, g_i, lambda)?;
+                }
+                d[0] - d[1]
             } else {
                 goal_reward(
                     state,
@@ -371,7 +413,8 @@ impl<'a> Isa<'a> {
                     &goal.special[i],
                     self.scopes.d_c(),
                     special,
-                    self.scopes.touches_common(i, actions[i]),
+                    self.cfg.ablation == Ablation::NoEq4
+                        || self.scopes.touches_common(i, actions[i]),
                     self.cfg.alpha_1,
                     self.cfg.hamming_lambda,
                 )?
@@ -538,22 +581,14 @@ impl Collector {
 
             let t = Instant::now();
             let acts_usize = &actions[e * n..(e + 1) * n];
-            match &s.goal {
-                Some(goal) => isa.goal_rewards(
-                    &self.state,
-                    &self.next_state,
-                    goal,
-                    acts_usize,
-                    out.reward,
-                    &mut self.rewards,
-                )?,
-                None => isa.exploration_rewards(
-                    &self.next_state,
-                    acts_usize,
-                    out.reward,
-                    &mut self.rewards,
-                )?,
-            }
+            isa.rewards(
+                &self.state,
+                &self.next_state,
+                s.goal.as_ref(),
+                acts_usize,
+                out.reward,
+                &mut self.rewards,
+            )?;
             time.credit_assignment += t.elapsed().as_secs_f64();
 
             for (i, &a) in acts_usize.iter().enumerate() {
@@ -834,7 +869,7 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
     let mut env = make_task(opts.task, Some(cfg.agents))?;
     let n = env.n_agents();
     let n_actions = env.n_actions();
-    if cfg.total_steps <= n * cfg.scope_transitions {
+    if cfg.measures_scope() && cfg.total_steps <= n * cfg.scope_transitions {
         bail!(
             "the budget of {} env steps is smaller than the influence-scope phase \
              ({} agents x {} transitions)",
@@ -846,10 +881,19 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
 
     let bar = if opts.progress {
         let bar = ProgressBar::new(cfg.total_steps as u64);
+        let bar = match &opts.shared_bars {
+            Some((multi, _)) => multi.add(bar),
+            None => bar,
+        };
+        let label = opts
+            .shared_bars
+            .as_ref()
+            .map_or("", |(_, label)| label.as_str());
         bar.set_style(
-            ProgressStyle::with_template(
-                "{prefix:>7} [{elapsed_precise}] {wide_bar} {pos}/{len} steps {per_sec} ETA {eta} {msg}",
-            )
+            ProgressStyle::with_template(&format!(
+                "{label}{{prefix:>7}} [{{elapsed_precise}}] {{wide_bar}} {{pos}}/{{len}} steps \
+                 {{per_sec}} ETA {{eta}} {{msg}}"
+            ))
             .expect("a valid progress template")
             .progress_chars("=> "),
         );
@@ -858,13 +902,17 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
         ProgressBar::hidden()
     };
 
-    // ---- A) influence scope ---------------------------------------------------------------
+    // ---- A) influence scope (none for IPPO and the w/o-scope ablation) --------------------
     bar.set_prefix(Phase::Scope.name());
     let t_scope = Instant::now();
     let scope_cfg = scope_config(opts.task, n, opts.seed, cfg);
-    let data = scope::collect(&mut env, &scope_cfg)?;
-    let report: ScopeReport = scope::analyse(&data, &scope_cfg)?;
-    let mut steps: usize = data.agents.iter().map(|a| a.transitions).sum();
+    let report: ScopeReport = if cfg.measures_scope() {
+        let data = scope::collect(&mut env, &scope_cfg)?;
+        scope::analyse(&data, &scope_cfg)?
+    } else {
+        scope::unscoped(&scope_cfg, env.state_dim(), n_actions)?
+    };
+    let mut steps: usize = report.transitions.iter().sum();
     if steps >= cfg.total_steps {
         bail!(
             "the budget of {} env steps is used up by the influence-scope phase ({steps} steps)",
@@ -902,7 +950,11 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
     let ppo = ppo_params(cfg);
     let new_trainee = |with_goal: bool, rng: &mut Rng| Trainee::new(&features, cfg, with_goal, rng);
     let mut trainee = new_trainee(false, &mut rng)?;
-    let mut phase = Phase::Explore;
+    let mut phase = match cfg.algo {
+        Algo::Isa => Phase::Explore,
+        Algo::Ippo => Phase::Team,
+    };
+    bar.set_prefix(phase.name());
     let mut isa = Isa::new(cfg, scopes, env.state_dim(), n)?;
     let mut collector = Collector::new(opts.task, n, n_actions, cfg.num_envs, &trainee, &mut rng)?;
     let mut train_success = Rolling::default();
@@ -1085,13 +1137,14 @@ fn evaluate(
     Ok((successes as f32 / k, total_return / k, total_len as f32 / k))
 }
 
-/// The default run directory, `runs/{task}__isa__{seed}__{unix_time}` (CleanRL's naming).
-pub fn default_run_dir(task: TaskName, seed: u64) -> PathBuf {
+/// The default run directory, `runs/{task}__{method}__{seed}__{unix_time}` (CleanRL's
+/// naming; `method` as [`TrainConfig::method`], `seed` a seed or a list's name).
+pub fn default_run_dir(task: TaskName, method: &str, seed: &str) -> PathBuf {
     let secs = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .unwrap_or(Duration::ZERO)
         .as_secs();
-    PathBuf::from("runs").join(format!("{}__isa__{seed}__{secs}", task.name()))
+    PathBuf::from("runs").join(format!("{}__{method}__{seed}__{secs}", task.name()))
 }
 
 /// What `isa bench` measured, medians over `repeats` rounds.
@@ -1189,4 +1242,110 @@ pub fn bench(task: TaskName, seed: u64, cfg: &TrainConfig, repeats: usize) -> Re
         update_seconds: median(updates),
         steps_per_second,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two agents, three dims: D^c = {0}, D^(0-c) = {1}, D^(1-c) = {2}. Agent 0's action 1
+    /// moves dims 0 and 1 (it touches D^c), its action 0 only dim 1; agent 1's action 0 moves
+    /// dims 0 and 2.
+    fn scopes() -> TeamScopes {
+        #[rustfmt::skip]
+        let scores = [
+            0.0, 1.0, 0.0, /* agent 0, action 0 */ 1.0, 1.0, 0.0, /* action 1 */
+            1.0, 0.0, 1.0, /* agent 1, action 0 */ 0.0, 0.0, 0.0, /* action 1 */
+        ];
+        TeamScopes::from_scores(2, 2, 3, &scores, 0.5).unwrap()
+    }
+
+    fn config(algo: Algo, ablation: Ablation) -> TrainConfig {
+        TrainConfig {
+            algo,
+            ablation,
+            alpha_1: 0.5,
+            beta_1: 0.2,
+            team_reward_weight: 1.0,
+            hamming_lambda: 0.0,
+            ..TrainConfig::preset(TaskName::Navigation)
+        }
+    }
+
+    /// Agent 0 stays out of D^c (action 0), agent 1 moves it (action 0); team reward 0.25.
+    fn rewards(algo: Algo, ablation: Ablation, with_goal: bool) -> [f32; 2] {
+        let (cfg, scopes) = (config(algo, ablation), scopes());
+        assert_eq!(scopes.d_c().iter().collect::<Vec<_>>(), [0]);
+        let mut isa = Isa::new(&cfg, &scopes, 3, 2).unwrap();
+        let g = [1.0, 2.0, 3.0];
+        isa.goals.insert(&g).unwrap();
+        let goal = isa.draw_goal(&mut Rng::new(0), scopes.goal_len()).unwrap();
+        let (s, s_next) = ([0.0, 0.0, 0.0], [1.0, 1.0, 0.0]);
+        let mut out = [0.0; 2];
+        isa.rewards(
+            &s,
+            &s_next,
+            with_goal.then_some(&goal),
+            &[0, 0],
+            0.25,
+            &mut out,
+        )
+        .unwrap();
+        out
+    }
+
+    fn close(a: [f32; 2], b: [f32; 2]) -> bool {
+        a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-6)
+    }
+
+    #[test]
+    fn goal_rewards_of_each_method() {
+        // Agent 0: R^(0-c) = |0-2| - |1-2| = 1, gated (its action misses D^c): 0.5 * 1.
+        // Agent 1: R^c = |0-1| - |1-1| = 1, R^(1-c) = |0-3| - |0-3| = 0: 1 + 0.
+        // Both get the team term 0.25.
+        let isa = rewards(Algo::Isa, Ablation::None, true);
+        assert!(close(isa, [0.75, 1.25]), "{isa:?}");
+        // w/o Eq. 4: agent 0's common part counts too.
+        let no_eq4 = rewards(Algo::Isa, Ablation::NoEq4, true);
+        assert!(close(no_eq4, [1.75, 1.25]), "{no_eq4:?}");
+        // Individual goal: agent 0, |(0,0) - (1,2)| - |(1,1) - (1,2)| = sqrt 5 - 1, no alpha_1;
+        // agent 1, |(0,0) - (1,3)| - |(1,0) - (1,3)| = sqrt 10 - 3.
+        let whole = rewards(Algo::Isa, Ablation::IndividualGoal, true);
+        let expected = [5f32.sqrt() - 1.0 + 0.25, 10f32.sqrt() - 3.0 + 0.25];
+        assert!(close(whole, expected), "{whole:?} vs {expected:?}");
+        // IPPO: the team reward alone, whatever the phase.
+        assert_eq!(rewards(Algo::Ippo, Ablation::None, true), [0.25, 0.25]);
+        assert_eq!(rewards(Algo::Ippo, Ablation::None, false), [0.25, 0.25]);
+    }
+
+    #[test]
+    fn exploration_bonus_of_each_method() {
+        // First visits: every count is 1. Agent 0 misses D^c: beta_1 only; agent 1: 1 + beta_1.
+        let isa = rewards(Algo::Isa, Ablation::None, false);
+        assert!(close(isa, [0.2 + 0.25, 1.2 + 0.25]), "{isa:?}");
+        let no_eq5 = rewards(Algo::Isa, Ablation::NoEq5, false);
+        assert!(close(no_eq5, [1.2 + 0.25, 1.2 + 0.25]), "{no_eq5:?}");
+        // Eq. 4's ablations leave the exploration bonus alone, and Eq. 5's the goal reward.
+        assert_eq!(rewards(Algo::Isa, Ablation::NoEq4, false), isa);
+        assert_eq!(
+            rewards(Algo::Isa, Ablation::NoEq5, true),
+            rewards(Algo::Isa, Ablation::None, true)
+        );
+    }
+
+    #[test]
+    fn unscoped_sets_cover_the_state() {
+        let cfg = config(Algo::Isa, Ablation::NoScope);
+        let scope_cfg = scope_config(TaskName::Navigation, 2, 0, &cfg);
+        let report = scope::unscoped(&scope_cfg, 3, 2).unwrap();
+        let s = &report.scopes;
+        assert_eq!(s.d_c().iter().collect::<Vec<_>>(), [0, 1, 2]);
+        for i in 0..2 {
+            assert!(s.d_special(i).unwrap().is_empty());
+            assert!((0..2).all(|a| s.touches_common(i, a)));
+        }
+        assert_eq!(s.goal_len(), 3);
+        assert_eq!(report.transitions, [0, 0]);
+        assert!(report.dummy_agents.is_empty());
+    }
 }

@@ -29,6 +29,7 @@ fn a_short_run_writes_its_directory() {
         config: tiny(TaskName::Navigation, 2, 1_200),
         out: dir.clone(),
         progress: false,
+        shared_bars: None,
     };
     let summary = train(&opts).unwrap();
     assert!(summary.env_steps >= 1_200);
@@ -71,6 +72,7 @@ fn a_budget_below_the_scope_phase_is_refused() {
         config: tiny(TaskName::Shooting, 3, 500),
         out: dir.clone(),
         progress: false,
+        shared_bars: None,
     };
     let err = train(&opts).unwrap_err().to_string();
     assert!(
@@ -93,6 +95,7 @@ fn a_failing_run_leaves_its_metrics_goals_and_a_summary_naming_the_error() {
         config,
         out: dir.clone(),
         progress: false,
+        shared_bars: None,
     };
     let err = format!("{:#}", train(&opts).unwrap_err());
     assert!(err.contains("visit counter"), "{err}");
@@ -121,4 +124,126 @@ fn bench_times_a_rollout_batch_and_an_update() {
     assert!(r.steps_per_second.is_finite() && r.steps_per_second > 0.0);
     let err = host_trainer::train::bench(TaskName::Navigation, 0, &cfg, 0).unwrap_err();
     assert!(err.to_string().contains("--repeats"), "{err}");
+}
+
+#[test]
+fn the_ippo_baseline_and_the_unscoped_ablation_skip_the_scope_phase() {
+    use host_trainer::config::{Ablation, Algo};
+    for (algo, ablation) in [(Algo::Ippo, Ablation::None), (Algo::Isa, Ablation::NoScope)] {
+        let dir = std::env::temp_dir().join(format!(
+            "isa-train-{}-{}-{}",
+            algo.name(),
+            ablation.name(),
+            std::process::id()
+        ));
+        let mut config = tiny(TaskName::Navigation, 2, 900);
+        config.algo = algo;
+        config.ablation = ablation;
+        let opts = TrainOptions {
+            task: TaskName::Navigation,
+            seed: 3,
+            config,
+            out: dir.clone(),
+            progress: false,
+            shared_bars: None,
+        };
+        let summary = train(&opts).unwrap();
+        assert!(summary.env_steps >= 900);
+        let scope: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("scope.json")).unwrap())
+                .unwrap();
+        assert_eq!(
+            scope["transitions"],
+            serde_json::json!([0, 0]),
+            "no scope steps"
+        );
+        let dims = scope["state_dims"].as_u64().unwrap() as usize;
+        assert_eq!(
+            scope["d_c"].as_array().unwrap().len(),
+            dims,
+            "D^c = the whole state"
+        );
+        let csv = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+        let first = csv.lines().nth(1).unwrap();
+        assert!(
+            first.starts_with("0,"),
+            "the first test is at step 0: {first}"
+        );
+        if algo == Algo::Ippo {
+            assert!(
+                csv.lines()
+                    .skip(1)
+                    .all(|l| l.split(',').nth(1) == Some("team")),
+                "{csv}"
+            );
+            assert!(!dir.join(host_trainer::train::GOAL_POLICY).exists());
+            let err = host_trainer::export::policy_path(&dir, host_trainer::export::Which::Goal)
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("IPPO baseline run"), "{err}");
+        } else {
+            assert!(csv
+                .lines()
+                .skip(1)
+                .all(|l| l.split(',').nth(1) != Some("team")));
+        }
+        let back: TrainConfig =
+            toml::from_str(&std::fs::read_to_string(dir.join("config.toml")).unwrap()).unwrap();
+        assert_eq!((back.algo, back.ablation), (algo, ablation));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
+
+#[test]
+fn an_ablation_of_the_baseline_is_refused() {
+    let mut config = tiny(TaskName::Navigation, 2, 900);
+    config.algo = host_trainer::config::Algo::Ippo;
+    config.ablation = host_trainer::config::Ablation::NoEq4;
+    let err = config.validate().unwrap_err().to_string();
+    assert!(err.contains("`no-eq4` is one of ISA"), "{err}");
+}
+
+#[test]
+fn several_seeds_go_into_one_folder() {
+    let dir = std::env::temp_dir().join(format!("isa-train-seeds-{}", std::process::id()));
+    let opts = TrainOptions {
+        task: TaskName::Shooting,
+        seed: 0,
+        config: tiny(TaskName::Shooting, 3, 1_200),
+        out: dir.clone(),
+        progress: false,
+        shared_bars: None,
+    };
+    let outcomes = host_trainer::seeds::run(&opts, &dir, &[4, 5], 2);
+    assert_eq!(outcomes.iter().map(|o| o.0).collect::<Vec<_>>(), [4, 5]);
+    for (seed, outcome) in &outcomes {
+        outcome.as_ref().unwrap();
+        assert!(dir.join(format!("seed-{seed}/metrics.csv")).exists());
+    }
+    // Two at a time is the same as one after another: each run is deterministic.
+    let alone = TrainOptions {
+        seed: 5,
+        out: dir.join("alone-5"),
+        ..opts.clone()
+    };
+    train(&alone).unwrap();
+    let metrics = |p: &std::path::Path| -> Vec<String> {
+        std::fs::read_to_string(p.join("metrics.csv"))
+            .unwrap()
+            .lines()
+            // every column but `sps` (wall-clock)
+            .map(|l| {
+                let mut f: Vec<&str> = l.split(',').collect();
+                f.remove(9);
+                f.join(",")
+            })
+            .collect()
+    };
+    assert_eq!(metrics(&dir.join("seed-5")), metrics(&dir.join("alone-5")));
+    assert_eq!(
+        host_trainer::plot::group_runs(&dir).unwrap().len(),
+        3,
+        "the folder reads as a group of runs"
+    );
+    std::fs::remove_dir_all(&dir).ok();
 }
