@@ -16,12 +16,13 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context, Result};
 use candle_core::Tensor;
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
-use isa_core::counter::VisitCounter;
+use isa_core::counter::{hash_key, quantize, CounterError, QuantizeError, VisitCounter};
 use isa_core::env::MultiAgentEnv;
 use isa_core::goal::{exploration_bonus, goal_reward, individual_goal, segment_distance};
 use isa_core::goal_buffer::GoalBuffer;
 use isa_core::grid::GridTask;
 use isa_core::rng::Rng;
+use isa_core::LenMismatch;
 use serde::Serialize;
 
 use crate::config::{Ablation, Algo, TrainConfig};
@@ -43,6 +44,49 @@ pub const COUNTER_SLOTS: usize = 1 << 14;
 
 type Goals = GoalBuffer<GOAL_CAPACITY, GOAL_DIMS>;
 type Counter = VisitCounter<COUNTER_SLOTS>;
+
+/// Visit counts in one or more isa-core [`VisitCounter`]s ("shards") of [`COUNTER_SLOTS`]
+/// each, a key's shard picked by bits 48.. of its hash (the slot within a shard by its low
+/// bits, so the two are independent). One shard is exactly one `VisitCounter`; the
+/// "w/o influence scope" ablation counts whole states, up to one new key per env step, and
+/// gets enough shards for its budget.
+struct Counts {
+    shards: Vec<Box<Counter>>,
+}
+
+impl Counts {
+    /// Shards for `keys` distinct keys at most about 5/8 full (at least one, a power of two).
+    fn for_keys(keys: usize) -> Self {
+        let shards = keys.div_ceil(COUNTER_SLOTS * 5 / 8).next_power_of_two();
+        Counts {
+            shards: (0..shards).map(|_| Box::new(Counter::new())).collect(),
+        }
+    }
+
+    /// [`VisitCounter::observe`] in the key's shard.
+    fn observe(
+        &mut self,
+        values: &[f32],
+        scale: f32,
+        scratch: &mut [i32],
+    ) -> Result<u32, CounterError> {
+        if let [one] = self.shards.as_mut_slice() {
+            return one.observe(values, scale, scratch);
+        }
+        let got = scratch.len();
+        let Some(key) = scratch.get_mut(..values.len()) else {
+            return Err(CounterError::Quantize(QuantizeError::Len(LenMismatch {
+                what: "quantize scratch",
+                expected: values.len(),
+                got,
+            })));
+        };
+        quantize(values, scale, key)?;
+        let hash = hash_key(key);
+        let shard = (hash >> 48) as usize & (self.shards.len() - 1);
+        Ok(self.shards[shard].increment_hash(hash)?)
+    }
+}
 
 /// The phases of Algorithm 1.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -285,8 +329,8 @@ pub fn agent_input(
 struct Isa<'a> {
     cfg: &'a TrainConfig,
     scopes: &'a TeamScopes,
-    common_counter: Box<Counter>,
-    special_counters: Vec<Box<Counter>>,
+    common_counter: Counts,
+    special_counters: Vec<Counts>,
     goals: Box<Goals>,
     scratch: Vec<i32>,
     proj: Vec<f32>,
@@ -305,8 +349,14 @@ impl<'a> Isa<'a> {
         Ok(Isa {
             cfg,
             scopes,
-            common_counter: Box::new(Counter::new()),
-            special_counters: (0..n).map(|_| Box::new(Counter::new())).collect(),
+            // Whole states (no scope) can be new at every step of the budget; the scoped
+            // projections fit one table (a full table stops the run with `CounterFull`).
+            common_counter: Counts::for_keys(if cfg.measures_scope() {
+                1
+            } else {
+                cfg.total_steps
+            }),
+            special_counters: (0..n).map(|_| Counts::for_keys(1)).collect(),
             goals: Box::new(Goals::new(state_dim).map_err(|e| anyhow::anyhow!("{e}"))?),
             scratch: vec![0; state_dim.max(1)],
             proj: Vec::new(),
@@ -1331,6 +1381,32 @@ mod tests {
             rewards(Algo::Isa, Ablation::NoEq5, true),
             rewards(Algo::Isa, Ablation::None, true)
         );
+    }
+
+    #[test]
+    fn sharded_counts_equal_one_table() {
+        let mut one = Counts::for_keys(1);
+        let mut many = Counts::for_keys(COUNTER_SLOTS * 4);
+        assert_eq!((one.shards.len(), many.shards.len()), (1, 8));
+        let mut scratch = [0i32; 2];
+        let mut rng = Rng::new(5);
+        // More distinct keys than one table holds: the sharded counter keeps counting exactly.
+        let mut exact = std::collections::HashMap::new();
+        for t in 0..3 * COUNTER_SLOTS {
+            let v = [rng.below(200) as f32, (t % 150) as f32];
+            let c = many.observe(&v, 1.0, &mut scratch).unwrap();
+            let e = exact.entry((v[0] as i32, v[1] as i32)).or_insert(0);
+            *e += 1;
+            assert_eq!(c, *e);
+            if t < COUNTER_SLOTS / 2 {
+                assert_eq!(one.observe(&v, 1.0, &mut scratch).unwrap(), c);
+            }
+        }
+        assert!(exact.len() > COUNTER_SLOTS, "{} keys", exact.len());
+        let err = many
+            .observe(&[1.0, 2.0, 3.0], 1.0, &mut scratch)
+            .unwrap_err();
+        assert!(err.to_string().contains("quantize scratch"), "{err}");
     }
 
     #[test]
