@@ -397,6 +397,46 @@ impl<const N: usize> VisitCounter<N> {
         }
     }
 
+    /// Adds `visits` visits of the key whose [`hash_key`] is `hash` (saturating at
+    /// `u32::MAX`); returns its new count. `visits == 0` changes nothing and returns the
+    /// current count (0 for an absent key, which is not inserted).
+    ///
+    /// With [`entries`](Self::entries), this rebuilds a counter (a checkpoint's restore):
+    /// adding every entry of one counter to an empty one gives a counter that answers every
+    /// query the same. Errors with [`CounterFull`] (changing nothing) as
+    /// [`increment_hash`](Self::increment_hash) does. *O*(probe).
+    pub fn add_hash(&mut self, hash: u64, visits: u32) -> Result<u32, CounterFull> {
+        if visits == 0 {
+            return Ok(self.get_hash(hash));
+        }
+        match self.probe(hash) {
+            Probe::Found(slot) => {
+                let c = self.counts[slot].saturating_add(visits);
+                self.counts[slot] = c;
+                Ok(c)
+            }
+            Probe::Vacant(slot) => {
+                self.hashes[slot] = hash;
+                self.counts[slot] = visits;
+                self.len += 1;
+                Ok(visits)
+            }
+            Probe::Full => Err(CounterFull { hash }),
+        }
+    }
+
+    /// Every counted key as `(hash, count)`, in slot order (`len` items, each count at least
+    /// 1): what a checkpoint stores. Adding them with [`add_hash`](Self::add_hash) to an
+    /// empty counter rebuilds one whose counts, `len` and fullness are equal; slots may sit
+    /// elsewhere in the table, which no query can observe. *O*(N).
+    pub fn entries(&self) -> impl Iterator<Item = (u64, u32)> + '_ {
+        self.hashes
+            .iter()
+            .zip(&self.counts)
+            .filter(|(_, &c)| c > 0)
+            .map(|(&h, &c)| (h, c))
+    }
+
     /// The count of the tuple `key`: 0 if it was never counted (or was refused).
     #[inline]
     pub fn get(&self, key: &[i32]) -> u32 {
@@ -440,6 +480,31 @@ impl<const N: usize> VisitCounter<N> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn entries_rebuild_an_equal_counter() {
+        // A small table, filled until it is full, so that probes wrap around its end.
+        let mut a = VisitCounter::<8>::new();
+        for k in 0..40i32 {
+            let _ = a.increment(&[k % 11, 3]);
+        }
+        assert!(a.is_full());
+        let mut b = VisitCounter::<8>::new();
+        for (h, c) in a.entries() {
+            b.add_hash(h, c).unwrap();
+        }
+        assert_eq!(
+            (a.len(), a.total(), a.is_full()),
+            (b.len(), b.total(), b.is_full())
+        );
+        for k in 0..11i32 {
+            assert_eq!(a.get(&[k, 3]), b.get(&[k, 3]), "key {k}");
+            assert_eq!(a.increment(&[k, 3]), b.increment(&[k, 3]), "key {k}");
+        }
+        assert_eq!(b.add_hash(hash_key(&[0, 3]), 0), Ok(a.get(&[0, 3])));
+        assert_eq!(b.add_hash(hash_key(&[99]), 0), Ok(0));
+        assert_eq!(b.add_hash(hash_key(&[0, 3]), u32::MAX), Ok(u32::MAX));
+    }
 
     /// FNV-1a over bytes, written independently of `Fnv1a`, for the published test vectors.
     fn fnv1a_bytes(bytes: &[u8]) -> u64 {
