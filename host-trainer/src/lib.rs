@@ -1,5 +1,6 @@
 //! The host side of ISA: the `isa` command's building blocks.
 //!
+//! - [`adam`]: candle-nn's `AdamW` update with its state exposed (for checkpoints);
 //! - [`task`]: the built-in tasks, their presets and readable names;
 //! - [`scope`]: the influence-scope phase (data collection on the host, every computation in
 //!   isa-core) and its report;
@@ -10,6 +11,7 @@
 //! - [`plot`]: learning curves over seeds;
 //! - [`explain`]: one episode's credit log and its goal's decomposition.
 
+pub mod adam;
 pub mod config;
 pub mod eval;
 pub mod explain;

@@ -11,13 +11,14 @@
 
 use anyhow::{bail, Result};
 use candle_core::{backprop::GradStore, DType, Device, Tensor, Var, D};
-use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarMap};
+use candle_nn::{ParamsAdamW, VarMap};
 use isa_core::rng::Rng;
 use serde::Serialize;
 
 use std::borrow::Borrow;
 use std::sync::{Arc, Mutex};
 
+use crate::adam::Adam;
 use crate::fused::{objective, Loss, UpdateBatch, Workspace};
 use crate::kernel::{Batch, Targets};
 use crate::net::{NetShape, RecurrentNet};
@@ -356,7 +357,8 @@ pub struct UpdateStats {
 }
 
 /// An actor, a critic (separate networks, each shared by all agents), their Adam optimisers
-/// and the value normaliser.
+/// ([`crate::adam::Adam`], candle-nn's `AdamW` update with its state exposed) and the value
+/// normaliser.
 pub struct Learner {
     /// Actor parameters.
     pub actor_vars: VarMap,
@@ -366,8 +368,10 @@ pub struct Learner {
     pub actor: RecurrentNet,
     /// The critic.
     pub critic: RecurrentNet,
-    actor_opt: AdamW,
-    critic_opt: AdamW,
+    /// The actor's optimiser (its state is in the open for checkpoints).
+    pub actor_opt: Adam,
+    /// The critic's optimiser.
+    pub critic_opt: Adam,
     /// Running statistics of the value targets.
     pub value_norm: ValueNorm,
     actor_work: Arc<Mutex<Workspace>>,
@@ -433,8 +437,8 @@ impl Learner {
             ..ParamsAdamW::default()
         };
         Ok(Learner {
-            actor_opt: AdamW::new(actor_vars.all_vars(), params.clone())?,
-            critic_opt: AdamW::new(critic_vars.all_vars(), params)?,
+            actor_opt: Adam::new(&actor_vars, params.clone())?,
+            critic_opt: Adam::new(&critic_vars, params)?,
             actor_vars,
             critic_vars,
             actor,
@@ -615,8 +619,9 @@ impl Learner {
             }
             let loss = (la + (lc * p.vf_coef)?)?;
             let mut grads = loss.backward()?;
-            clip_grad_norm(&mut grads, &self.actor_vars.all_vars(), p.max_grad_norm)?;
-            clip_grad_norm(&mut grads, &self.critic_vars.all_vars(), p.max_grad_norm)?;
+            // In name order (the optimisers'), so that the norm's sum is the same every run.
+            clip_grad_norm(&mut grads, self.actor_opt.vars(), p.max_grad_norm)?;
+            clip_grad_norm(&mut grads, self.critic_opt.vars(), p.max_grad_norm)?;
             self.actor_opt.step(&grads)?;
             self.critic_opt.step(&grads)?;
             stats = UpdateStats {
