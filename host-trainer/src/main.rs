@@ -161,6 +161,18 @@ struct TrainArgs {
     /// No progress bar (for logs and CI).
     #[arg(long)]
     no_progress: bool,
+    /// Env steps between checkpoints (RUN/checkpoint.safetensors, also written when the budget
+    /// is spent); 0: none.
+    #[arg(long, value_name = "STEPS", default_value_t = train::DEFAULT_CHECKPOINT_EVERY)]
+    checkpoint_every: usize,
+    /// Continue the stopped run in DIR from its checkpoint, with the run's own --task, --seed,
+    /// --steps and --config (a checkpoint of another run is refused). It ends with the metrics
+    /// of the uninterrupted run.
+    #[arg(long, value_name = "DIR", conflicts_with = "out")]
+    resume: Option<PathBuf>,
+    /// For tests: stop with an error at the first loop boundary at or after this env step.
+    #[arg(long, hide = true)]
+    stop_at: Option<usize>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -270,8 +282,9 @@ fn run_train(args: TrainArgs) -> Result<()> {
     }
     config.validate()?;
     let out = args
-        .out
+        .resume
         .clone()
+        .or(args.out.clone())
         .unwrap_or_else(|| train::default_run_dir(args.task, args.seed));
     let opts = TrainOptions {
         task: args.task,
@@ -280,7 +293,12 @@ fn run_train(args: TrainArgs) -> Result<()> {
         out: out.clone(),
         progress: !args.no_progress,
     };
-    let s = train::train(&opts)?;
+    let checkpoints = train::Checkpoints {
+        every: args.checkpoint_every,
+        resume: args.resume.is_some(),
+        stop_at: args.stop_at,
+    };
+    let s = train::train_with(&opts, &checkpoints)?;
     let share = |x: f64| 100.0 * x / s.wall_seconds.max(1e-9);
     say!("run {}:", out.display());
     say!(

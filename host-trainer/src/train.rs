@@ -29,6 +29,9 @@ use crate::ppo::{Learner, PpoParams, Sequence, UpdateStats, MASKED_LOGIT};
 use crate::scope::{self, ScopeConfig, ScopeReport, Scoring, TeamScopes};
 use crate::task::{make_task, TaskName};
 
+mod checkpoint;
+pub use checkpoint::{Checkpoints, CHECKPOINT, DEFAULT_CHECKPOINT_EVERY};
+
 /// The exploration policy's networks (actor and critic), written when phase C starts.
 pub const EXPLORE_POLICY: &str = "explore.safetensors";
 /// The goal-conditioned policy's networks, written at the end of the run.
@@ -754,6 +757,8 @@ impl Trainee {
 struct RunFiles {
     csv: fs::File,
     jsonl: fs::File,
+    /// Rows written (the CSV's header not counted).
+    rows: usize,
 }
 
 impl RunFiles {
@@ -771,6 +776,7 @@ impl RunFiles {
         Ok(RunFiles {
             csv,
             jsonl: open("metrics.jsonl")?,
+            rows: 0,
         })
     }
 
@@ -794,6 +800,7 @@ impl RunFiles {
         writeln!(self.jsonl)?;
         self.csv.flush()?;
         self.jsonl.flush()?;
+        self.rows += 1;
         Ok(())
     }
 }
@@ -826,11 +833,26 @@ fn ppo_params(cfg: &TrainConfig) -> PpoParams {
     }
 }
 
-/// Runs Algorithm 1 and writes the run directory; returns the summary.
+/// Runs Algorithm 1 and writes the run directory, with a checkpoint every
+/// [`DEFAULT_CHECKPOINT_EVERY`] env steps; returns the summary.
 pub fn train(opts: &TrainOptions) -> Result<Summary> {
+    train_with(opts, &Checkpoints::default())
+}
+
+/// [`train`] with checkpoints as `ck` says: written every `ck.every` env steps and when the
+/// budget is spent, and, with `ck.resume`, the run in `opts.out` continued from its
+/// checkpoint (see [`checkpoint`]).
+pub fn train_with(opts: &TrainOptions, ck: &Checkpoints) -> Result<Summary> {
     let cfg = &opts.config;
     cfg.validate()?;
-    let start = Instant::now();
+    // A checkpoint that does not fit this run is refused before anything is written.
+    let resumed = ck
+        .resume
+        .then(|| checkpoint::Saved::read(opts))
+        .transpose()?;
+    let start = resumed
+        .as_ref()
+        .map_or_else(Instant::now, checkpoint::Saved::start);
     let mut env = make_task(opts.task, Some(cfg.agents))?;
     let n = env.n_agents();
     let n_actions = env.n_actions();
@@ -877,7 +899,10 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
     let resolved = toml::to_string_pretty(cfg)?;
     fs::write(opts.out.join("config.toml"), resolved)
         .with_context(|| format!("writing {}", opts.out.join("config.toml").display()))?;
-    let mut files = RunFiles::create(&opts.out)?;
+    let mut files = match &resumed {
+        Some(saved) => RunFiles::reopen(&opts.out, saved.metrics_rows())?,
+        None => RunFiles::create(&opts.out)?,
+    };
     serde_json::to_writer_pretty(
         fs::File::create(opts.out.join("scope.json")).context("creating scope.json")?,
         &report,
@@ -917,6 +942,30 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
         time,
         error: None,
     };
+    if let Some(saved) = &resumed {
+        saved.restore(&mut checkpoint::Run {
+            opts,
+            scopes,
+            features: &features,
+            start,
+            steps: &mut steps,
+            phase: &mut phase,
+            rng: &mut rng,
+            test_rng: &mut test_rng,
+            trainee: &mut trainee,
+            isa: &mut isa,
+            collector: &mut collector,
+            train_success: &mut train_success,
+            next_test: &mut next_test,
+            last_test: &mut last_test,
+            summary: &mut summary,
+            time: &mut time,
+            files: &mut files,
+        })?;
+        bar.set_prefix(phase.name());
+        bar.set_position(steps as u64);
+    }
+    let mut checkpoints = checkpoint::Checkpointer::new(ck, steps);
 
     // The loop and the last test run in a closure, so that a failure still leaves the goal
     // buffer and a summary naming the error beside the metrics already written.
@@ -939,6 +988,26 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
                 ));
                 next_test += cfg.test_interval;
             }
+            // A loop boundary: the place of checkpoints, and where a resumed run continues.
+            checkpoints.at_boundary(&mut checkpoint::Run {
+                opts,
+                scopes,
+                features: &features,
+                start,
+                steps: &mut steps,
+                phase: &mut phase,
+                rng: &mut rng,
+                test_rng: &mut test_rng,
+                trainee: &mut trainee,
+                isa: &mut isa,
+                collector: &mut collector,
+                train_success: &mut train_success,
+                next_test: &mut next_test,
+                last_test: &mut last_test,
+                summary: &mut summary,
+                time: &mut time,
+                files: &mut files,
+            })?;
             if steps >= cfg.total_steps {
                 break;
             }

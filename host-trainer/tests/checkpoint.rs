@@ -1,0 +1,346 @@
+//! Checkpoints and `--resume`: a run stopped after a checkpoint and resumed ends as the
+//! uninterrupted run (metrics rows, networks, goals), and checkpoints that do not fit are
+//! refused with a message saying why.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use host_trainer::config::TrainConfig;
+use host_trainer::task::TaskName;
+use host_trainer::train::{
+    train_with, Checkpoints, TrainOptions, CHECKPOINT, EXPLORE_POLICY, GOAL_POLICY,
+};
+
+/// A small run's settings: 4 environments, short updates, a test every 500 env steps.
+fn small(task: TaskName, agents: usize, steps: usize) -> TrainConfig {
+    let mut cfg = TrainConfig::preset(task);
+    cfg.agents = agents;
+    cfg.scope_transitions = 300;
+    cfg.scope_episodes_per_draw = 1;
+    cfg.num_envs = 4;
+    cfg.buffer_episodes = 8;
+    cfg.episodes_per_update = 4;
+    cfg.update_epochs = 2;
+    cfg.hidden = 8;
+    cfg.test_interval = 500;
+    cfg.test_episodes = 2;
+    cfg.total_steps = steps;
+    cfg
+}
+
+fn dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("isa-ckpt-{tag}-{}", std::process::id()));
+    std::fs::remove_dir_all(&d).ok();
+    d
+}
+
+/// Navigation with one agent, seed 5: phase C starts after about 2,300 env steps, so that a
+/// 4,000-step budget holds both phases and the switch.
+fn navigation(out: &Path, steps: usize) -> TrainOptions {
+    TrainOptions {
+        task: TaskName::Navigation,
+        seed: 5,
+        config: small(TaskName::Navigation, 1, steps),
+        out: out.to_path_buf(),
+        progress: false,
+    }
+}
+
+/// Shooting with its 3 agents (a common scope, the shot counter), seed 0: phase B only in a
+/// few thousand env steps.
+fn shooting(out: &Path, steps: usize) -> TrainOptions {
+    TrainOptions {
+        task: TaskName::Shooting,
+        seed: 0,
+        config: small(TaskName::Shooting, 3, steps),
+        out: out.to_path_buf(),
+        progress: false,
+    }
+}
+
+fn every(steps: usize) -> Checkpoints {
+    Checkpoints {
+        every: steps,
+        ..Checkpoints::default()
+    }
+}
+
+/// The metrics rows of a run without the wall-clock column (`sps`): CSV lines and JSON lines.
+fn rows(run: &Path) -> (Vec<String>, Vec<String>) {
+    let csv = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let sps = header.iter().position(|&h| h == "sps").unwrap();
+    let csv = csv
+        .lines()
+        .map(|l| {
+            let mut cells: Vec<&str> = l.split(',').collect();
+            cells.remove(sps);
+            cells.join(",")
+        })
+        .collect();
+    let jsonl = std::fs::read_to_string(run.join("metrics.jsonl")).unwrap();
+    let jsonl = jsonl
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            v.as_object_mut().unwrap().remove("sps").unwrap();
+            v.to_string()
+        })
+        .collect();
+    (csv, jsonl)
+}
+
+/// Rows the checkpoint of `run` counts, from its header.
+fn checkpoint_rows(run: &Path) -> usize {
+    let bytes = std::fs::read(run.join(CHECKPOINT)).unwrap();
+    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    let state: serde_json::Value =
+        serde_json::from_str(&meta.metadata().as_ref().unwrap()["state"]).unwrap();
+    state["metrics_rows"].as_u64().unwrap() as usize
+}
+
+/// A checkpoint's tensors (name and bytes) and its state without the wall-clock fields.
+fn checkpoint_contents(run: &Path) -> (Vec<(String, Vec<u8>)>, serde_json::Value) {
+    let bytes = std::fs::read(run.join(CHECKPOINT)).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let mut tensors: Vec<(String, Vec<u8>)> = st
+        .tensors()
+        .into_iter()
+        .map(|(name, t)| (name, t.data().to_vec()))
+        .collect();
+    tensors.sort();
+    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    let mut state: serde_json::Value =
+        serde_json::from_str(&meta.metadata().as_ref().unwrap()["state"]).unwrap();
+    let o = state.as_object_mut().unwrap();
+    o.remove("time").unwrap();
+    o.remove("wall_seconds").unwrap();
+    (tensors, state)
+}
+
+/// Everything a finished run leaves that the seed decides: metrics rows, final networks,
+/// goals, the summary without its wall times, and the last checkpoint (every generator,
+/// counter and buffer at the end, so that state the metrics do not show yet is compared
+/// too).
+fn assert_same_run(a: &Path, b: &Path) {
+    assert_eq!(rows(a), rows(b), "metrics rows");
+    let (ta, sa) = checkpoint_contents(a);
+    let (tb, sb) = checkpoint_contents(b);
+    assert_eq!(sa, sb, "the last checkpoints' states");
+    assert_eq!(ta.len(), tb.len());
+    for ((na, da), (nb, db)) in ta.iter().zip(&tb) {
+        assert_eq!(na, nb);
+        assert!(da == db, "the last checkpoints' `{na}` differ");
+    }
+    for f in [GOAL_POLICY, EXPLORE_POLICY, "goals.json"] {
+        let (x, y) = (std::fs::read(a.join(f)).ok(), std::fs::read(b.join(f)).ok());
+        assert!(x.is_some() || f == GOAL_POLICY, "{f} is written");
+        assert!(x == y, "{f} differs");
+    }
+    let summary = |d: &Path| {
+        let mut v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap())
+                .unwrap();
+        let o = v.as_object_mut().unwrap();
+        o.remove("wall_seconds");
+        o.remove("time");
+        v
+    };
+    assert_eq!(summary(a), summary(b));
+}
+
+#[test]
+fn a_stopped_and_resumed_run_ends_as_the_uninterrupted_one() {
+    let steps = 4_000;
+    let full = dir("full");
+    train_with(&navigation(&full, steps), &every(700)).unwrap();
+    let (csv, _) = rows(&full);
+    let phase = |step: &str| csv.iter().find(|l| l.starts_with(step)).unwrap().clone();
+    assert!(phase("1800,").contains(",explore,"), "{csv:?}");
+    assert!(phase("2800,").contains(",goal,"), "{csv:?}");
+
+    // Stopped twice, each time a test after the last checkpoint: at 1,800 env steps (phase
+    // B, checkpoint at 1,400), then at 3,300 (phase C, checkpoint at 2,800); the run
+    // switches phase in between.
+    let cut = dir("cut");
+    let resume = Checkpoints {
+        resume: true,
+        ..every(700)
+    };
+    for (k, stop) in [1_800, 3_300].into_iter().enumerate() {
+        let ck = Checkpoints {
+            stop_at: Some(stop),
+            resume: k > 0,
+            ..every(700)
+        };
+        let err = train_with(&navigation(&cut, steps), &ck).unwrap_err();
+        assert!(
+            format!("{err:#}").contains("stopped at env step"),
+            "{err:#}"
+        );
+        assert!(
+            rows(&cut).1.len() > checkpoint_rows(&cut),
+            "a row after the checkpoint is written, and must be cut on resume"
+        );
+    }
+    train_with(&navigation(&cut, steps), &resume).unwrap();
+    assert_same_run(&full, &cut);
+    // Resuming the finished run from its last checkpoint redoes the last test only.
+    train_with(&navigation(&cut, steps), &resume).unwrap();
+    assert_same_run(&full, &cut);
+    for d in [full, cut] {
+        std::fs::remove_dir_all(d).ok();
+    }
+}
+
+#[test]
+fn a_killed_binary_resumes_to_the_uninterrupted_run() {
+    let steps = 3_000;
+    let full = dir("bin-full");
+    train_with(&shooting(&full, steps), &every(1_000)).unwrap();
+
+    let run = dir("bin-kill");
+    std::fs::create_dir_all(&run).unwrap();
+    let config = run.with_extension("toml");
+    std::fs::write(
+        &config,
+        toml::to_string(&shooting(&run, steps).config).unwrap(),
+    )
+    .unwrap();
+    let isa = |extra: &[&str]| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_isa"));
+        c.args([
+            "train",
+            "--task",
+            "shooting",
+            "--seed",
+            "0",
+            "--no-progress",
+        ])
+        .args(["--checkpoint-every", "1000", "--config"])
+        .arg(&config)
+        .args(extra)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+        c
+    };
+    let mut child = isa(&["--out"]).arg(&run).spawn().unwrap();
+    // kill -9 once a checkpoint exists.
+    let t = Instant::now();
+    while !run.join(CHECKPOINT).exists() && t.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(150));
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "the run is still going"
+    );
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!run.join("summary.json").exists(), "killed before its end");
+    let out = isa(&["--resume"]).arg(&run).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_same_run(&full, &run);
+    std::fs::remove_dir_all(full).ok();
+    std::fs::remove_dir_all(&run).ok();
+    std::fs::remove_file(config).ok();
+}
+
+/// A finished tiny run with a checkpoint, copied into a fresh directory per case.
+fn finished_run(tag: &str) -> PathBuf {
+    let d = dir(tag);
+    train_with(&shooting(&d, 1_500), &every(500)).unwrap();
+    d
+}
+
+fn resume_error(o: &TrainOptions) -> String {
+    let ck = Checkpoints {
+        resume: true,
+        ..Checkpoints::default()
+    };
+    format!("{:#}", train_with(o, &ck).unwrap_err())
+}
+
+#[test]
+fn checkpoints_that_do_not_fit_are_refused() {
+    let run = finished_run("refuse");
+    let csv = std::fs::read(run.join("metrics.csv")).unwrap();
+    let check = |o: TrainOptions, expected: &str| {
+        let err = resume_error(&o);
+        assert!(err.contains(expected), "expected `{expected}` in: {err}");
+        assert_eq!(
+            std::fs::read(run.join("metrics.csv")).unwrap(),
+            csv,
+            "a refusal changes nothing"
+        );
+    };
+
+    // Another task.
+    let mut o = shooting(&run, 1_500);
+    o.task = TaskName::Navigation;
+    check(
+        o,
+        "it is a checkpoint of task shooting (seed 0), this run is task navigation",
+    );
+    // Another seed.
+    let mut o = shooting(&run, 1_500);
+    o.seed = 1;
+    check(o, "this run is task shooting (seed 1)");
+    // Another network shape, another budget.
+    let mut o = shooting(&run, 1_500);
+    o.config.hidden = 16;
+    check(o, "`hidden` is 8 in the checkpoint, 16 here");
+    check(
+        shooting(&run, 5_000),
+        "`total_steps` is 1500 in the checkpoint, 5000 here",
+    );
+
+    let path = run.join(CHECKPOINT);
+    let good = std::fs::read(&path).unwrap();
+    // Truncated (as a copy cut short would be).
+    std::fs::write(&path, &good[..good.len() / 2]).unwrap();
+    check(
+        shooting(&run, 1_500),
+        "damaged or truncated: not a valid safetensors file",
+    );
+    std::fs::write(&path, &good[..5]).unwrap();
+    check(
+        shooting(&run, 1_500),
+        "damaged or truncated: not a valid safetensors file",
+    );
+    // One flipped bit in the tensor data.
+    let mut bad = good.clone();
+    *bad.last_mut().unwrap() ^= 0x10;
+    std::fs::write(&path, &bad).unwrap();
+    check(shooting(&run, 1_500), "checksum mismatch");
+    // Another safetensors file (a policy) in its place.
+    std::fs::copy(run.join(EXPLORE_POLICY), &path).unwrap();
+    check(shooting(&run, 1_500), "not an `isa train` checkpoint");
+    // None at all.
+    std::fs::remove_file(&path).unwrap();
+    check(shooting(&run, 1_500), "no checkpoint to resume");
+
+    // A crash while writing leaves a temporary file beside the checkpoint: it is ignored.
+    std::fs::write(&path, &good).unwrap();
+    std::fs::write(run.join(format!("{CHECKPOINT}.tmp")), &good[..100]).unwrap();
+    let ck = Checkpoints {
+        resume: true,
+        ..Checkpoints::default()
+    };
+    train_with(&shooting(&run, 1_500), &ck).unwrap();
+    std::fs::remove_dir_all(&run).ok();
+}
+
+#[test]
+fn no_checkpoint_is_written_with_every_0() {
+    let d = dir("none");
+    train_with(&shooting(&d, 1_500), &every(0)).unwrap();
+    assert!(!d.join(CHECKPOINT).exists());
+    assert!(d.join("metrics.csv").exists());
+    std::fs::remove_dir_all(&d).ok();
+}
