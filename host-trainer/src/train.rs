@@ -29,7 +29,7 @@ use crate::ppo::{Learner, PpoParams, Sequence, UpdateStats, MASKED_LOGIT};
 use crate::scope::{self, ScopeConfig, ScopeReport, Scoring, TeamScopes};
 use crate::task::{make_task, TaskName};
 
-mod checkpoint;
+pub mod checkpoint;
 pub use checkpoint::{Checkpoints, CHECKPOINT, DEFAULT_CHECKPOINT_EVERY};
 
 /// The exploration policy's networks (actor and critic), written when phase C starts.
