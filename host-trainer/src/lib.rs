@@ -1,5 +1,6 @@
 //! The host side of ISA: the `isa` command's building blocks.
 //!
+//! - [`adam`]: candle-nn's `AdamW` update with its state exposed (for checkpoints);
 //! - [`task`]: the built-in tasks, their presets and readable names;
 //! - [`scope`]: the influence-scope phase (data collection on the host, every computation in
 //!   isa-core) and its report;
@@ -11,6 +12,7 @@
 //! - [`explain`]: one episode's credit log and its goal's decomposition;
 //! - [`seeds`]: one configuration over several seeds into one folder.
 
+pub mod adam;
 pub mod config;
 pub mod eval;
 pub mod explain;

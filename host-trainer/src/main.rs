@@ -174,6 +174,18 @@ struct TrainArgs {
     /// No progress bar (for logs and CI).
     #[arg(long)]
     no_progress: bool,
+    /// Env steps between checkpoints (RUN/checkpoint.safetensors, also written when the budget
+    /// is spent); 0: none.
+    #[arg(long, value_name = "STEPS", default_value_t = train::DEFAULT_CHECKPOINT_EVERY)]
+    checkpoint_every: usize,
+    /// Continue the stopped run in DIR from its checkpoint, with the run's own --task, --seed,
+    /// --steps and --config (a checkpoint of another run is refused). It ends with the metrics
+    /// of the uninterrupted run.
+    #[arg(long, value_name = "DIR", conflicts_with = "out")]
+    resume: Option<PathBuf>,
+    /// For tests: stop with an error at the first loop boundary at or after this env step.
+    #[arg(long, hide = true)]
+    stop_at: Option<usize>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -299,8 +311,9 @@ fn run_train(args: TrainArgs) -> Result<()> {
         None => args.seed.to_string(),
     };
     let out = args
-        .out
+        .resume
         .clone()
+        .or(args.out.clone())
         .unwrap_or_else(|| train::default_run_dir(args.task, &method, &seed_name));
     let opts = TrainOptions {
         task: args.task,
@@ -310,8 +323,13 @@ fn run_train(args: TrainArgs) -> Result<()> {
         progress: !args.no_progress,
         shared_bars: None,
     };
+    let checkpoints = train::Checkpoints {
+        every: args.checkpoint_every,
+        resume: args.resume.is_some(),
+        stop_at: args.stop_at,
+    };
     let Some(seeds) = seeds else {
-        let s = train::train(&opts)?;
+        let s = train::train_with(&opts, &checkpoints)?;
         say!("run {} ({method}):", out.display());
         return print_summary(&s);
     };
@@ -322,7 +340,7 @@ fn run_train(args: TrainArgs) -> Result<()> {
         args.jobs.clamp(1, seeds.len()),
         out.display()
     );
-    let outcomes = host_trainer::seeds::run(&opts, &out, &seeds, args.jobs);
+    let outcomes = host_trainer::seeds::run(&opts, &checkpoints, &out, &seeds, args.jobs);
     let mut failed = Vec::new();
     let mut finals = Vec::new();
     for (seed, outcome) in &outcomes {

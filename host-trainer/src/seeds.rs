@@ -4,7 +4,8 @@
 //! `isa plot DIR` draws their mean and band and `isa eval --run DIR/seed-1` reads one. The
 //! runs go one after another, or `jobs` at a time on as many threads (each run is
 //! single-threaded and deterministic: running two at once changes their wall time only).
-//! A failing seed does not stop the others; its error is reported with its seed.
+//! A failing seed does not stop the others; its error is reported with its seed. `--resume
+//! DIR` continues a killed sweep: seeds with a checkpoint resume, the others start.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -13,7 +14,8 @@ use std::sync::Mutex;
 use anyhow::{bail, Context, Result};
 use indicatif::MultiProgress;
 
-use crate::train::{self, Summary, TrainOptions};
+use crate::train::checkpoint::CHECKPOINT;
+use crate::train::{self, Checkpoints, Summary, TrainOptions};
 
 /// Most seeds one `--seeds` list may name.
 pub const MAX_SEEDS: usize = 1_000;
@@ -65,6 +67,7 @@ pub fn seed_dir(dir: &Path, seed: u64) -> PathBuf {
 /// `seed_dir(dir, seed)`. Returns each seed's outcome in the order of `seeds`.
 pub fn run(
     base: &TrainOptions,
+    ck: &Checkpoints,
     dir: &Path,
     seeds: &[u64],
     jobs: usize,
@@ -87,7 +90,11 @@ pub fn run(
                     shared_bars: Some((multi.clone(), format!("seed {seed:<3} "))),
                     ..base.clone()
                 };
-                let outcome = train::train(&opts)
+                let ck = Checkpoints {
+                    resume: ck.resume && opts.out.join(CHECKPOINT).exists(),
+                    ..ck.clone()
+                };
+                let outcome = train::train_with(&opts, &ck)
                     .with_context(|| format!("seed {seed} ({})", opts.out.display()));
                 if let Ok(s) = &outcome {
                     // Printed above the bars, so that a finished seed stays on screen.

@@ -16,7 +16,9 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context, Result};
 use candle_core::Tensor;
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
-use isa_core::counter::{hash_key, quantize, CounterError, QuantizeError, VisitCounter};
+use isa_core::counter::{
+    hash_key, quantize, CounterError, CounterFull, QuantizeError, VisitCounter,
+};
 use isa_core::env::MultiAgentEnv;
 use isa_core::goal::{exploration_bonus, goal_reward, individual_goal, segment_distance};
 use isa_core::goal_buffer::GoalBuffer;
@@ -29,6 +31,9 @@ use crate::config::{Ablation, Algo, TrainConfig};
 use crate::ppo::{Learner, PpoParams, Sequence, UpdateStats, MASKED_LOGIT};
 use crate::scope::{self, ScopeConfig, ScopeReport, Scoring, TeamScopes};
 use crate::task::{make_task, TaskName};
+
+pub mod checkpoint;
+pub use checkpoint::{Checkpoints, CHECKPOINT, DEFAULT_CHECKPOINT_EVERY};
 
 /// The exploration policy's networks (actor and critic), written when phase C starts.
 pub const EXPLORE_POLICY: &str = "explore.safetensors";
@@ -83,9 +88,32 @@ impl Counts {
         };
         quantize(values, scale, key)?;
         let hash = hash_key(key);
-        let shard = (hash >> 48) as usize & (self.shards.len() - 1);
+        let shard = hash_shard(hash, self.shards.len());
         Ok(self.shards[shard].increment_hash(hash)?)
     }
+
+    /// Every counted key as `(hash, count)`, shard by shard (what a checkpoint stores).
+    fn entries(&self) -> impl Iterator<Item = (u64, u32)> + '_ {
+        self.shards.iter().flat_map(|s| s.entries())
+    }
+
+    /// Forgets every key.
+    fn clear(&mut self) {
+        for s in &mut self.shards {
+            s.clear();
+        }
+    }
+
+    /// [`VisitCounter::add_hash`] in the hash's shard (a checkpoint's restore).
+    fn add_hash(&mut self, hash: u64, visits: u32) -> Result<u32, CounterFull> {
+        let shard = hash_shard(hash, self.shards.len());
+        self.shards[shard].add_hash(hash, visits)
+    }
+}
+
+/// The shard of `hash` among `shards` (a power of two): bits 48.. of the hash.
+fn hash_shard(hash: u64, shards: usize) -> usize {
+    (hash >> 48) as usize & (shards - 1)
 }
 
 /// The phases of Algorithm 1.
@@ -839,6 +867,8 @@ impl Trainee {
 struct RunFiles {
     csv: fs::File,
     jsonl: fs::File,
+    /// Rows written (the CSV's header not counted).
+    rows: usize,
 }
 
 impl RunFiles {
@@ -856,6 +886,7 @@ impl RunFiles {
         Ok(RunFiles {
             csv,
             jsonl: open("metrics.jsonl")?,
+            rows: 0,
         })
     }
 
@@ -879,6 +910,7 @@ impl RunFiles {
         writeln!(self.jsonl)?;
         self.csv.flush()?;
         self.jsonl.flush()?;
+        self.rows += 1;
         Ok(())
     }
 }
@@ -911,11 +943,26 @@ fn ppo_params(cfg: &TrainConfig) -> PpoParams {
     }
 }
 
-/// Runs Algorithm 1 and writes the run directory; returns the summary.
+/// Runs Algorithm 1 and writes the run directory, with a checkpoint every
+/// [`DEFAULT_CHECKPOINT_EVERY`] env steps; returns the summary.
 pub fn train(opts: &TrainOptions) -> Result<Summary> {
+    train_with(opts, &Checkpoints::default())
+}
+
+/// [`train`] with checkpoints as `ck` says: written every `ck.every` env steps and when the
+/// budget is spent, and, with `ck.resume`, the run in `opts.out` continued from its
+/// checkpoint (see [`checkpoint`]).
+pub fn train_with(opts: &TrainOptions, ck: &Checkpoints) -> Result<Summary> {
     let cfg = &opts.config;
     cfg.validate()?;
-    let start = Instant::now();
+    // A checkpoint that does not fit this run is refused before anything is written.
+    let resumed = ck
+        .resume
+        .then(|| checkpoint::Saved::read(opts))
+        .transpose()?;
+    let start = resumed
+        .as_ref()
+        .map_or_else(Instant::now, checkpoint::Saved::start);
     let mut env = make_task(opts.task, Some(cfg.agents))?;
     let n = env.n_agents();
     let n_actions = env.n_actions();
@@ -975,7 +1022,10 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
     let resolved = toml::to_string_pretty(cfg)?;
     fs::write(opts.out.join("config.toml"), resolved)
         .with_context(|| format!("writing {}", opts.out.join("config.toml").display()))?;
-    let mut files = RunFiles::create(&opts.out)?;
+    let mut files = match &resumed {
+        Some(saved) => RunFiles::reopen(&opts.out, saved.metrics_rows())?,
+        None => RunFiles::create(&opts.out)?,
+    };
     serde_json::to_writer_pretty(
         fs::File::create(opts.out.join("scope.json")).context("creating scope.json")?,
         &report,
@@ -1019,6 +1069,30 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
         time,
         error: None,
     };
+    if let Some(saved) = &resumed {
+        saved.restore(&mut checkpoint::Run {
+            opts,
+            scopes,
+            features: &features,
+            start,
+            steps: &mut steps,
+            phase: &mut phase,
+            rng: &mut rng,
+            test_rng: &mut test_rng,
+            trainee: &mut trainee,
+            isa: &mut isa,
+            collector: &mut collector,
+            train_success: &mut train_success,
+            next_test: &mut next_test,
+            last_test: &mut last_test,
+            summary: &mut summary,
+            time: &mut time,
+            files: &mut files,
+        })?;
+        bar.set_prefix(phase.name());
+        bar.set_position(steps as u64);
+    }
+    let mut checkpoints = checkpoint::Checkpointer::new(ck, steps);
 
     // The loop and the last test run in a closure, so that a failure still leaves the goal
     // buffer and a summary naming the error beside the metrics already written.
@@ -1041,6 +1115,26 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
                 ));
                 next_test += cfg.test_interval;
             }
+            // A loop boundary: the place of checkpoints, and where a resumed run continues.
+            checkpoints.at_boundary(&mut checkpoint::Run {
+                opts,
+                scopes,
+                features: &features,
+                start,
+                steps: &mut steps,
+                phase: &mut phase,
+                rng: &mut rng,
+                test_rng: &mut test_rng,
+                trainee: &mut trainee,
+                isa: &mut isa,
+                collector: &mut collector,
+                train_success: &mut train_success,
+                next_test: &mut next_test,
+                last_test: &mut last_test,
+                summary: &mut summary,
+                time: &mut time,
+                files: &mut files,
+            })?;
             if steps >= cfg.total_steps {
                 break;
             }

@@ -214,7 +214,13 @@ fn several_seeds_go_into_one_folder() {
         progress: false,
         shared_bars: None,
     };
-    let outcomes = host_trainer::seeds::run(&opts, &dir, &[4, 5], 2);
+    let outcomes = host_trainer::seeds::run(
+        &opts,
+        &host_trainer::train::Checkpoints::default(),
+        &dir,
+        &[4, 5],
+        2,
+    );
     assert_eq!(outcomes.iter().map(|o| o.0).collect::<Vec<_>>(), [4, 5]);
     for (seed, outcome) in &outcomes {
         outcome.as_ref().unwrap();
