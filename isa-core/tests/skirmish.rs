@@ -845,7 +845,7 @@ fn snapshot_of_a_seeded_3m_episode() {
         episode_digest("3m", 2024),
         // (hash, steps, won, allies alive, enemies alive, return): a time-out at step 60
         // with one ally left hiding from three enemies.
-        (14749216640169265283, 60, false, 1, 3, 0.0)
+        (9672390432106970210, 60, false, 1, 3, 0.0)
     );
 }
 

@@ -60,15 +60,8 @@ impl Skirmish {
             }
         }
 
-        // (d) Separation, (e) clamping.
-        self.separate();
-        for u in &mut self.units[..n] {
-            if u.is_alive() {
-                let r = u.kind.stats().radius();
-                u.x = u.x.clamp(r, MAP_SIZE - r);
-                u.y = u.y.clamp(r, MAP_SIZE - r);
-            }
-        }
+        // (d) Separation and (e) clamping.
+        self.separate_and_clamp();
     }
 
     /// Ally `i` carries out its order.
@@ -193,46 +186,66 @@ impl Skirmish {
         }
     }
 
-    /// One in-place pass over the pairs of living units, pushing overlapping ones apart.
-    fn separate(&mut self) {
+    /// One in-place pass over the pairs of living units in index order, pushing overlapping
+    /// ones apart, then every living unit clamped to the map.
+    ///
+    /// The hot loop of a step: it works on compact copies of the living units' positions,
+    /// radii and shares of a push (1 for a mobile unit, 0 for a static one), so the pair
+    /// loop reads three small arrays; an overlapping pair costs one square root and one
+    /// division.
+    fn separate_and_clamp(&mut self) {
         let n = self.n_units();
-        for i in 0..n {
-            if !self.units[i].is_alive() {
-                continue;
+        let mut idx = [0u8; MAX_UNITS];
+        let (mut xs, mut ys) = ([0f32; MAX_UNITS], [0f32; MAX_UNITS]);
+        let (mut rs, mut mobile) = ([0f32; MAX_UNITS], [false; MAX_UNITS]);
+        let mut m = 0;
+        for (i, u) in self.units[..n].iter().enumerate() {
+            if u.is_alive() {
+                let s = u.kind.stats();
+                idx[m] = i as u8;
+                xs[m] = u.x;
+                ys[m] = u.y;
+                rs[m] = s.radius();
+                mobile[m] = !s.is_static();
+                m += 1;
             }
-            let si = self.units[i].kind.stats();
-            let wi = !si.is_static() as u32 as f32;
-            for j in i + 1..n {
-                let (a, b) = (&self.units[i], &self.units[j]);
-                if !b.is_alive() {
-                    continue;
-                }
-                let sj = b.kind.stats();
-                let min = si.radius() + sj.radius();
-                let (dx, dy) = (b.x - a.x, b.y - a.y);
+        }
+        for i in 0..m {
+            for j in i + 1..m {
+                let min = rs[i] + rs[j];
+                let (dx, dy) = (xs[j] - xs[i], ys[j] - ys[i]);
                 let d2 = dx * dx + dy * dy;
                 if d2 >= min * min {
                     continue;
                 }
-                let wj = !sj.is_static() as u32 as f32;
-                if wi + wj == 0.0 {
-                    continue;
-                }
-                let d = libm::sqrtf(d2);
-                let (ux, uy) = if d > 0.0 {
-                    (dx / d, dy / d)
-                } else {
-                    (1.0, 0.0)
+                // Shares of the overlap: equal for two mobile units, all for the mobile
+                // one against a static one, none for two static ones.
+                let (si, sj) = match (mobile[i], mobile[j]) {
+                    (true, true) => (0.5, 0.5),
+                    (true, false) => (1.0, 0.0),
+                    (false, true) => (0.0, 1.0),
+                    (false, false) => continue,
                 };
-                let push = (min - d) / (wi + wj);
-                let (pi, pj) = (push * wi, push * wj);
-                let a = &mut self.units[i];
-                a.x -= ux * pi;
-                a.y -= uy * pi;
-                let b = &mut self.units[j];
-                b.x += ux * pj;
-                b.y += uy * pj;
+                let d = libm::sqrtf(d2);
+                // Unit vector times the overlap: (dx, dy) * (min - d) / d; coincident
+                // centres separate along x.
+                let (px, py) = if d > 0.0 {
+                    let k = (min - d) / d;
+                    (dx * k, dy * k)
+                } else {
+                    (min, 0.0)
+                };
+                xs[i] -= px * si;
+                ys[i] -= py * si;
+                xs[j] += px * sj;
+                ys[j] += py * sj;
             }
+        }
+        for k in 0..m {
+            let u = &mut self.units[idx[k] as usize];
+            let r = rs[k];
+            u.x = xs[k].clamp(r, MAP_SIZE - r);
+            u.y = ys[k].clamp(r, MAP_SIZE - r);
         }
     }
 }

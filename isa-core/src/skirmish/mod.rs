@@ -574,6 +574,29 @@ impl Skirmish {
         m
     }
 
+    /// Whether action `a < n_actions` is available to agent `i < n_allies`: bit `a` of
+    /// [`mask_bits`](Self::mask_bits), in constant time.
+    #[inline]
+    fn is_available(&self, i: usize, a: u8) -> bool {
+        let u = &self.units[i];
+        if !u.is_alive() {
+            return a == NO_OP;
+        }
+        match a {
+            NO_OP => false,
+            STOP => true,
+            2 => u.y + 1.0 < MAP_SIZE,
+            3 => u.y - 1.0 >= 0.0,
+            4 => u.x + 1.0 < MAP_SIZE,
+            5 => u.x - 1.0 >= 0.0,
+            _ => {
+                let e = &self.units[self.n_allies as usize + (a as usize - N_BASE_ACTIONS)];
+                let (dx, dy) = (e.x - u.x, e.y - u.y);
+                e.is_alive() && dx * dx + dy * dy <= SHOOT_RANGE * SHOOT_RANGE
+            }
+        }
+    }
+
     /// The enemies' total hit points and shields.
     fn enemy_health(&self) -> f32 {
         self.enemies().iter().map(|u| u.hp + u.shield).sum()
@@ -656,7 +679,7 @@ impl MultiAgentEnv for Skirmish {
         // Orders, all from the state at the step's start (setting an order changes no mask).
         for (i, &a) in actions.iter().enumerate() {
             let alive = self.units[i].is_alive();
-            let a = if (self.mask_bits(i) >> a) & 1 == 1 {
+            let a = if self.is_available(i, a) {
                 a
             } else if alive {
                 STOP
