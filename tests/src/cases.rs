@@ -9,6 +9,7 @@ use isa_core::mi::{mutual_info, normalized_mutual_info, JointHistogram};
 use isa_core::policy::{AgentState, Policy, PolicyFile};
 use isa_core::rng::Rng;
 use isa_core::scope::{DimSet, Scopes};
+use isa_core::skirmish::{Scenario, Skirmish, SkirmishOptions};
 
 use crate::{check, check_close, Case, CaseResult};
 
@@ -34,6 +35,7 @@ pub const ALL: &[Case] = &[
         "policy_decisions_match_the_host",
         policy_decisions_match_the_host,
     ),
+    ("skirmish_3m_snapshot", skirmish_3m_snapshot),
 ];
 
 /// PCG32 with `pcg32_srandom_r(42, 54)` gives the reference C demo's first outputs.
@@ -277,4 +279,54 @@ pub fn policy_decisions_match_the_host() -> CaseResult {
         check(action == d.action, "a decision differs from the host's")?;
     }
     Ok(())
+}
+
+/// One seeded random-action episode of the built-in 3m scenario (env and action seed 2024)
+/// hashes to the value pinned in `isa-core/tests/skirmish.rs`
+/// (`snapshot_of_a_seeded_3m_episode`, which says how to regenerate it): FNV-1a over each
+/// step's actions, reward bits and state bits. On the target this checks that the
+/// simulator's `f32` arithmetic, scenario parsing and RNG are bit-identical to the host's.
+pub fn skirmish_3m_snapshot() -> CaseResult {
+    const HASH: u64 = 9672390432106970210;
+    let scenario = Scenario::builtin("3m").ok_or("3m is not a built-in scenario")?;
+    let mut env = Skirmish::new(&scenario, SkirmishOptions::default());
+    env.reset(2024);
+    let mut rng = Rng::new(2024);
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    let mut eat = |bytes: &[u8]| {
+        for &b in bytes {
+            h = (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    };
+    let mut actions = [0u8; 3];
+    let mut state = [0.0f32; 48];
+    let mut total = 0.0;
+    while !env.is_done() {
+        for (i, a) in actions.iter_mut().enumerate() {
+            *a = env.avail_actions(i).sample(&mut rng);
+        }
+        let out = env.step(&actions).map_err(|_| "step")?;
+        total += out.reward;
+        env.write_state(&mut state).map_err(|_| "state length")?;
+        eat(&actions);
+        eat(&out.reward.to_bits().to_le_bytes());
+        for v in &state {
+            eat(&v.to_bits().to_le_bytes());
+        }
+    }
+    let info = env.info();
+    check(
+        (
+            info.step,
+            info.battle_won,
+            info.allies_alive,
+            info.enemies_alive,
+        ) == (60, false, 1, 3),
+        "episode outcome differs from the pinned one (a time-out, 1 ally against 3 enemies)",
+    )?;
+    check(total == 0.0, "a time-out returns 0")?;
+    check(
+        h == HASH,
+        "trajectory hash differs from the pinned snapshot",
+    )
 }

@@ -311,4 +311,14 @@ mod tests {
         assert_eq!(e.units[0].position(), (9.625, 10.0));
         assert_eq!(e.units[1].position(), (10.375, 10.0));
     }
+
+    #[test]
+    fn sizes_match_the_docs() {
+        let (env, scenario) = (
+            core::mem::size_of::<Skirmish>(),
+            core::mem::size_of::<Scenario>(),
+        );
+        assert!((1_500..1_800).contains(&env), "{env}");
+        assert!((400..500).contains(&scenario), "{scenario}");
+    }
 }

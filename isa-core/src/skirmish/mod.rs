@@ -130,7 +130,7 @@
 //!
 //! # Cost
 //!
-//! [`Skirmish`] has a fixed size (about 1.9 KiB) for up to [`MAX_ALLIES`] allies and
+//! [`Skirmish`] has a fixed size (about 1.6 KiB) for up to [`MAX_ALLIES`] allies and
 //! [`MAX_ENEMIES`] enemies, and never allocates or panics. A step costs 8 ticks of
 //! *O*(n_allies x n_enemies) targeting and *O*(n^2) separation with squared distances (a
 //! square root only to walk or to push an overlapping pair apart).

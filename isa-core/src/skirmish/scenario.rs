@@ -109,7 +109,7 @@ const NO_SPAWN: Spawn = Spawn {
 ///
 /// Only [`Scenario::parse`] (and [`Scenario::builtin`], which parses a built-in text) make
 /// one, so every scenario satisfies the limits of the module docs; the accessors cannot
-/// fail. About 0.5 KiB, `Copy`.
+/// fail. About 0.4 KiB, `Copy`.
 #[derive(Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Scenario {
