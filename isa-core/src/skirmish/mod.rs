@@ -133,7 +133,19 @@
 //! [`Skirmish`] has a fixed size (about 1.6 KiB) for up to [`MAX_ALLIES`] allies and
 //! [`MAX_ENEMIES`] enemies, and never allocates or panics. A step costs 8 ticks of
 //! *O*(n_allies x n_enemies) targeting and *O*(n^2) separation with squared distances (a
-//! square root only to walk or to push an overlapping pair apart).
+//! square root only to walk or to push an overlapping pair apart). A random-action 8m step
+//! takes about 3.8 us of one core (`cargo bench -p isa-core --bench core --
+//! skirmish_step_cpu`), writing every observation and the state another 0.3 us.
+//!
+//! # For a trainer or a renderer
+//!
+//! - build: [`Scenario::builtin`]`("3m")` or [`Scenario::parse`]`(text)`, then
+//!   [`Skirmish::new`]`(&scenario, options)`;
+//! - report: [`Scenario::state_dim_label`] (`"e0.health"`, ...), its inverse
+//!   [`Scenario::state_index`], and [`Scenario::action_label`] (`"attack2"`, ...);
+//! - draw: [`Skirmish::allies`] and [`Skirmish::enemies`] give each [`Unit`]'s kind,
+//!   position, hit points, shields, cooldown, order and target, read-only;
+//!   [`Skirmish::info`] the episode's counts.
 
 mod engine;
 pub mod scenario;
