@@ -588,6 +588,17 @@ fn win_pays_plus_one_on_the_last_step() {
 }
 
 #[test]
+fn attack_orders_on_a_dead_enemy_become_stop() {
+    let mut env = env_of("15 16", WIN);
+    run(&mut env, |_, _| attack(0));
+    assert!(env.is_success());
+    for a in env.allies().iter().filter(|a| a.is_alive()) {
+        assert_eq!((a.order(), a.target()), (Order::Stop, None));
+    }
+    assert_eq!(env.enemies()[0].target(), None);
+}
+
+#[test]
 fn defeat_pays_minus_one_and_dead_agents_only_no_op() {
     let mut env = env_of("14 16", LOSS);
     let outs = run(&mut env, |_, _| STOP);

@@ -158,10 +158,19 @@ impl Skirmish {
             if !matches!(target.order, Order::AttackMove { .. }) {
                 target.order = Order::Stop;
             }
-            if t < self.n_allies as usize {
+            let na = self.n_allies as usize;
+            if t < na {
                 self.allies_alive -= 1;
             } else {
                 self.enemies_alive -= 1;
+                // Attack orders on the dead enemy become stop at once (so a renderer never
+                // sees an ally aiming at a corpse).
+                let dead = Order::Attack((t - na) as u8);
+                for a in &mut self.units[..na] {
+                    if a.order == dead {
+                        a.order = Order::Stop;
+                    }
+                }
             }
         }
     }

@@ -79,7 +79,7 @@
 //!    1.575 per step, a stalker 2.065, so a stalker arrives within the step). At the map's
 //!    edge the clamp stops it.
 //! 5. **Attack** (action 6 + j): the unit chases enemy j and fires whenever it can, for the
-//!    whole step. If j dies during the step, the order becomes stop.
+//!    whole step. If j dies during the step, every order to attack it becomes stop at once.
 //! 6. **Unavailable actions** are not errors: a living agent's becomes 1 (stop), a dead
 //!    agent's 0 (no-op). The state's last-action one-hot records the action as replaced.
 //! 7. **Move availability** (the 4 observation bits and actions 2..5): the agent is alive and
