@@ -1,7 +1,7 @@
 //! Public behaviour of the Skirmish combat simulator, rule by rule (`shared/spec/skirmish.md`
 //! and the choices in `isa_core::skirmish`'s module docs), with hand-computed values; a
-//! pinned snapshot of a seeded 3m episode; scenario parse errors; and a property test of the
-//! invariants under random scenarios and actions.
+//! pinned snapshot of a seeded 3m episode; scenario parse errors and a fuzz test of the
+//! parser; and a property test of the invariants under random scenarios and actions.
 
 use isa_core::env::{MultiAgentEnv, StepError, StepOutcome};
 use isa_core::rng::Rng;
@@ -1077,5 +1077,54 @@ proptest! {
             prop_assert!(st.iter().all(|v| (-1.0..=1.0).contains(v)));
         }
         prop_assert!(env.steps() <= 40);
+    }
+}
+
+/// Pieces of scenario lines, valid and not, for the parser's fuzz test.
+const FRAGMENTS: [&str; 24] = [
+    "name = a",
+    "name = ",
+    "limit = 5",
+    "limit = 0",
+    "limit = -3",
+    "attack = 3 3",
+    "attack = 40 3",
+    "attack = 1",
+    "ally = 1 marine at 5 5",
+    "ally = 9 stalker at 16 16",
+    "ally = 3 spine_crawler at 0.2 5",
+    "enemy = 2 marine at 20 20",
+    "enemy = 16 marine at 16 16",
+    "enemy = 1 zergling at 3 3",
+    "enemy = 1e30 marine at 3 3",
+    "ally = 2 marine 3 3",
+    "# comment",
+    "",
+    "=",
+    "= =",
+    "ally =",
+    "name = é",
+    "limit = 99999999999",
+    "enemy = 1 stalker at inf 3",
+];
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(512))]
+
+    /// The parser never panics, on fragments of scenario lines or on any text; what it
+    /// accepts is within the limits.
+    #[test]
+    fn parse_never_panics(
+        picks in proptest::collection::vec(0usize..FRAGMENTS.len(), 0..12),
+        noise in "\\PC{0,64}",
+    ) {
+        let mut text: String = picks.iter().map(|&k| format!("{}\n", FRAGMENTS[k])).collect();
+        for t in [text.clone(), noise.clone(), { text.push_str(&noise); text }] {
+            if let Ok(s) = Scenario::parse(&t) {
+                prop_assert!(s.n_agents() >= 1 && s.n_agents() <= 16);
+                prop_assert!(s.n_enemies() >= 1 && s.n_enemies() <= 16);
+                prop_assert!(s.state_dim() <= 256 && s.episode_limit() >= 1);
+            }
+        }
     }
 }
