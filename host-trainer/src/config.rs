@@ -144,24 +144,20 @@ impl TrainConfig {
         self.algo == Algo::Isa && self.ablation != Ablation::NoScope
     }
 
-    /// The preset of `task` (the authors' configs, `hyperparameters.md`).
+    /// The preset of `task` (the authors' configs, `hyperparameters.md`; 8m_vs_9m and
+    /// 10m_vs_11m, which have none, take 8m's).
     pub fn preset(task: TaskName) -> Self {
-        let (agents, alpha_1) = match task {
-            TaskName::Navigation => (7, 0.5),
-            TaskName::Unlock => (7, 0.2),
-            TaskName::Shooting => (3, 0.2),
-        };
-        TrainConfig {
+        let grid = TrainConfig {
             algo: Algo::Isa,
             ablation: Ablation::None,
-            agents,
+            agents: task.default_agents(),
             delta: 0.3,
             scope_transitions: 2_000,
             scope_episodes_per_draw: 8,
             window: 1,
             w_bin: 0.05,
             hamming_lambda: 0.0,
-            alpha_1,
+            alpha_1: 0.2,
             beta_1: 0.2,
             team_reward_weight: 1.0,
             count_scale: 1.0,
@@ -182,6 +178,42 @@ impl TrainConfig {
             test_interval: 2_000,
             test_episodes: 16,
             total_steps: 2_100_000,
+        };
+        let combat = TrainConfig {
+            alpha_1: 0.0,
+            beta_1: 0.0,
+            count_scale: 100.0,
+            hidden: 64,
+            buffer_episodes: 64,
+            gamma: 0.99,
+            test_interval: 10_000,
+            test_episodes: 32,
+            ..grid.clone()
+        };
+        let preset = task.scope_preset();
+        let combat = TrainConfig {
+            scope_transitions: preset.transitions,
+            window: preset.windows,
+            w_bin: preset.w_bin,
+            ..combat
+        };
+        match task {
+            TaskName::Navigation => TrainConfig {
+                alpha_1: 0.5,
+                ..grid
+            },
+            TaskName::Unlock | TaskName::Shooting => grid,
+            TaskName::M3 | TaskName::S2Vs1Sc => TrainConfig {
+                hamming_lambda: 50.0,
+                team_reward_weight: 0.0,
+                ..combat
+            },
+            TaskName::M8 | TaskName::M8Vs9M | TaskName::M10Vs11M => TrainConfig {
+                hamming_lambda: 10.0,
+                team_reward_weight: 10.0,
+                learning_rate: 2e-4,
+                ..combat
+            },
         }
     }
 

@@ -45,7 +45,7 @@ pub struct Loaded {
     /// The run's scopes.
     pub scopes: RunScopes,
     /// The task, with the run's agents.
-    pub env: isa_core::grid::GridTask,
+    pub env: isa_core::task::Task,
     /// The network (the actor holds the saved weights).
     pub learner: Learner,
     /// The goal buffer (empty for the exploration policy).
@@ -93,7 +93,7 @@ pub fn load(run: &Path, which: Which) -> Result<Loaded> {
 
 /// Each agent's greedy action: the highest available logit, the lowest index on ties, stay
 /// (0) when none is available.
-pub fn greedy_actions(env: &isa_core::grid::GridTask, logits: &[Vec<f32>]) -> Vec<u8> {
+pub fn greedy_actions(env: &isa_core::task::Task, logits: &[Vec<f32>]) -> Vec<u8> {
     logits
         .iter()
         .enumerate()

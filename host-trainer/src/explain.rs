@@ -27,7 +27,7 @@ pub struct AgentStep {
     /// The agent.
     pub agent: usize,
     /// Its action's name.
-    pub action: &'static str,
+    pub action: String,
     /// Whether the action can move D^c (D(a) ∩ D^c ≠ ∅): the gate of R^c.
     pub touches_common: bool,
     /// R^c_i paid (0 when gated).
@@ -153,7 +153,7 @@ pub fn explain(run: &Path, seed: u64) -> Result<Explanation> {
             steps.push(AgentStep {
                 step: t,
                 agent: i,
-                action: action_name(a),
+                action: action_name(scopes.task, a),
                 touches_common: touches,
                 common: r.map_or(0.0, |r| r.common),
                 special: r.map_or(0.0, |r| r.special),

@@ -78,11 +78,13 @@ impl RunScopes {
             out.sort_unstable();
             Ok(out)
         };
-        let task = match v["config"]["task"].as_str() {
-            Some("navigation") => TaskName::Navigation,
-            Some("shooting") => TaskName::Shooting,
-            Some("unlock") => TaskName::Unlock,
-            other => bail!("{}: unknown task {other:?}", path.display()),
+        let task = match v["config"]["task"].as_str().and_then(TaskName::from_name) {
+            Some(task) => task,
+            None => bail!(
+                "{}: unknown task {:?}",
+                path.display(),
+                v["config"]["task"].as_str()
+            ),
         };
         let state_dim = v["state_dims"]
             .as_u64()
@@ -295,8 +297,16 @@ pub fn export(run: &Path, which: Which) -> Result<(PolicyHeader, Vec<u8>)> {
         );
     }
     let goals = read_goals(run, which, scopes.state_dim)?;
+    let Some(task) = scopes.task.grid_kind() else {
+        bail!(
+            "{}: the .isa format (version 1) holds policies of the grid tasks; {} is a \
+             skirmish, which it cannot name yet",
+            run.display(),
+            scopes.task.name()
+        );
+    };
     let header = PolicyHeader {
-        task: scopes.task.kind(),
+        task,
         kind,
         n_agents: n,
         n_actions: actions,

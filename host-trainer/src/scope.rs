@@ -166,7 +166,11 @@ impl AgentData {
 /// Collects at least `transitions` transitions of agent `agent` under the protocol of
 /// `isa-algorithm.md` section 1: whole batches of `episodes_per_draw` episodes, each batch
 /// sharing one fixed a_{-i} drawn at its first state (1 = a fresh draw every episode; 8 = the
-/// reference's 8 parallel environments).
+/// reference's 8 parallel environments). A step at which agent `agent` has a single
+/// available action (in a skirmish, a dead unit's no-op; never on the grid) is stepped and
+/// counted but recorded as [`NO_ACTION`], so that it enters no score: a forced action says
+/// nothing of what the agent's choice moves, and scoring it would put whatever changes while
+/// the agent is dead into D(no-op).
 pub fn collect_agent<E: MultiAgentEnv>(
     env: &mut E,
     agent: usize,
@@ -229,7 +233,11 @@ pub fn collect_agent<E: MultiAgentEnv>(
                         avail.first().unwrap_or(0)
                     };
                 }
-                data.actions.push(actions[agent]);
+                // A step with a single available action (a dead unit's no-op) is no choice:
+                // it is stepped and counted, but not scored (as an episode's last state).
+                let forced = env.avail_actions(agent).count() == 1;
+                data.actions
+                    .push(if forced { NO_ACTION } else { actions[agent] });
                 env.step(&actions)
                     .with_context(|| format!("stepping agent {agent}'s data collection"))?;
                 data.transitions += 1;
@@ -397,15 +405,14 @@ impl ScopeReport {
     /// The report of the sets `scopes` with empty score tables.
     fn of_sets(cfg: &ScopeConfig, dims: usize, n_actions: usize, scopes: Box<TeamScopes>) -> Self {
         let n_agents = scopes.n_agents();
-        let kind = cfg.task.kind();
         ScopeReport {
             config: cfg.clone(),
             state_dims: dims,
             n_actions,
             transitions: Vec::new(),
             contexts: Vec::new(),
-            action_names: (0..n_actions).map(|a| action_name(a).to_string()).collect(),
-            dim_names: (0..dims).map(|k| dim_name(kind, n_agents, k)).collect(),
+            action_names: (0..n_actions).map(|a| action_name(cfg.task, a)).collect(),
+            dim_names: (0..dims).map(|k| dim_name(cfg.task, n_agents, k)).collect(),
             d_action: (0..n_agents)
                 .map(|i| {
                     (0..n_actions)

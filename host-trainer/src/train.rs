@@ -22,8 +22,8 @@ use isa_core::counter::{
 use isa_core::env::MultiAgentEnv;
 use isa_core::goal::{exploration_bonus, goal_reward, individual_goal, segment_distance};
 use isa_core::goal_buffer::GoalBuffer;
-use isa_core::grid::GridTask;
 use isa_core::rng::Rng;
+use isa_core::task::Task;
 use isa_core::LenMismatch;
 use serde::Serialize;
 
@@ -262,13 +262,15 @@ pub struct TrainOptions {
 
 /// One environment with its in-flight episode.
 struct Slot {
-    env: GridTask,
+    env: Task,
     /// Each agent's sequence so far.
     seqs: Vec<Sequence>,
     /// Previous action of each agent (for the input), `n_actions` = none yet.
     prev: Vec<usize>,
     /// The global goal of this episode (phase C) and each agent's individual goal and segments.
     goal: Option<EpisodeGoal>,
+    /// The seed of this episode's reset (a checkpoint replays the episode from it).
+    seed: u64,
 }
 
 #[derive(Clone)]
@@ -291,7 +293,7 @@ struct Features {
 
 impl Features {
     /// The inputs of `env`'s agents under `scopes` (G = the padded goal length).
-    fn new(env: &GridTask, scopes: &TeamScopes) -> Self {
+    fn new(env: &Task, scopes: &TeamScopes) -> Self {
         Features {
             n_agents: env.n_agents(),
             n_actions: env.n_actions(),
@@ -308,7 +310,7 @@ impl Features {
     /// availability (0/1 per action) into `avail`. `prevs` holds each agent's previous action.
     fn write_env(
         &self,
-        env: &GridTask,
+        env: &Task,
         prevs: &[usize],
         goal: Option<&EpisodeGoal>,
         x: &mut Vec<f32>,
@@ -332,7 +334,7 @@ impl Features {
 /// one-hot) and `goal` its padded individual goal (phase C only). The layout of
 /// [`isa_core::policy`]'s files, which the decentralised agents rebuild on their own.
 pub fn agent_input(
-    env: &GridTask,
+    env: &Task,
     agent: usize,
     prev: usize,
     goal: Option<&[f32]>,
@@ -559,11 +561,13 @@ impl Collector {
                     seqs: vec![Sequence::default(); n],
                     prev: vec![n_actions; n],
                     goal: None,
+                    seed: 0,
                 })
             })
             .collect::<Result<_>>()?;
         for s in &mut slots {
-            s.env.reset(rng.next_u64());
+            s.seed = rng.next_u64();
+            s.env.reset(s.seed);
         }
         let rows = num_envs * n;
         let dims = slots.first().map_or(0, |s| s.env.state_dim());
@@ -590,7 +594,8 @@ impl Collector {
         rng: &mut Rng,
     ) -> Result<()> {
         for s in &mut self.slots {
-            s.env.reset(rng.next_u64());
+            s.seed = rng.next_u64();
+            s.env.reset(s.seed);
             s.seqs = vec![Sequence::default(); self.n];
             s.prev.fill(self.n_actions);
             s.goal = Some(isa.draw_goal(rng, features.goal_len)?);
@@ -729,7 +734,8 @@ impl Collector {
             }
             let episode = std::mem::replace(&mut s.seqs, vec![Sequence::default(); n]);
             trainee.push(episode, isa.cfg);
-            s.env.reset(rng.next_u64());
+            s.seed = rng.next_u64();
+            s.env.reset(s.seed);
             s.prev.fill(n_actions);
             s.goal = if phase == Phase::Goal {
                 Some(isa.draw_goal(rng, features.goal_len)?)
@@ -1231,7 +1237,7 @@ fn evaluate(
     let mut done = 0;
     while done < cfg.test_episodes {
         let batch = (cfg.test_episodes - done).min(cfg.num_envs);
-        let mut envs: Vec<GridTask> = (0..batch)
+        let mut envs: Vec<Task> = (0..batch)
             .map(|_| make_task(task, Some(n)))
             .collect::<Result<_>>()?;
         let goals: Vec<Option<EpisodeGoal>> = (0..batch)

@@ -45,7 +45,7 @@ fn a_trained_run_evaluates_as_its_exported_policy_executes() {
         seed: 0,
         faults: Faults::NONE,
     };
-    let nodes = run(&file, TaskName::Navigation.kind(), &cfg).unwrap();
+    let nodes = run(&file, TaskName::Navigation.grid_kind().unwrap(), &cfg).unwrap();
     assert_eq!(
         (central.successes, central.mean_return, central.mean_steps),
         (nodes.successes, nodes.mean_return, nodes.mean_steps)
@@ -56,7 +56,7 @@ fn a_trained_run_evaluates_as_its_exported_policy_executes() {
     let file = PolicyFile::parse(&bytes).unwrap();
     let nodes = run(
         &file,
-        TaskName::Navigation.kind(),
+        TaskName::Navigation.grid_kind().unwrap(),
         &RunConfig { episodes: 8, ..cfg },
     )
     .unwrap();

@@ -362,13 +362,11 @@ fn check_protocol(episodes_per_draw: usize) {
     }
 }
 
-/// Beyond about 10 agents, navigation's table changes in one documented way: landmarks 12 and
-/// up lie near the start, agents freeze early on them, and "stay" (a frozen agent's only
-/// action) then predicts "no change", so D(stay) may hold the agent's own position. The scope
-/// D_i itself is still the agent's own position.
+/// Larger navigation teams: landmarks 12 and up lie near the start and agents freeze early on
+/// them, where "stay" is their only action. Those forced steps enter no score, so D(stay)
+/// stays empty (scored, it predicted "no change" and held the agent's own position).
 #[test]
 fn larger_navigation_teams_keep_their_own_scopes() {
-    let mut stay_nonempty = 0;
     for seed in 0..3 {
         let report = estimate(&config(
             TaskName::Navigation,
@@ -379,13 +377,45 @@ fn larger_navigation_teams_keep_their_own_scopes() {
         .unwrap();
         for i in 0..12 {
             assert_eq!(report.d_i[i], vec![2 * i, 2 * i + 1], "seed {seed}: D_{i}");
-            assert!(report.d_action[i][0].iter().all(|&k| k / 2 == i));
-            stay_nonempty += !report.d_action[i][0].is_empty() as usize;
+            assert!(report.d_action[i][0].is_empty(), "seed {seed}: D_{i}(stay)");
         }
         assert!(report.d_c.is_empty());
     }
-    assert!(
-        stay_nonempty > 0,
-        "the effect this test documents has gone: update the README"
-    );
+}
+
+/// The skirmish scenarios as the paper's Fig. 4b shows SMAC: the enemies' health is the
+/// team's common scope, each agent's own position is in its special scope, and a dead
+/// unit's forced no-op is in no scope. Presets of `hyperparameters.md` (3m: w_bin 0.01;
+/// 2s_vs_1sc: w_bin 0.05 and the 2-step window), three seeds each.
+#[test]
+fn skirmish_scopes_find_the_enemy_health_as_the_common_scope() {
+    for (task, health) in [
+        (TaskName::M3, vec![39, 42, 45]),
+        (TaskName::S2Vs1Sc, vec![24]),
+    ] {
+        let preset = task.scope_preset();
+        let n = task.default_agents();
+        let ally = if task == TaskName::M3 { 4 } else { 5 };
+        for seed in 0..3 {
+            let cfg = ScopeConfig {
+                w_bin: preset.w_bin,
+                windows: preset.windows,
+                transitions: preset.transitions,
+                ..config(task, n, seed, Scoring::Conditioned)
+            };
+            let report = estimate(&cfg).unwrap();
+            assert_eq!(report.d_c, health, "{} seed {seed}", task.name());
+            for i in 0..n {
+                let (x, y) = (ally * i + 2, ally * i + 3);
+                assert_eq!(report.dim_names[x], format!("a{i}.x"));
+                assert!(
+                    report.d_special[i].contains(&x) && report.d_special[i].contains(&y),
+                    "{} seed {seed}: agent {i}'s special scope {:?}",
+                    task.name(),
+                    report.d_special[i]
+                );
+                assert!(report.d_action[i][0].is_empty(), "D(no-op) of agent {i}");
+            }
+        }
+    }
 }

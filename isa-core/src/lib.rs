@@ -7,7 +7,8 @@
 //! 1. [`rng`]: a seeded PCG32 generator. Host and target produce identical streams.
 //! 2. [`env`](mod@env): the multi-agent task interface ([`env::MultiAgentEnv`]), action masks and step
 //!    outcomes; [`grid`] implements the paper's three grid tasks on it, [`skirmish`] a light
-//!    StarCraft-style combat simulator for its SMAC tasks (scenarios as data).
+//!    StarCraft-style combat simulator for its SMAC tasks (scenarios as data), and [`task`]
+//!    holds either behind one type.
 //! 3. [`mi`]: equal-width binning of state changes, plug-in entropies, mutual information and
 //!    the normalised scores of ISA's Equation (1), over a fixed-capacity joint histogram.
 //! 4. [`scope`]: dimension bitmasks ([`scope::DimSet`]) and the influence scopes D(a), D_i,
@@ -42,5 +43,6 @@ pub mod policy;
 pub mod rng;
 pub mod scope;
 pub mod skirmish;
+pub mod task;
 
 pub use error::LenMismatch;

@@ -237,6 +237,9 @@ struct TraineeRecord {
 struct SlotRecord {
     prev: Vec<usize>,
     goal: bool,
+    /// The episode's reset seed (the grid tasks ignore it; a skirmish shuffles by it).
+    #[serde(default)]
+    seed: u64,
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -550,6 +553,7 @@ fn save(run: &mut Run<'_, '_>) -> Result<()> {
             .map(|s| SlotRecord {
                 prev: s.prev.clone(),
                 goal: s.goal.is_some(),
+                seed: s.seed,
             })
             .collect(),
     };
@@ -887,10 +891,12 @@ fn restore_collector(
             );
         }
         slot.prev = rec.prev.clone();
-        // The environment: a fresh episode (tasks are deterministic from reset), replayed
-        // through the actions of its episode so far, then checked against the saved state.
+        // The environment: a fresh episode (tasks are deterministic from their reset seed),
+        // replayed through the actions of its episode so far, then checked against the saved
+        // state.
         let mut env = make_task(run.opts.task, Some(n))?;
-        env.reset(0);
+        env.reset(rec.seed);
+        slot.seed = rec.seed;
         let len = slot.seqs.first().map_or(0, Sequence::len);
         if slot.seqs.iter().any(|s| s.len() != len) {
             bail!("environment {e}: its agents' sequences differ in length");
