@@ -30,12 +30,19 @@
 //! [`PolicyFile::parse`] validates a file once (each problem its own [`PolicyError`]);
 //! [`Policy::load`] copies it into fixed-capacity storage; [`Policy::act`] makes one decision
 //! ([`Policy::write_input`] builds its input, [`Policy::forward`] runs the network).
+//!
+//! The forward pass has a fixed-size path for hidden size 12 (the trainer's), whose dot
+//! products are a few lines of Arm assembly on Cortex-M cores with an FPU and plain loops
+//! elsewhere: the same numbers bit for bit on every target. On an emulated Cortex-M4 one
+//! decision of the navigation policy takes about 2,930 instructions (`tests/firmware`).
 
 use core::fmt;
 
 use crate::env::ActionMask;
 use crate::grid::GridTaskKind;
 use crate::rng::Rng;
+
+mod kernel;
 
 /// The file's first bytes.
 pub const MAGIC: [u8; 8] = *b"ISAPOLCY";
@@ -593,8 +600,10 @@ pub struct PolicyRef<'a, const H: usize> {
 
 /// `e^x` by range reduction and a degree-6 polynomial: relative error below 3e-7, no table,
 /// no branch, saturating below -87 and above 88 (a microcontroller's `expf` costs several times
-/// more). The same function on every target, so decisions are identical everywhere. Always
-/// inlined: the host trainer's vectorised kernel uses it inside its loops too.
+/// more). The same function on every target. It weighs the sampled actions of
+/// [`PolicyRef::act`]; the gates of the forward pass use cheaper versions of their own (the
+/// private `kernel` module). Always inlined: the host trainer's vectorised kernel uses it (and
+/// [`sigmoid`] and [`tanh`]) inside its loops.
 #[inline(always)]
 pub fn exp(x: f32) -> f32 {
     const LOG2E: f32 = core::f32::consts::LOG2_E;
@@ -647,6 +656,85 @@ pub fn sigmoid(x: f32) -> f32 {
 #[inline(always)]
 pub fn tanh(x: f32) -> f32 {
     1.0 - 2.0 / (exp(2.0 * x) + 1.0)
+}
+
+/// The hidden size of [`forward_fixed`], the trainer's (and the only one its kernels have
+/// assembly for). Other sizes take the general path, which computes the same numbers.
+const FIXED_HIDDEN: usize = 12;
+
+/// The actor's parameters for [`FIXED_HIDDEN`] units, as fixed-size arrays.
+struct FixedWeights<'a> {
+    fc_w: &'a [f32],
+    fc_b: &'a [f32; FIXED_HIDDEN],
+    /// `weight_ih` then `weight_hh`, adjacent in the file.
+    gru_w: &'a [[f32; FIXED_HIDDEN]; 6 * FIXED_HIDDEN],
+    /// `bias_ih` then `bias_hh`, adjacent in the file.
+    gru_b: &'a [f32; 6 * FIXED_HIDDEN],
+    ln_w: &'a [f32; FIXED_HIDDEN],
+    ln_b: &'a [f32; FIXED_HIDDEN],
+    head_w: &'a [[f32; FIXED_HIDDEN]],
+    head_b: &'a [f32],
+}
+
+/// A slice of the weights as a borrowed array (its length is the header's, already checked).
+fn array_ref<const N: usize>(s: &[f32]) -> Result<&[f32; N], PolicyError> {
+    s.try_into()
+        .map_err(|_| PolicyError::Inconsistent("parameter length"))
+}
+
+/// A matrix of the weights as `R` rows of `C` (its length is the header's, already checked).
+fn rows<const R: usize, const C: usize>(s: &[f32]) -> Result<&[[f32; C]; R], PolicyError> {
+    s.as_chunks::<C>()
+        .0
+        .try_into()
+        .map_err(|_| PolicyError::Inconsistent("parameter length"))
+}
+
+/// One GRU unit, as PyTorch's `GRUCell`, from its previous output `h` and `p`: the reset and
+/// update gates' pre-activations `b_ih + W_ih z + b_hh + W_hh h` (summed in that order), then
+/// the new gate's input projection `b_ih + W_ih z` and hidden projection `b_hh + W_hh h`.
+/// Returns the unit's new output.
+#[inline(always)]
+fn gru_unit(p: [f32; 4], h: f32) -> f32 {
+    let r = kernel::sigmoid(p[0]);
+    let u = kernel::sigmoid(p[1]);
+    let n = kernel::tanh(p[2] + r * p[3]);
+    n + u * (h - n) // (1 - u) n + u h
+}
+
+/// LayerNorm of `h` into `y` (same length) with weight `w` and bias `b`, as PyTorch's.
+#[inline(always)]
+fn layer_norm(h: &[f32], w: &[f32], b: &[f32], y: &mut [f32]) {
+    let n = h.len() as f32;
+    let mean = h.iter().sum::<f32>() / n;
+    let var = h.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
+    let rstd = 1.0 / kernel::sqrt(var + LN_EPS);
+    for (((y, h), w), b) in y.iter_mut().zip(h).zip(w).zip(b) {
+        *y = (h - mean) * rstd * w + b;
+    }
+}
+
+/// [`PolicyRef::forward`] for [`FIXED_HIDDEN`] units: every loop has a constant trip count,
+/// and the dot products are [`kernel`]'s. The same numbers as the general path.
+fn forward_fixed(
+    w: &FixedWeights<'_>,
+    h: &mut [f32; FIXED_HIDDEN],
+    input: &[f32],
+    logits: &mut [f32],
+) {
+    const K: usize = FIXED_HIDDEN;
+    let (h_old, mut p) = (*h, [0.0f32; 4]);
+    // z is written whole by the fc; starting from a copy of h costs four instructions where
+    // clearing 48 bytes is a call to memclr.
+    let mut z = h_old;
+    kernel::fc12_relu(w.fc_w, w.fc_b, input, &mut z);
+    for (k, h) in h.iter_mut().enumerate() {
+        kernel::gru12_unit(w.gru_w, w.gru_b, &z, &h_old, k, &mut p);
+        *h = gru_unit(p, h_old[k]);
+    }
+    let mut y = [0.0f32; K];
+    layer_norm(h, w.ln_w, w.ln_b, &mut y);
+    kernel::rows12(w.head_w, w.head_b, &y, logits);
 }
 
 impl<const P: usize, const H: usize, const I: usize> Policy<P, H, I> {
@@ -774,7 +862,8 @@ impl<'a, const H: usize> PolicyRef<'a, H> {
     }
 
     /// One step of the network on `input` (length I): updates `state.hidden` and writes the
-    /// logits of every action into `logits` (length A). *O*(H·(I + H + A)), no allocation.
+    /// logits of every action into `logits` (length A). *O*(H·(I + H + A)), no allocation;
+    /// identical results on every target.
     pub fn forward(
         &self,
         state: &mut AgentState<H>,
@@ -792,10 +881,28 @@ impl<'a, const H: usize> PolicyRef<'a, H> {
             s
         };
         let (fc_w, fc_b) = (take(nh * ni), take(nh));
-        let (w_ih, w_hh) = (take(3 * nh * nh), take(3 * nh * nh));
-        let (b_ih, b_hh) = (take(3 * nh), take(3 * nh));
+        let (gru_w, gru_b) = (take(6 * nh * nh), take(6 * nh));
+        let (w_ih, w_hh) = gru_w.split_at(3 * nh * nh);
+        let (b_ih, b_hh) = gru_b.split_at(3 * nh);
         let (ln_w, ln_b) = (take(nh), take(nh));
         let (head_w, head_b) = (take(na * nh), take(na));
+        if nh == FIXED_HIDDEN {
+            let w = FixedWeights {
+                fc_w,
+                fc_b: array_ref(fc_b)?,
+                gru_w: rows(gru_w)?,
+                gru_b: array_ref(gru_b)?,
+                ln_w: array_ref(ln_w)?,
+                ln_b: array_ref(ln_b)?,
+                head_w: head_w.as_chunks().0,
+                head_b,
+            };
+            let h: &mut [f32; FIXED_HIDDEN] = (&mut state.hidden[..FIXED_HIDDEN])
+                .try_into()
+                .map_err(|_| PolicyError::Inconsistent("hidden state"))?;
+            forward_fixed(&w, h, input, logits);
+            return Ok(());
+        }
         // z = relu(W_fc x + b), column by column, skipping the zero inputs (most of the
         // one-hot part): the same sum, as adding w * 0 changes none.
         let mut z = [0.0f32; H];
@@ -808,34 +915,32 @@ impl<'a, const H: usize> PolicyRef<'a, H> {
             }
         }
         for v in z[..nh].iter_mut() {
-            *v = if *v > 0.0 { *v } else { 0.0 }; // ReLU (a compare, not a call to fmaxf)
+            *v = kernel::relu(*v);
         }
-        // The gates' projections, W_ih z + b_ih and W_hh h + b_hh (3H rows each).
+        // The gates' projections (3H rows each): xp = b_ih + W_ih z; then hp = b_hh + W_hh h,
+        // its sums seeded with xp for the reset and update gates (see `gru_unit`).
         let h = &state.hidden;
         let (mut xp, mut hp) = ([[0.0f32; H]; 3], [[0.0f32; H]; 3]);
         let (xp, hp) = (xp.as_flattened_mut(), hp.as_flattened_mut());
         mat_vec::<H>(w_ih, b_ih, &z, nh, &mut xp[..3 * nh]);
-        mat_vec::<H>(w_hh, b_hh, h, nh, &mut hp[..3 * nh]);
+        let mut seed = [[0.0f32; H]; 3];
+        let seed = &mut seed.as_flattened_mut()[..3 * nh];
+        for (row, s) in seed.iter_mut().enumerate() {
+            *s = if row < 2 * nh {
+                xp[row] + b_hh[row]
+            } else {
+                b_hh[row]
+            };
+        }
+        mat_vec::<H>(w_hh, seed, h, nh, &mut hp[..3 * nh]);
         let mut h_new = [0.0f32; H];
         for k in 0..nh {
-            let r = sigmoid(xp[k] + hp[k]);
-            let u = sigmoid(xp[nh + k] + hp[nh + k]);
-            let n = tanh(xp[2 * nh + k] + r * hp[2 * nh + k]);
-            h_new[k] = (1.0 - u) * n + u * h[k];
+            let p = [hp[k], hp[nh + k], xp[2 * nh + k], hp[2 * nh + k]];
+            h_new[k] = gru_unit(p, h[k]);
         }
         state.hidden[..nh].copy_from_slice(&h_new[..nh]);
-        // LayerNorm on the head path only.
-        let mean = h_new[..nh].iter().sum::<f32>() / nh as f32;
-        let var = h_new[..nh]
-            .iter()
-            .map(|v| (v - mean) * (v - mean))
-            .sum::<f32>()
-            / nh as f32;
-        let rstd = 1.0 / libm::sqrtf(var + LN_EPS);
         let mut y = [0.0f32; H];
-        for k in 0..nh {
-            y[k] = (h_new[k] - mean) * rstd * ln_w[k] + ln_b[k];
-        }
+        layer_norm(&h_new[..nh], ln_w, ln_b, &mut y[..nh]);
         mat_vec::<H>(head_w, head_b, &y, nh, logits);
         Ok(())
     }
@@ -852,14 +957,22 @@ impl<'a, const H: usize> PolicyRef<'a, H> {
         rng: Option<&mut Rng>,
     ) -> Result<u8, PolicyError> {
         let na = self.header.n_actions;
-        let mut logits = [0.0f32; 32];
-        let logits = &mut logits[..na];
+        // Tasks have a handful of actions: clearing 8 logits takes four stores, 32 a call.
+        let (mut few, mut many);
+        let logits: &mut [f32] = if na <= 8 {
+            few = [0.0f32; 8];
+            &mut few[..na]
+        } else {
+            many = [0.0f32; 32];
+            &mut many[..na.min(32)]
+        };
         self.forward(state, input, logits)?;
         let allowed = |a: usize| avail.contains(a as u8);
-        let mut best: Option<usize> = None;
-        for a in (0..na).filter(|&a| allowed(a)) {
-            if best.is_none_or(|b| logits[a] > logits[b]) {
-                best = Some(a);
+        // The greedy action: the first available one, replaced by any strictly higher.
+        let (mut best, mut best_logit) = (None, 0.0f32);
+        for (a, &l) in logits.iter().enumerate() {
+            if allowed(a) && (best.is_none() || l > best_logit) {
+                (best, best_logit) = (Some(a), l);
             }
         }
         let Some(best) = best else {
@@ -872,7 +985,7 @@ impl<'a, const H: usize> PolicyRef<'a, H> {
                 let mut p = [0.0f32; 32];
                 let mut total = 0.0f32;
                 for a in (0..na).filter(|&a| allowed(a)) {
-                    p[a] = exp(logits[a] - logits[best]);
+                    p[a] = exp(logits[a] - best_logit);
                     total += p[a];
                 }
                 let u = rng.next_f32() * total;
