@@ -34,6 +34,10 @@ pub const ALL: &[Case] = &[
         "policy_decisions_match_the_host",
         policy_decisions_match_the_host,
     ),
+    (
+        "policy_numbers_match_the_host",
+        policy_numbers_match_the_host,
+    ),
 ];
 
 /// PCG32 with `pcg32_srandom_r(42, 54)` gives the reference C demo's first outputs.
@@ -277,4 +281,47 @@ pub fn policy_decisions_match_the_host() -> CaseResult {
         check(action == d.action, "a decision differs from the host's")?;
     }
     Ok(())
+}
+
+/// FNV-1a (32 bits) of the bits of every logit and hidden value of the policy's forward pass
+/// over the trace, as the host computes them; see [`policy_numbers_match_the_host`].
+const POLICY_NUMBERS_FNV: u32 = 0xa066_6d32;
+
+/// The forward pass over the trace's inputs gives the host's numbers bit for bit: every logit
+/// and every hidden value (through a hash). Hidden size 12 takes the fixed-size path, whose
+/// dot products are assembly on Arm and loops elsewhere.
+pub fn policy_numbers_match_the_host() -> CaseResult {
+    let file = PolicyFile::parse(POLICY).map_err(|_| "the policy file does not parse")?;
+    let policy = Policy::<1600, 12, 40>::load(&file).map_err(|_| "the policy does not load")?;
+    let h = *policy.header();
+    let trace = crate::trace::Trace::parse(TRACE)?;
+    let mut state = AgentState::<12>::default();
+    let (mut goal, mut obs, mut x) = ([0.0f32; 16], [0.0f32; 32], [0.0f32; 40]);
+    let (goal, obs) = (&mut goal[..trace.goal_len], &mut obs[..trace.obs_dim]);
+    let mut logits = [0.0f32; 8];
+    let logits = logits.get_mut(..h.n_actions).ok_or("too many actions")?;
+    let mut fnv = 0x811c_9dc5u32;
+    for r in 0..trace.len() {
+        let d = trace.decision(r, goal, obs)?;
+        if d.first {
+            state.reset();
+        }
+        let input = &mut x[..h.input];
+        policy
+            .write_input(trace.agent, &state, obs, goal, input)
+            .map_err(|_| "the input does not build")?;
+        policy
+            .forward(&mut state, input, logits)
+            .map_err(|_| "no forward pass")?;
+        state.prev_action = Some(d.action);
+        for v in logits.iter().chain(&state.hidden) {
+            for byte in v.to_bits().to_le_bytes() {
+                fnv = (fnv ^ byte as u32).wrapping_mul(0x0100_0193);
+            }
+        }
+    }
+    check(
+        fnv == POLICY_NUMBERS_FNV,
+        "the forward pass's numbers differ from the host's",
+    )
 }

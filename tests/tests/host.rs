@@ -31,4 +31,5 @@ host_cases!(
     visit_counter_is_exact_until_full,
     goal_buffer_set_and_eviction,
     policy_decisions_match_the_host,
+    policy_numbers_match_the_host,
 );
