@@ -32,4 +32,5 @@ host_cases!(
     goal_buffer_set_and_eviction,
     policy_decisions_match_the_host,
     skirmish_3m_snapshot,
+    policy_numbers_match_the_host,
 );
