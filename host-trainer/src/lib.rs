@@ -10,7 +10,8 @@
 //! - [`eval`]: greedy episodes of a saved policy;
 //! - [`plot`]: learning curves over seeds;
 //! - [`explain`]: one episode's credit log and its goal's decomposition;
-//! - [`seeds`]: one configuration over several seeds into one folder.
+//! - [`seeds`]: one configuration over several seeds into one folder;
+//! - [`render`]: a skirmish episode drawn as a GIF or a PNG strip.
 
 pub mod adam;
 pub mod config;
@@ -23,6 +24,7 @@ pub mod kernel;
 pub mod net;
 pub mod plot;
 pub mod ppo;
+pub mod render;
 pub mod replay;
 pub mod scope;
 pub mod seeds;

@@ -56,6 +56,33 @@ enum Command {
     Plot(PlotArgs),
     /// One greedy episode as a per-step credit log, and the goal's decomposition as a picture.
     Explain(ExplainArgs),
+    /// Draw one skirmish episode (random or a trained run's policy) as a GIF or a PNG strip.
+    Render(RenderArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct RenderArgs {
+    /// The skirmish scenario.
+    #[arg(long, value_enum, default_value_t = TaskName::M3)]
+    task: TaskName,
+    /// A trained run whose saved policy plays (default: uniformly random available actions).
+    #[arg(long)]
+    run: Option<PathBuf>,
+    /// Which of the run's policies.
+    #[arg(long, value_enum, default_value_t = export::Which::Goal)]
+    policy: export::Which,
+    /// Seed of the episode (reset, goal draw, random actions).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output: FILE.gif (one frame per step) or FILE.png (a strip of --strip frames).
+    #[arg(long, default_value = "episode.gif")]
+    out: PathBuf,
+    /// Milliseconds per GIF frame (one agent step is 0.5 s of game time).
+    #[arg(long, default_value_t = 200)]
+    frame_ms: u32,
+    /// Frames of the PNG strip, evenly spaced.
+    #[arg(long, default_value_t = 6)]
+    strip: usize,
 }
 
 #[derive(clap::Args, Debug)]
@@ -445,6 +472,38 @@ fn run_bench(args: BenchArgs) -> Result<()> {
     Ok(())
 }
 
+fn run_render(args: RenderArgs) -> Result<()> {
+    let r = host_trainer::render::render(&host_trainer::render::RenderOptions {
+        task: args.task,
+        run: args.run,
+        policy: args.policy,
+        seed: args.seed,
+        out: args.out.clone(),
+        frame_ms: args.frame_ms,
+        strip: args.strip,
+    })?;
+    let outcome = if r.won {
+        "won"
+    } else if r.alive.0 == 0 {
+        "lost"
+    } else {
+        "time-out"
+    };
+    say!(
+        "{}: {} steps played by {} ({outcome}, allies {} / enemies {} alive, team return {}); \
+         {} frames drawn to {}",
+        args.task.name(),
+        r.steps,
+        r.player,
+        r.alive.0,
+        r.alive.1,
+        r.team_return,
+        r.frames,
+        args.out.display()
+    );
+    Ok(())
+}
+
 fn run_explain(args: ExplainArgs) -> Result<()> {
     let e = host_trainer::explain::explain(&args.run, args.seed)?;
     say!(
@@ -559,6 +618,7 @@ fn main() -> ExitCode {
         Command::Eval(args) => run_eval(args),
         Command::Plot(args) => run_plot(args),
         Command::Explain(args) => run_explain(args),
+        Command::Render(args) => run_render(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
