@@ -1075,26 +1075,32 @@ pub fn train_with(opts: &TrainOptions, ck: &Checkpoints) -> Result<Summary> {
         time,
         error: None,
     };
+    // Every piece of the run's state a checkpoint holds, borrowed for one call.
+    macro_rules! run_state {
+        () => {
+            checkpoint::Run {
+                opts,
+                scopes,
+                features: &features,
+                start,
+                steps: &mut steps,
+                phase: &mut phase,
+                rng: &mut rng,
+                test_rng: &mut test_rng,
+                trainee: &mut trainee,
+                isa: &mut isa,
+                collector: &mut collector,
+                train_success: &mut train_success,
+                next_test: &mut next_test,
+                last_test: &mut last_test,
+                summary: &mut summary,
+                time: &mut time,
+                files: &mut files,
+            }
+        };
+    }
     if let Some(saved) = &resumed {
-        saved.restore(&mut checkpoint::Run {
-            opts,
-            scopes,
-            features: &features,
-            start,
-            steps: &mut steps,
-            phase: &mut phase,
-            rng: &mut rng,
-            test_rng: &mut test_rng,
-            trainee: &mut trainee,
-            isa: &mut isa,
-            collector: &mut collector,
-            train_success: &mut train_success,
-            next_test: &mut next_test,
-            last_test: &mut last_test,
-            summary: &mut summary,
-            time: &mut time,
-            files: &mut files,
-        })?;
+        saved.restore(&mut run_state!())?;
         bar.set_prefix(phase.name());
         bar.set_position(steps as u64);
     }
@@ -1122,25 +1128,7 @@ pub fn train_with(opts: &TrainOptions, ck: &Checkpoints) -> Result<Summary> {
                 next_test += cfg.test_interval;
             }
             // A loop boundary: the place of checkpoints, and where a resumed run continues.
-            checkpoints.at_boundary(&mut checkpoint::Run {
-                opts,
-                scopes,
-                features: &features,
-                start,
-                steps: &mut steps,
-                phase: &mut phase,
-                rng: &mut rng,
-                test_rng: &mut test_rng,
-                trainee: &mut trainee,
-                isa: &mut isa,
-                collector: &mut collector,
-                train_success: &mut train_success,
-                next_test: &mut next_test,
-                last_test: &mut last_test,
-                summary: &mut summary,
-                time: &mut time,
-                files: &mut files,
-            })?;
+            checkpoints.at_boundary(&mut run_state!())?;
             if steps >= cfg.total_steps {
                 break;
             }
