@@ -121,9 +121,9 @@ impl From<PolicyError> for RunError {
 /// The task of `file`, with its agents, checked against `task`.
 pub(crate) fn make_env(file: &PolicyFile<'_>, task: GridTaskKind) -> Result<GridTask, RunError> {
     let h = file.header();
-    if h.task != task {
+    if h.task != task.into() {
         return Err(PolicyError::WrongTask {
-            expected: task,
+            expected: task.into(),
             found: h.task,
         }
         .into());

@@ -202,7 +202,7 @@ fn bad_policy_files_are_refused_by_name() {
         err,
         RunError::Policy(PolicyError::WrongTask { .. })
     ));
-    assert!(err.to_string().contains("Navigation"), "{err}");
+    assert!(err.to_string().contains("navigation"), "{err}");
 }
 
 /// The committed trace is what the host records today: the target's parity case

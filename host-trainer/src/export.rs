@@ -306,7 +306,7 @@ pub fn export(run: &Path, which: Which) -> Result<(PolicyHeader, Vec<u8>)> {
         );
     };
     let header = PolicyHeader {
-        task,
+        task: task.into(),
         kind,
         n_agents: n,
         n_actions: actions,

@@ -24,15 +24,32 @@ fn eval_refuses_a_missing_policy() {
 }
 
 /// The committed run: a full 2.1M-step navigation run (`isa train --task navigation --seed 0`,
-/// its networks, scopes and goals). Its export is byte for byte the policy file the executor's
-/// and the firmware's tests use, and its greedy episodes are the executor's.
+/// its networks, scopes and goals). Its export is the policy file the executor's and the
+/// firmware's tests use, in format version 2 where the committed file is version 1: byte for
+/// byte the same but for the version field and the checksum. Its greedy episodes are the
+/// executor's.
 #[test]
 fn a_trained_run_evaluates_as_its_exported_policy_executes() {
     let dir =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/navigation-run");
     let (_, bytes) = export(&dir, Which::Goal).unwrap();
     let committed = include_bytes!("../../firmware-sim/tests/fixtures/navigation-goal.isa");
-    assert_eq!(bytes, committed.to_vec(), "the export of the committed run");
+    let n = committed.len();
+    assert_eq!(bytes.len(), n, "the export of the committed run");
+    assert_eq!(
+        (&bytes[8..10], &committed[8..10]),
+        (&[2u8, 0][..], &[1u8, 0][..])
+    );
+    assert_eq!(bytes[..8], committed[..8]);
+    assert_eq!(
+        bytes[10..n - 4],
+        committed[10..n - 4],
+        "the export of the committed run"
+    );
+    assert_eq!(
+        PolicyFile::parse(&bytes).unwrap().header(),
+        PolicyFile::parse(committed).unwrap().header()
+    );
     let central = eval(&dir, Which::Goal, 32, 0).unwrap();
     assert_eq!(
         central.success_rate(),

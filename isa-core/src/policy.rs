@@ -2,13 +2,13 @@
 //! in fixed buffers, so that one agent can act on a microcontroller with only its own
 //! observation and its individual goal.
 //!
-//! # The file (version 1, every number little-endian)
+//! # The file (version 2, every number little-endian)
 //!
 //! | offset | size | field |
 //! | --- | --- | --- |
 //! | 0 | 8 | magic `ISAPOLCY` |
-//! | 8 | 2 | version, 1 |
-//! | 10 | 1 | task: 0 navigation, 1 unlock, 2 shooting |
+//! | 8 | 2 | version, 2 |
+//! | 10 | 1 | task: a [`TaskId`] code, 0 navigation, 1 unlock, 2 shooting, 3 `3m`, 4 `8m`, 5 `8m_vs_9m`, 6 `10m_vs_11m`, 7 `2s_vs_1sc` |
 //! | 11 | 1 | policy: 0 exploration, 1 goal-conditioned |
 //! | 12 | 2 | agents N |
 //! | 14 | 2 | actions A |
@@ -22,6 +22,16 @@
 //! | … | 4·K·S | K success states (goals to draw from), f32 |
 //! | … | 4·P | the actor's parameters, f32, in [`param_layout`] order (PyTorch layouts) |
 //! | end − 4 | 4 | CRC-32 (IEEE 802.3) of every byte before it |
+//!
+//! A skirmish task (codes 3 to 7) is the built-in scenario with the default
+//! [`SkirmishOptions`](crate::skirmish::SkirmishOptions) (super sparse, a time-out worth 0),
+//! as the trainer builds it; [`TaskId::build`] builds the task a file names.
+//!
+//! **Version 1** (the first format, read but no longer written) has the same layout, and its
+//! task field holds only the grid codes 0 to 2: a version-1 file naming another code is
+//! refused as [`PolicyError::UnknownTask`], as is a version-2 file naming a code above 7.
+//! Version 2 changed nothing else, so a version-1 file and the version-2 file of the same
+//! policy differ only in bytes 8..10 and the checksum.
 //!
 //! The network is `Linear(I, H) + ReLU -> GRUCell(H, H) -> LayerNorm(H) -> Linear(H, A)`; the
 //! carried hidden state is the GRU's output. An agent's input is
@@ -39,15 +49,17 @@
 use core::fmt;
 
 use crate::env::ActionMask;
-use crate::grid::GridTaskKind;
 use crate::rng::Rng;
+use crate::task::TaskId;
 
 mod kernel;
 
 /// The file's first bytes.
 pub const MAGIC: [u8; 8] = *b"ISAPOLCY";
-/// The format version this crate reads and writes.
-pub const VERSION: u16 = 1;
+/// The format version this crate writes.
+pub const VERSION: u16 = 2;
+/// The oldest format version this crate reads (grid tasks only).
+pub const MIN_VERSION: u16 = 1;
 /// Bytes before the goal indices.
 pub const HEADER_LEN: usize = 28;
 /// Index marking a padding slot of an individual goal.
@@ -70,7 +82,7 @@ pub enum PolicyKind {
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct PolicyHeader {
     /// The task the policy was trained on.
-    pub task: GridTaskKind,
+    pub task: TaskId,
     /// Which policy.
     pub kind: PolicyKind,
     /// Agents N.
@@ -94,10 +106,7 @@ pub struct PolicyHeader {
 impl PolicyHeader {
     /// Number of actor parameters.
     pub fn param_count(&self) -> usize {
-        param_layout(self.input, self.hidden, self.n_actions)
-            .iter()
-            .map(|p| p.1)
-            .sum()
+        param_count(self.input, self.hidden, self.n_actions)
     }
 
     /// Total length of a file with this header, in 64 bits: every header field is a `u16`,
@@ -137,6 +146,15 @@ impl PolicyHeader {
     fn weights_at(&self) -> usize {
         self.goals_at() + 4 * self.n_goals * self.state_dim
     }
+}
+
+/// Number of actor parameters of a network with input `input`, hidden size `hidden` and
+/// `actions` actions: the sum of [`param_layout`]'s counts, `H·I + H + 6·H² + 6·H + 2·H +
+/// A·H + A`. A `const fn`, so that a build can size a [`Policy`] for the largest network it
+/// takes (`Policy<{ param_count(I, H, A) }, H, I>`).
+pub const fn param_count(input: usize, hidden: usize, actions: usize) -> usize {
+    let (i, h, a) = (input, hidden, actions);
+    h * i + h + 6 * h * h + 6 * h + 2 * h + a * h + a
 }
 
 /// The actor's parameters in file order: name and number of values.
@@ -210,9 +228,9 @@ pub enum PolicyError {
     /// The policy is for another task.
     WrongTask {
         /// The task asked for.
-        expected: GridTaskKind,
+        expected: TaskId,
         /// The file's.
-        found: GridTaskKind,
+        found: TaskId,
     },
     /// A caller's buffer has the wrong length.
     Len {
@@ -238,13 +256,16 @@ impl fmt::Display for PolicyError {
             }
             PolicyError::BadMagic => write!(f, "not a policy file (bad magic bytes)"),
             PolicyError::UnsupportedVersion(v) => {
-                write!(f, "policy file version {v}, this build reads {VERSION}")
+                write!(
+                    f,
+                    "policy file version {v}, this build reads versions {MIN_VERSION} to {VERSION}"
+                )
             }
             PolicyError::Checksum { stored, computed } => write!(
                 f,
                 "policy file is damaged: checksum {stored:#010x}, contents give {computed:#010x}"
             ),
-            PolicyError::UnknownTask(t) => write!(f, "policy file names unknown task {t}"),
+            PolicyError::UnknownTask(t) => write!(f, "policy file names unknown task code {t}"),
             PolicyError::UnknownKind(k) => write!(f, "policy file names unknown policy {k}"),
             PolicyError::Inconsistent(what) => write!(f, "inconsistent policy file: {what}"),
             PolicyError::GoalIndex { agent, index } => write!(
@@ -255,7 +276,7 @@ impl fmt::Display for PolicyError {
                 write!(f, "policy {what} is {got}, this build holds at most {max}")
             }
             PolicyError::WrongTask { expected, found } => {
-                write!(f, "policy was trained on {found:?}, not {expected:?}")
+                write!(f, "policy was trained on {found}, not {expected}")
             }
             PolicyError::Len {
                 what,
@@ -290,11 +311,11 @@ fn f32_at(b: &[u8], at: usize) -> f32 {
     f32::from_le_bytes([b[at], b[at + 1], b[at + 2], b[at + 3]])
 }
 
-fn task_code(t: GridTaskKind) -> u8 {
-    match t {
-        GridTaskKind::Navigation => 0,
-        GridTaskKind::Unlock => 1,
-        GridTaskKind::Shooting => 2,
+/// The task of code `code` in a file of format `version` (1: the grid tasks only).
+fn task_of(version: u16, code: u8) -> Result<TaskId, PolicyError> {
+    match TaskId::from_code(code) {
+        Some(task) if version >= 2 || !task.is_skirmish() => Ok(task),
+        _ => Err(PolicyError::UnknownTask(code)),
     }
 }
 
@@ -319,15 +340,10 @@ impl<'a> PolicyFile<'a> {
             return Err(PolicyError::BadMagic);
         }
         let version = u16_at(bytes, 8);
-        if version != VERSION {
+        if !(MIN_VERSION..=VERSION).contains(&version) {
             return Err(PolicyError::UnsupportedVersion(version));
         }
-        let task = match bytes[10] {
-            0 => GridTaskKind::Navigation,
-            1 => GridTaskKind::Unlock,
-            2 => GridTaskKind::Shooting,
-            t => return Err(PolicyError::UnknownTask(t)),
-        };
+        let task = task_of(version, bytes[10])?;
         let kind = match bytes[11] {
             0 => PolicyKind::Exploration,
             1 => PolicyKind::GoalConditioned,
@@ -388,6 +404,11 @@ impl<'a> PolicyFile<'a> {
     /// The header.
     pub fn header(&self) -> &PolicyHeader {
         &self.header
+    }
+
+    /// The file's format version: [`VERSION`], or 1 for a file of the first format.
+    pub fn version(&self) -> u16 {
+        u16_at(self.bytes, 8)
     }
 
     /// Slot `j` of `agent`'s individual goal: a state index, or [`PAD`].
@@ -489,7 +510,7 @@ fn check_header(h: &PolicyHeader) -> Result<(), PolicyError> {
     Ok(())
 }
 
-/// Writes a policy file into `out` (of exactly [`PolicyHeader::file_len`] bytes):
+/// Writes a policy file of format [`VERSION`] into `out` (of exactly [`PolicyHeader::file_len`] bytes):
 /// `indices` holds N·G goal indices (agent-major), `goals` K·S values, `weights` the
 /// [`PolicyHeader::param_count`] parameters. The inverse of [`PolicyFile::parse`].
 pub fn encode(
@@ -538,7 +559,7 @@ pub fn encode(
     }
     out[..8].copy_from_slice(&MAGIC);
     out[8..10].copy_from_slice(&VERSION.to_le_bytes());
-    out[10] = task_code(header.task);
+    out[10] = header.task.code();
     out[11] = match header.kind {
         PolicyKind::Exploration => 0,
         PolicyKind::GoalConditioned => 1,

@@ -1,4 +1,5 @@
-//! Every built-in task behind one type: a grid task or a skirmish.
+//! Every built-in task behind one type: a grid task or a skirmish; and [`TaskId`], the name
+//! of each built-in one (what a policy file records).
 //!
 //! [`Task`] implements [`MultiAgentEnv`] by delegating to the task it holds, so code that
 //! runs "any task" (the trainer's parallel environments, the decentralised executor) holds one
@@ -7,18 +8,209 @@
 //! ```
 //! use isa_core::env::MultiAgentEnv;
 //! use isa_core::skirmish::{Scenario, Skirmish, SkirmishOptions};
-//! use isa_core::task::Task;
+//! use isa_core::task::{Task, TaskId};
 //!
 //! let scenario = Scenario::builtin("3m").unwrap();
 //! let mut env = Task::Skirmish(Skirmish::new(&scenario, SkirmishOptions::default()));
 //! env.reset(7);
 //! assert_eq!((env.n_agents(), env.state_dim()), (3, 48));
+//!
+//! // The same task by its identifier (a policy file's task code 3).
+//! let id = TaskId::from_name("3m").unwrap();
+//! assert_eq!((id.code(), TaskId::from_code(3)), (3, Some(id)));
+//! let built = id.build(3).unwrap();
+//! assert_eq!((built.obs_dim(), built.n_actions()), (30, 9));
 //! ```
 
+use core::fmt;
+
 use crate::env::{ActionMask, MultiAgentEnv, StepError, StepOutcome};
-use crate::grid::GridTask;
-use crate::skirmish::Skirmish;
+use crate::grid::{GridError, GridTask, GridTaskKind};
+use crate::skirmish::scenario::BUILTIN;
+use crate::skirmish::{Scenario, ScenarioError, Skirmish, SkirmishOptions};
 use crate::LenMismatch;
+
+/// A built-in task: one of the three grid tasks or one of the five built-in skirmish
+/// scenarios ([`BUILTIN`]). Its [`code`](Self::code) is the task field of a policy file
+/// ([`crate::policy`]): 0 navigation, 1 unlock, 2 shooting (the codes of format version 1),
+/// then the scenarios in [`BUILTIN`]'s order, 3 `3m`, 4 `8m`, 5 `8m_vs_9m`, 6 `10m_vs_11m`,
+/// 7 `2s_vs_1sc`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum TaskId {
+    /// The grid task Navigation.
+    Navigation,
+    /// The grid task Unlock.
+    Unlock,
+    /// The grid task Shooting.
+    Shooting,
+    /// The skirmish `3m`: 3 marines against 3.
+    M3,
+    /// The skirmish `8m`: 8 marines against 8.
+    M8,
+    /// The skirmish `8m_vs_9m`: 8 marines against 9.
+    M8Vs9M,
+    /// The skirmish `10m_vs_11m`: 10 marines against 11.
+    M10Vs11M,
+    /// The skirmish `2s_vs_1sc`: 2 stalkers against a spine crawler.
+    S2Vs1Sc,
+}
+
+impl TaskId {
+    /// Every built-in task, in code order.
+    pub const ALL: [TaskId; 8] = [
+        TaskId::Navigation,
+        TaskId::Unlock,
+        TaskId::Shooting,
+        TaskId::M3,
+        TaskId::M8,
+        TaskId::M8Vs9M,
+        TaskId::M10Vs11M,
+        TaskId::S2Vs1Sc,
+    ];
+
+    /// The task's code in a policy file (see the type's docs).
+    pub const fn code(self) -> u8 {
+        self as u8
+    }
+
+    /// The task of code `code`, `None` for an unknown one.
+    pub const fn from_code(code: u8) -> Option<TaskId> {
+        if (code as usize) < Self::ALL.len() {
+            Some(Self::ALL[code as usize])
+        } else {
+            None
+        }
+    }
+
+    /// The grid task, if this is one.
+    pub const fn grid_kind(self) -> Option<GridTaskKind> {
+        match self {
+            TaskId::Navigation => Some(GridTaskKind::Navigation),
+            TaskId::Unlock => Some(GridTaskKind::Unlock),
+            TaskId::Shooting => Some(GridTaskKind::Shooting),
+            _ => None,
+        }
+    }
+
+    /// The index of the scenario in [`BUILTIN`], if this is a skirmish.
+    const fn scenario_index(self) -> Option<usize> {
+        match self.grid_kind() {
+            Some(_) => None,
+            None => Some(self as usize - GridTaskKind::ALL.len()),
+        }
+    }
+
+    /// Whether this is a skirmish scenario.
+    pub const fn is_skirmish(self) -> bool {
+        self.scenario_index().is_some()
+    }
+
+    /// The name as the command lines spell it: `"navigation"`, ..., `"3m"`, `"2s_vs_1sc"`.
+    pub const fn name(self) -> &'static str {
+        match (self.grid_kind(), self.scenario_index()) {
+            (Some(kind), _) => kind.name(),
+            (None, Some(k)) => BUILTIN[k].0,
+            (None, None) => "",
+        }
+    }
+
+    /// The task called `name` (exactly as [`name`](Self::name) spells it).
+    pub fn from_name(name: &str) -> Option<TaskId> {
+        Self::ALL.into_iter().find(|t| t.name() == name)
+    }
+
+    /// The scenario, parsed from its text in [`BUILTIN`], if this is a skirmish.
+    pub fn scenario(self) -> Option<Result<Scenario, ScenarioError>> {
+        self.scenario_index().map(|k| Scenario::parse(BUILTIN[k].1))
+    }
+
+    /// The task with `n_agents` agents: a grid task of that size, or the scenario's skirmish
+    /// with the default options (super sparse, a time-out worth 0: the trainer's), whose
+    /// agent count must be the scenario's.
+    pub fn build(self, n_agents: usize) -> Result<Task, BuildError> {
+        if let Some(kind) = self.grid_kind() {
+            return GridTask::new(kind, n_agents)
+                .map(Task::Grid)
+                .map_err(BuildError::Grid);
+        }
+        let scenario = match self.scenario() {
+            Some(Ok(s)) => s,
+            Some(Err(e)) => return Err(BuildError::Scenario(e)),
+            // Not reached: every task that is not a grid task is a scenario.
+            None => {
+                return Err(BuildError::AgentCount {
+                    task: self,
+                    expected: 0,
+                    got: n_agents,
+                })
+            }
+        };
+        if scenario.n_agents() != n_agents {
+            return Err(BuildError::AgentCount {
+                task: self,
+                expected: scenario.n_agents(),
+                got: n_agents,
+            });
+        }
+        Ok(Task::Skirmish(Skirmish::new(
+            &scenario,
+            SkirmishOptions::default(),
+        )))
+    }
+}
+
+impl From<GridTaskKind> for TaskId {
+    fn from(kind: GridTaskKind) -> Self {
+        match kind {
+            GridTaskKind::Navigation => TaskId::Navigation,
+            GridTaskKind::Unlock => TaskId::Unlock,
+            GridTaskKind::Shooting => TaskId::Shooting,
+        }
+    }
+}
+
+impl fmt::Display for TaskId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Why [`TaskId::build`] could not build a task.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
+pub enum BuildError {
+    /// The grid task refused the agent count.
+    Grid(GridError),
+    /// A skirmish asked for another agent count than its scenario's.
+    AgentCount {
+        /// The scenario.
+        task: TaskId,
+        /// Its agents.
+        expected: usize,
+        /// The count asked for.
+        got: usize,
+    },
+    /// The built-in scenario's text did not parse (a bug: the crate's tests parse them all).
+    Scenario(ScenarioError),
+}
+
+impl fmt::Display for BuildError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            BuildError::Grid(e) => write!(f, "{e}"),
+            BuildError::AgentCount {
+                task,
+                expected,
+                got,
+            } => write!(f, "the scenario {task} has {expected} agents, not {got}"),
+            BuildError::Scenario(e) => write!(f, "built-in scenario: {e}"),
+        }
+    }
+}
+
+impl core::error::Error for BuildError {}
 
 /// A grid task or a skirmish.
 #[derive(Debug, Clone)]
@@ -152,5 +344,51 @@ mod tests {
             SkirmishOptions::default(),
         );
         same_episode(sk.clone(), Task::from(sk), 4);
+    }
+
+    #[test]
+    fn task_ids_round_trip_and_build() {
+        for (code, id) in TaskId::ALL.into_iter().enumerate() {
+            assert_eq!(id.code() as usize, code);
+            assert_eq!(TaskId::from_code(code as u8), Some(id));
+            assert_eq!(TaskId::from_name(id.name()), Some(id));
+            let n = match id.grid_kind() {
+                Some(kind) => {
+                    assert_eq!(TaskId::from(kind), id);
+                    kind.default_agents()
+                }
+                None => id.scenario().unwrap().unwrap().n_agents(),
+            };
+            let task = id.build(n).unwrap();
+            assert_eq!(task.n_agents(), n);
+            assert_eq!(matches!(task, Task::Skirmish(_)), id.is_skirmish());
+        }
+        assert_eq!(TaskId::from_code(8), None);
+        let names: [&str; 8] = TaskId::ALL.map(TaskId::name);
+        assert_eq!(
+            names,
+            [
+                "navigation",
+                "unlock",
+                "shooting",
+                "3m",
+                "8m",
+                "8m_vs_9m",
+                "10m_vs_11m",
+                "2s_vs_1sc"
+            ]
+        );
+        assert_eq!(
+            TaskId::M8.build(3).unwrap_err(),
+            BuildError::AgentCount {
+                task: TaskId::M8,
+                expected: 8,
+                got: 3
+            }
+        );
+        assert!(matches!(
+            TaskId::Shooting.build(9),
+            Err(BuildError::Grid(GridError::TooManyAgents { .. }))
+        ));
     }
 }

@@ -2,16 +2,16 @@
 //! the forward pass and action choice against hand-worked values.
 
 use isa_core::env::ActionMask;
-use isa_core::grid::GridTaskKind;
 use isa_core::policy::{
     crc32, encode, param_layout, AgentState, Policy, PolicyError, PolicyFile, PolicyHeader,
     PolicyKind, HEADER_LEN, PAD,
 };
 use isa_core::rng::Rng;
+use isa_core::task::TaskId;
 
 fn header() -> PolicyHeader {
     PolicyHeader {
-        task: GridTaskKind::Navigation,
+        task: TaskId::Navigation,
         kind: PolicyKind::GoalConditioned,
         n_agents: 2,
         n_actions: 5,
@@ -86,6 +86,10 @@ fn a_file_round_trips() {
     let names: Vec<&str> = param_layout(16, 4, 5).iter().map(|p| p.0).collect();
     assert_eq!(names[0], "fc.weight");
     assert_eq!(names[9], "head.bias");
+    for (i, hd, a) in [(16, 4, 5), (50, 64, 9), (1, 1, 1)] {
+        let sum: usize = param_layout(i, hd, a).iter().map(|p| p.1).sum();
+        assert_eq!(isa_core::policy::param_count(i, hd, a), sum);
+    }
 }
 
 #[test]
@@ -119,12 +123,14 @@ fn every_problem_is_its_own_error() {
     let mut b = good.clone();
     b[0] = b'X';
     assert_eq!(PolicyFile::parse(&b).unwrap_err(), PolicyError::BadMagic);
-    let mut b = good.clone();
-    b[8] = 2;
-    assert_eq!(
-        PolicyFile::parse(&b).unwrap_err(),
-        PolicyError::UnsupportedVersion(2)
-    );
+    for version in [0u16, 3, 0x0101] {
+        let mut b = good.clone();
+        b[8..10].copy_from_slice(&version.to_le_bytes());
+        assert_eq!(
+            PolicyFile::parse(&b).unwrap_err(),
+            PolicyError::UnsupportedVersion(version)
+        );
+    }
     let mut b = good.clone();
     b[10] = 9;
     assert_eq!(
@@ -172,6 +178,51 @@ fn every_problem_is_its_own_error() {
     ));
 }
 
+/// Version 2 names every built-in task; a version-1 file (the same layout, grid codes only)
+/// still reads, and a skirmish code in one is an unknown task, as is any code above 7.
+#[test]
+fn version_2_names_skirmishes_and_version_1_still_reads() {
+    let (good, _, _, weights) = file(&header());
+    assert_eq!(u16::from_le_bytes([good[8], good[9]]), 2);
+    assert_eq!(PolicyFile::parse(&good).unwrap().version(), 2);
+    for task in TaskId::ALL {
+        let h = PolicyHeader { task, ..header() };
+        let (bytes, ..) = file(&h);
+        assert_eq!(bytes[10], task.code());
+        let f = PolicyFile::parse(&bytes).unwrap();
+        assert_eq!(f.header().task, task);
+        // The same bytes as version 1: read for a grid task, an unknown task otherwise.
+        let mut v1 = bytes.clone();
+        v1[8..10].copy_from_slice(&1u16.to_le_bytes());
+        reseal(&mut v1);
+        match task.grid_kind() {
+            Some(_) => {
+                let f1 = PolicyFile::parse(&v1).unwrap();
+                assert_eq!((f1.version(), *f1.header()), (1, h));
+                assert_eq!(f1.weights().collect::<Vec<_>>(), weights);
+            }
+            None => assert_eq!(
+                PolicyFile::parse(&v1).unwrap_err(),
+                PolicyError::UnknownTask(task.code())
+            ),
+        }
+    }
+    for code in [8u8, 200, 255] {
+        let mut b = good.clone();
+        b[10] = code;
+        reseal(&mut b);
+        assert_eq!(
+            PolicyFile::parse(&b).unwrap_err(),
+            PolicyError::UnknownTask(code)
+        );
+    }
+    let e = PolicyError::WrongTask {
+        expected: TaskId::Navigation,
+        found: TaskId::M3,
+    };
+    assert_eq!(e.to_string(), "policy was trained on 3m, not navigation");
+}
+
 #[test]
 fn capacities_are_checked_on_load() {
     let h = header();
@@ -206,7 +257,7 @@ fn capacities_are_checked_on_load() {
 #[test]
 fn forward_pass_matches_a_hand_worked_step() {
     let h = PolicyHeader {
-        task: GridTaskKind::Unlock,
+        task: TaskId::Unlock,
         kind: PolicyKind::Exploration,
         n_agents: 1,
         n_actions: 2,
@@ -344,7 +395,7 @@ fn inputs_are_checked() {
 #[test]
 fn huge_headers_are_truncated_not_wrapped() {
     let h = PolicyHeader {
-        task: GridTaskKind::Navigation,
+        task: TaskId::Navigation,
         kind: PolicyKind::GoalConditioned,
         n_agents: 2,
         n_actions: 5,
