@@ -3,11 +3,12 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand, ValueEnum};
+use clap::builder::{PossibleValuesParser, TypedValueParser};
+use clap::{Parser, Subcommand};
 use firmware_sim::link::Faults;
 use firmware_sim::world::{centralised, run, Report, RunConfig};
-use isa_core::grid::GridTaskKind;
 use isa_core::policy::PolicyFile;
+use isa_core::task::TaskId;
 
 #[derive(Parser, Debug)]
 #[command(name = "firmware-sim", version, about)]
@@ -38,21 +39,10 @@ struct TraceArgs {
     out: PathBuf,
 }
 
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum Task {
-    Navigation,
-    Shooting,
-    Unlock,
-}
-
-impl Task {
-    fn kind(self) -> GridTaskKind {
-        match self {
-            Task::Navigation => GridTaskKind::Navigation,
-            Task::Shooting => GridTaskKind::Shooting,
-            Task::Unlock => GridTaskKind::Unlock,
-        }
-    }
+/// `--task`: one of [`TaskId`]'s names (`navigation`, ..., `3m`, `2s_vs_1sc`).
+fn task_parser() -> impl TypedValueParser<Value = TaskId> {
+    PossibleValuesParser::new(TaskId::ALL.map(TaskId::name))
+        .map(|name| TaskId::from_name(&name).unwrap_or(TaskId::Navigation))
 }
 
 #[derive(clap::Args, Debug)]
@@ -60,9 +50,9 @@ struct Common {
     /// The policy file (`isa export`).
     #[arg(long)]
     policy: PathBuf,
-    /// The task (must be the policy's).
-    #[arg(long, value_enum, default_value_t = Task::Navigation)]
-    task: Task,
+    /// The task (must be the policy's): a grid task or a built-in skirmish scenario.
+    #[arg(long, value_parser = task_parser(), default_value = "navigation")]
+    task: TaskId,
     /// Episodes.
     #[arg(long, default_value_t = 32)]
     episodes: u64,
@@ -178,18 +168,18 @@ fn main_inner(out: &mut String) -> Result<(), String> {
                 seed: a.common.seed,
                 faults,
             };
-            let r = run(&file, a.common.task.kind(), &cfg).map_err(|e| e.to_string())?;
+            let r = run(&file, a.common.task, &cfg).map_err(|e| e.to_string())?;
             let h = file.header();
             say!(
                 out,
-                "{:?} policy of {:?}, {} nodes, faults {:?}:",
+                "{:?} policy of {}, {} nodes, faults {:?}:",
                 h.kind,
                 h.task,
                 h.n_agents,
                 faults
             );
             print_report(out, &r);
-            let (s, ret, len) = centralised(&file, a.common.task.kind(), cfg.episodes, cfg.seed)
+            let (s, ret, len) = centralised(&file, a.common.task, cfg.episodes, cfg.seed)
                 .map_err(|e| e.to_string())?;
             say!(out,
                 "  centralised reference: success rate {:.3}, mean return {ret:.2}, mean length {len:.1}",
@@ -202,7 +192,7 @@ fn main_inner(out: &mut String) -> Result<(), String> {
                 .map_err(|e| format!("{}: {e}", a.common.policy.display()))?;
             let trace = firmware_sim::trace::record(
                 &file,
-                a.common.task.kind(),
+                a.common.task,
                 a.agent,
                 a.common.episodes,
                 a.common.seed,
@@ -230,7 +220,7 @@ fn main_inner(out: &mut String) -> Result<(), String> {
                         ..Faults::NONE
                     },
                 };
-                let r = run(&file, a.common.task.kind(), &cfg).map_err(|e| e.to_string())?;
+                let r = run(&file, a.common.task, &cfg).map_err(|e| e.to_string())?;
                 say!(
                     out,
                     "| {drop:.2} | {:.3} | {:.2} | {:.1} | {:.1}% |",

@@ -4,16 +4,23 @@
 use std::time::Instant;
 
 use isa_core::env::ActionMask;
-use isa_core::policy::{AgentState, Policy, PolicyError, PolicyFile};
+use isa_core::policy::{param_count, AgentState, Policy, PolicyError, PolicyFile};
 
-/// Parameter capacity of a node's policy.
-pub const MAX_PARAMS: usize = 8192;
-/// Hidden-size capacity.
+/// Hidden-size capacity: the skirmish presets' 64 (the grid tasks' is 12).
 pub const MAX_HIDDEN: usize = 64;
-/// Input-length capacity.
-pub const MAX_INPUT: usize = 256;
-/// Goal-length capacity.
-pub const MAX_GOAL: usize = 64;
+/// Action-count capacity: every action an `ActionMask` holds (the built-in scenarios have at
+/// most 17, `10m_vs_11m`'s).
+pub const MAX_ACTIONS: usize = 32;
+/// Goal-length capacity: a goal of every state dimension of any scenario the skirmish engine
+/// takes (`isa_core::skirmish::MAX_STATE_DIM`; the largest built-in state, `10m_vs_11m`'s,
+/// has 243 dimensions).
+pub const MAX_GOAL: usize = 256;
+/// Input-length capacity: observation + actions + agents + goal of every built-in task with
+/// a goal of its whole state (at most `10m_vs_11m`'s 105 + 17 + 10 + 243 = 375).
+pub const MAX_INPUT: usize = 384;
+/// Parameter capacity: the network of [`MAX_INPUT`] inputs, [`MAX_HIDDEN`] units and
+/// [`MAX_ACTIONS`] actions (51,808 values, 207 KB per node, on the heap).
+pub const MAX_PARAMS: usize = param_count(MAX_INPUT, MAX_HIDDEN, MAX_ACTIONS);
 
 /// The policy as a node stores it.
 pub type NodePolicy = Policy<MAX_PARAMS, MAX_HIDDEN, MAX_INPUT>;

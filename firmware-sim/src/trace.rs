@@ -8,9 +8,9 @@
 //! available actions (u32) and the action the host chose (u8).
 
 use isa_core::env::MultiAgentEnv;
-use isa_core::grid::GridTaskKind;
 use isa_core::policy::{AgentState, PolicyFile};
 use isa_core::rng::Rng;
+use isa_core::task::TaskId;
 
 use crate::node::NodePolicy;
 use crate::world::{draw_goals, make_env, RunError};
@@ -22,7 +22,7 @@ pub const MAGIC: [u8; 8] = *b"ISATRACE";
 /// them with `seed`) and records agent `agent`'s decisions.
 pub fn record(
     file: &PolicyFile<'_>,
-    task: GridTaskKind,
+    task: TaskId,
     agent: usize,
     episodes: u64,
     seed: u64,

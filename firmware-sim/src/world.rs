@@ -9,14 +9,21 @@
 //! observations newer than any it has acted on (so duplicates and reordered, older ones are
 //! ignored) and only once the episode's goal has arrived. Goals go out once per episode,
 //! before its first step, by a reliable (acknowledged) message.
+//!
+//! The task is the one the policy file names ([`TaskId::build`]: a grid task, or a built-in
+//! skirmish with its default options), checked against the one asked for. Episode `k` of a
+//! run (counted from 0) resets the task with seed `k`, as `isa eval` does: a skirmish
+//! shuffles its units' order by that seed, so the two play the same episodes. In a skirmish
+//! action 0 is the dead agent's no-op, and the task turns a living agent's 0 into stop (1):
+//! the "stay" of a missing action.
 
 use std::sync::mpsc;
 use std::thread;
 
 use isa_core::env::MultiAgentEnv;
-use isa_core::grid::{GridTask, GridTaskKind};
 use isa_core::policy::{PolicyError, PolicyFile, PolicyKind};
 use isa_core::rng::Rng;
+use isa_core::task::{Task, TaskId};
 
 use crate::link::{Faults, Link, LinkStats};
 use crate::node::{Down, Node, NodePolicy, Up};
@@ -119,16 +126,18 @@ impl From<PolicyError> for RunError {
 }
 
 /// The task of `file`, with its agents, checked against `task`.
-pub(crate) fn make_env(file: &PolicyFile<'_>, task: GridTaskKind) -> Result<GridTask, RunError> {
+pub(crate) fn make_env(file: &PolicyFile<'_>, task: TaskId) -> Result<Task, RunError> {
     let h = file.header();
-    if h.task != task.into() {
+    if h.task != task {
         return Err(PolicyError::WrongTask {
-            expected: task.into(),
+            expected: task,
             found: h.task,
         }
         .into());
     }
-    let env = GridTask::new(task, h.n_agents).map_err(|e| RunError::Task(e.to_string()))?;
+    let env = task
+        .build(h.n_agents)
+        .map_err(|e| RunError::Task(e.to_string()))?;
     if env.obs_dim() != h.obs_dim
         || env.n_actions() != h.n_actions
         || env.state_dim() != h.state_dim
@@ -166,7 +175,7 @@ pub(crate) fn draw_goals(file: &PolicyFile<'_>, rng: &mut Rng) -> Result<Vec<Vec
 /// thread): the reference a fault-free decentralised run must equal.
 pub fn centralised(
     file: &PolicyFile<'_>,
-    task: GridTaskKind,
+    task: TaskId,
     episodes: u64,
     seed: u64,
 ) -> Result<(u64, f64, f64), RunError> {
@@ -211,7 +220,7 @@ enum ToNode {
 }
 
 /// A decentralised run: see the module docs.
-pub fn run(file: &PolicyFile<'_>, task: GridTaskKind, cfg: &RunConfig) -> Result<Report, RunError> {
+pub fn run(file: &PolicyFile<'_>, task: TaskId, cfg: &RunConfig) -> Result<Report, RunError> {
     cfg.faults.validate().map_err(RunError::Config)?;
     let mut env = make_env(file, task)?;
     let n = env.n_agents();

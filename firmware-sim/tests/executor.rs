@@ -8,8 +8,8 @@
 use firmware_sim::link::{Faults, Link};
 use firmware_sim::node::{Down, Node};
 use firmware_sim::world::{centralised, run, RunConfig, RunError};
-use isa_core::grid::GridTaskKind;
 use isa_core::policy::{PolicyError, PolicyFile};
+use isa_core::task::TaskId;
 
 const NAV: &[u8] = include_bytes!("fixtures/navigation-goal.isa");
 
@@ -25,13 +25,8 @@ fn cfg(episodes: u64, seed: u64, faults: Faults) -> RunConfig {
 fn a_fault_free_run_equals_the_centralised_one() {
     let file = PolicyFile::parse(NAV).unwrap();
     for seed in [0, 1] {
-        let r = run(
-            &file,
-            GridTaskKind::Navigation,
-            &cfg(24, seed, Faults::NONE),
-        )
-        .unwrap();
-        let (s, ret, len) = centralised(&file, GridTaskKind::Navigation, 24, seed).unwrap();
+        let r = run(&file, TaskId::Navigation, &cfg(24, seed, Faults::NONE)).unwrap();
+        let (s, ret, len) = centralised(&file, TaskId::Navigation, 24, seed).unwrap();
         assert_eq!(r.successes, s);
         assert_eq!(r.mean_return, ret);
         assert_eq!(r.mean_steps, len);
@@ -57,8 +52,8 @@ fn faults_are_reproducible_and_cost_success() {
         duplicate: 0.1,
         restart: 0.01,
     };
-    let a = run(&file, GridTaskKind::Navigation, &cfg(16, 5, faults)).unwrap();
-    let b = run(&file, GridTaskKind::Navigation, &cfg(16, 5, faults)).unwrap();
+    let a = run(&file, TaskId::Navigation, &cfg(16, 5, faults)).unwrap();
+    let b = run(&file, TaskId::Navigation, &cfg(16, 5, faults)).unwrap();
     assert_eq!(
         (a.successes, a.mean_return, a.stays, a.down, a.up),
         (b.successes, b.mean_return, b.stays, b.down, b.up)
@@ -74,8 +69,8 @@ fn faults_are_reproducible_and_cost_success() {
         drop: 0.5,
         ..Faults::NONE
     };
-    let c = run(&file, GridTaskKind::Navigation, &cfg(16, 5, heavy)).unwrap();
-    let clean = run(&file, GridTaskKind::Navigation, &cfg(16, 5, Faults::NONE)).unwrap();
+    let c = run(&file, TaskId::Navigation, &cfg(16, 5, heavy)).unwrap();
+    let clean = run(&file, TaskId::Navigation, &cfg(16, 5, Faults::NONE)).unwrap();
     assert!(
         c.successes < clean.successes,
         "{} vs {}",
@@ -197,7 +192,7 @@ fn bad_policy_files_are_refused_by_name() {
     let err = PolicyFile::parse(&damaged).unwrap_err();
     assert!(err.to_string().contains("damaged"), "{err}");
     let file = PolicyFile::parse(NAV).unwrap();
-    let err = run(&file, GridTaskKind::Unlock, &cfg(1, 0, Faults::NONE)).unwrap_err();
+    let err = run(&file, TaskId::Unlock, &cfg(1, 0, Faults::NONE)).unwrap_err();
     assert!(matches!(
         err,
         RunError::Policy(PolicyError::WrongTask { .. })
@@ -210,11 +205,111 @@ fn bad_policy_files_are_refused_by_name() {
 #[test]
 fn the_committed_trace_is_what_the_host_records() {
     let file = PolicyFile::parse(NAV).unwrap();
-    let trace = firmware_sim::trace::record(&file, GridTaskKind::Navigation, 0, 2, 0).unwrap();
+    let trace = firmware_sim::trace::record(&file, TaskId::Navigation, 0, 2, 0).unwrap();
     assert_eq!(
         trace,
         include_bytes!("fixtures/navigation-goal-agent0.trace").to_vec(),
         "regenerate with: firmware-sim trace --policy firmware-sim/tests/fixtures/navigation-goal.isa \
          --task navigation --agent 0 --episodes 2 --out firmware-sim/tests/fixtures/navigation-goal-agent0.trace"
+    );
+}
+
+/// A goal-conditioned policy of the built-in `task` with the skirmish presets' hidden size 64
+/// and the largest goal there is, every state dimension (random weights, `goals` stored
+/// states drawn from random play).
+fn skirmish_policy(task: TaskId, hidden: usize) -> Vec<u8> {
+    use isa_core::env::MultiAgentEnv;
+    use isa_core::policy::{encode, PolicyHeader, PolicyKind};
+    use isa_core::rng::Rng;
+    let scenario = task.scenario().unwrap().unwrap();
+    let mut env = task.build(scenario.n_agents()).unwrap();
+    let (n, a, o, s) = (
+        env.n_agents(),
+        env.n_actions(),
+        env.obs_dim(),
+        env.state_dim(),
+    );
+    let header = PolicyHeader {
+        task,
+        kind: PolicyKind::GoalConditioned,
+        n_agents: n,
+        n_actions: a,
+        obs_dim: o,
+        input: o + a + n + s,
+        hidden,
+        goal_len: s,
+        state_dim: s,
+        n_goals: 3,
+    };
+    let mut rng = Rng::new(11);
+    let indices: Vec<u16> = (0..n).flat_map(|_| 0..s as u16).collect();
+    let mut goals = Vec::new();
+    env.reset(1);
+    for _ in 0..3 {
+        for _ in 0..5 {
+            let acts: Vec<u8> = (0..n)
+                .map(|i| env.avail_actions(i).sample(&mut rng))
+                .collect();
+            if env.step(&acts).unwrap().done {
+                env.reset(2);
+            }
+        }
+        let mut state = vec![0.0; s];
+        env.write_state(&mut state).unwrap();
+        goals.extend(state);
+    }
+    let weights: Vec<f32> = (0..header.param_count())
+        .map(|_| (rng.next_f32() - 0.5) * 0.6)
+        .collect();
+    let mut out = vec![0u8; header.file_len()];
+    encode(&header, &indices, &goals, &weights, &mut out).unwrap();
+    out
+}
+
+/// Every built-in scenario's policy, at hidden size 64 and with a goal of its whole state,
+/// fits a node and runs decentralised; with no faults it equals the centralised run.
+#[test]
+fn every_builtin_scenario_runs_at_the_presets_size() {
+    for task in TaskId::ALL.into_iter().filter(|t| t.is_skirmish()) {
+        let bytes = skirmish_policy(task, 64);
+        let file = PolicyFile::parse(&bytes).unwrap();
+        assert_eq!(file.header().task, task);
+        let r = run(&file, task, &cfg(2, 3, Faults::NONE)).unwrap();
+        let (s, ret, len) = centralised(&file, task, 2, 3).unwrap();
+        assert_eq!(
+            (r.successes, r.mean_return, r.mean_steps),
+            (s, ret, len),
+            "{task}"
+        );
+        assert_eq!(r.stays, 0);
+        let n = file.header().n_agents;
+        assert_eq!(r.nodes.len(), n);
+        for node in &r.nodes {
+            assert_eq!(node.decisions as f64, 2.0 * r.mean_steps, "{task}");
+            assert!(node.state_bytes >= node.needed_state_bytes, "{task}");
+        }
+        // Asked for another task: refused by name.
+        let err = run(&file, TaskId::Navigation, &cfg(1, 0, Faults::NONE)).unwrap_err();
+        assert!(
+            matches!(err, RunError::Policy(PolicyError::WrongTask { .. })),
+            "{err}"
+        );
+        assert!(err.to_string().contains(task.name()), "{err}");
+    }
+}
+
+/// A hidden size beyond the node's capacity is a capacity error naming it.
+#[test]
+fn a_policy_beyond_the_nodes_capacity_is_refused() {
+    let bytes = skirmish_policy(TaskId::M3, firmware_sim::node::MAX_HIDDEN + 1);
+    let file = PolicyFile::parse(&bytes).unwrap();
+    let err = run(&file, TaskId::M3, &cfg(1, 0, Faults::NONE)).unwrap_err();
+    assert_eq!(
+        err,
+        RunError::Policy(PolicyError::Capacity {
+            what: "hidden size",
+            got: 65,
+            max: 64
+        })
     );
 }
