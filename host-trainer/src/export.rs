@@ -3,7 +3,8 @@
 //!
 //! The file takes the actor of `goal.safetensors` (or `explore.safetensors`), the scopes of
 //! `scope.json` (each agent's goal slots: D^c then D^(i-c), ascending, padded) and the goal
-//! buffer of `goals.json`.
+//! buffer of `goals.json`. It names the run's task by its [`isa_core::task::TaskId`] code,
+//! a grid task or a built-in skirmish scenario (format version 2).
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -297,16 +298,8 @@ pub fn export(run: &Path, which: Which) -> Result<(PolicyHeader, Vec<u8>)> {
         );
     }
     let goals = read_goals(run, which, scopes.state_dim)?;
-    let Some(task) = scopes.task.grid_kind() else {
-        bail!(
-            "{}: the .isa format (version 1) holds policies of the grid tasks; {} is a \
-             skirmish, which it cannot name yet",
-            run.display(),
-            scopes.task.name()
-        );
-    };
     let header = PolicyHeader {
-        task: task.into(),
+        task: scopes.task.id(),
         kind,
         n_agents: n,
         n_actions: actions,

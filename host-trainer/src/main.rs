@@ -577,7 +577,7 @@ fn run_export(args: ExportArgs) -> Result<()> {
         .unwrap_or_else(|| export::default_out(&args.run, args.policy));
     std::fs::write(&out, &bytes).with_context(|| format!("writing {}", out.display()))?;
     say!(
-        "{}: {:?} policy of {:?}, {} agents, input {}, hidden {}, {} actions, goal {}, \
+        "{}: {:?} policy of {}, {} agents, input {}, hidden {}, {} actions, goal {}, \
          {} stored goals, {} parameters, {} bytes",
         out.display(),
         h.kind,

@@ -5,7 +5,7 @@
 use anyhow::{anyhow, bail, Result};
 use isa_core::grid::{GridTask, GridTaskKind};
 use isa_core::skirmish::{Scenario, Skirmish, SkirmishOptions};
-use isa_core::task::Task;
+use isa_core::task::{Task, TaskId};
 use serde::{Deserialize, Serialize};
 
 /// A built-in task.
@@ -73,6 +73,20 @@ impl TaskName {
             TaskName::M8 => TaskKind::Skirmish("8m"),
             TaskName::M8Vs9M => TaskKind::Skirmish("8m_vs_9m"),
             TaskName::M10Vs11M => TaskKind::Skirmish("10m_vs_11m"),
+        }
+    }
+
+    /// The core's identifier of the task (what a policy file records).
+    pub fn id(self) -> TaskId {
+        match self {
+            TaskName::Navigation => TaskId::Navigation,
+            TaskName::Shooting => TaskId::Shooting,
+            TaskName::Unlock => TaskId::Unlock,
+            TaskName::M3 => TaskId::M3,
+            TaskName::S2Vs1Sc => TaskId::S2Vs1Sc,
+            TaskName::M8 => TaskId::M8,
+            TaskName::M8Vs9M => TaskId::M8Vs9M,
+            TaskName::M10Vs11M => TaskId::M10Vs11M,
         }
     }
 
@@ -218,6 +232,7 @@ mod tests {
     fn names_round_trip_and_tasks_build() {
         for t in TaskName::ALL {
             assert_eq!(TaskName::from_name(t.name()), Some(t));
+            assert_eq!(t.id().name(), t.name());
             let env = make_task(t, None).unwrap();
             assert_eq!(env.n_agents(), t.default_agents());
         }

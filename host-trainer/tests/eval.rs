@@ -1,12 +1,14 @@
 //! `isa eval` (the candle network, centrally) against the decentralised executor
 //! (`firmware-sim`, the exported policy, one node per agent, no faults): the same episodes,
-//! the same successes, returns and lengths, on a trained run (random networks would not do:
-//! they fail every episode in 60 steps on both sides, whatever they decide; their step-by-step
-//! decisions are compared in `export.rs`).
+//! the same successes, returns and lengths, on a trained navigation run (random networks would
+//! not do there: they fail every episode in 60 steps on both sides, whatever they decide;
+//! their step-by-step decisions are compared in `export.rs`), and on the skirmish 3m, where
+//! episode `k` is reset with seed `k` on both sides (a skirmish shuffles its units' order by
+//! it): a run `isa train` wrote and the preset's hidden size 64.
 
 mod common;
 
-use common::run_dir;
+use common::{run_dir, run_dir_hidden, trained_run};
 use firmware_sim::link::Faults;
 use firmware_sim::world::{run, RunConfig};
 use host_trainer::eval::eval;
@@ -62,7 +64,7 @@ fn a_trained_run_evaluates_as_its_exported_policy_executes() {
         seed: 0,
         faults: Faults::NONE,
     };
-    let nodes = run(&file, TaskName::Navigation.grid_kind().unwrap(), &cfg).unwrap();
+    let nodes = run(&file, TaskName::Navigation.id(), &cfg).unwrap();
     assert_eq!(
         (central.successes, central.mean_return, central.mean_steps),
         (nodes.successes, nodes.mean_return, nodes.mean_steps)
@@ -73,7 +75,7 @@ fn a_trained_run_evaluates_as_its_exported_policy_executes() {
     let file = PolicyFile::parse(&bytes).unwrap();
     let nodes = run(
         &file,
-        TaskName::Navigation.grid_kind().unwrap(),
+        TaskName::Navigation.id(),
         &RunConfig { episodes: 8, ..cfg },
     )
     .unwrap();
@@ -81,4 +83,41 @@ fn a_trained_run_evaluates_as_its_exported_policy_executes() {
         (explore.successes, explore.mean_return, explore.mean_steps),
         (nodes.successes, nodes.mean_return, nodes.mean_steps)
     );
+}
+
+/// `isa eval` and the fault-free executor on run `dir`'s `which` policy of `task`.
+fn same_episodes(dir: &std::path::Path, task: TaskName, which: Which, episodes: u64, seed: u64) {
+    let central = eval(dir, which, episodes, seed).unwrap();
+    let (_, bytes) = export(dir, which).unwrap();
+    let file = PolicyFile::parse(&bytes).unwrap();
+    let cfg = RunConfig {
+        episodes,
+        seed,
+        faults: Faults::NONE,
+    };
+    let nodes = run(&file, task.id(), &cfg).unwrap();
+    assert_eq!(
+        (central.successes, central.mean_return, central.mean_steps),
+        (nodes.successes, nodes.mean_return, nodes.mean_steps),
+        "{task:?} {which:?}"
+    );
+    assert_eq!(nodes.stays, 0);
+}
+
+#[test]
+fn a_trained_3m_run_evaluates_as_its_exported_policy_executes() {
+    // Phase B of so short a run finds no win: the exploration policy is its only one.
+    let dir = trained_run(TaskName::M3, 8, 2_000, "eval-3m");
+    same_episodes(&dir, TaskName::M3, Which::Explore, 16, 0);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_3m_run_at_hidden_64_evaluates_as_its_exported_policy_executes() {
+    let (dir, _) = run_dir_hidden(TaskName::M3, 3, 64, "eval-3m-64");
+    for seed in [0, 5] {
+        same_episodes(&dir, TaskName::M3, Which::Goal, 12, seed);
+    }
+    same_episodes(&dir, TaskName::M3, Which::Explore, 12, 0);
+    std::fs::remove_dir_all(&dir).ok();
 }

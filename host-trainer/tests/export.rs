@@ -1,33 +1,50 @@
 //! `isa export` and the core's forward pass against the candle network: on recorded episodes
 //! of the real task, the core agent (its own input, its own goal from the file) and the
-//! trainer's network agree on every logit within 1e-5 and on every greedy action.
+//! trainer's network agree on every logit within 1e-5 and on every greedy action. The grid
+//! tasks at their presets' hidden size 12 (the core's fixed-size path), the skirmish 3m at
+//! 64 (its general path) and on a run `isa train` wrote.
 
 mod common;
 
 use candle_core::Tensor;
-use common::run_dir;
+use common::{run_dir, run_dir_hidden, trained_run};
 use host_trainer::export::{export, RunScopes, Which};
 use host_trainer::ppo::Learner;
 use host_trainer::task::{make_task, TaskName};
 use host_trainer::train::{agent_input, EXPLORE_POLICY, GOAL_POLICY};
 use isa_core::env::MultiAgentEnv;
-use isa_core::policy::{AgentState, Policy, PolicyError, PolicyFile, PolicyKind};
+use isa_core::policy::{param_count, AgentState, Policy, PolicyError, PolicyFile, PolicyKind};
 use isa_core::rng::Rng;
 
-type CorePolicy = Policy<4096, 64, 128>;
+/// Up to 64 hidden units and 128 inputs (3m's goal-conditioned input is 42 + G, G <= 48).
+type CorePolicy = Policy<{ param_count(128, 64, 32) }, 64, 128>;
 
-/// Plays `episodes` greedy episodes with the core agents and checks the candle network on
-/// the same inputs at every step.
+/// Plays three greedy episodes of a random-network run of `task` with the core agents and
+/// checks the candle network on the same inputs at every step.
 fn check_parity(task: TaskName, n: usize, which: Which) {
     let (dir, _) = run_dir(task, n, &format!("{task:?}-{which:?}"));
-    let (header, bytes) = export(&dir, which).unwrap();
+    check_parity_of(&dir, task, n, which);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// [`check_parity`] on the run in `dir`.
+fn check_parity_of(dir: &std::path::Path, task: TaskName, n: usize, which: Which) {
+    let (header, bytes) = export(dir, which).unwrap();
     let file = PolicyFile::parse(&bytes).unwrap();
     assert_eq!(*file.header(), header);
-    let core = CorePolicy::load(&file).unwrap();
+    assert_eq!((header.task, file.version()), (task.id(), 2));
+    let core = Box::new(CorePolicy::load(&file).unwrap());
     // The trainer's network, loaded from the same safetensors.
     let width = header.input;
-    let mut learner =
-        Learner::new(width, 12, header.n_actions, 5e-4, 1e-5, &mut Rng::new(99)).unwrap();
+    let mut learner = Learner::new(
+        width,
+        header.hidden,
+        header.n_actions,
+        5e-4,
+        1e-5,
+        &mut Rng::new(99),
+    )
+    .unwrap();
     let which_file = match which {
         Which::Goal => GOAL_POLICY,
         Which::Explore => EXPLORE_POLICY,
@@ -110,7 +127,6 @@ fn check_parity(task: TaskName, n: usize, which: Which) {
         "the greedy agents use more than one action"
     );
     assert!(worst < 1e-5);
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -126,6 +142,29 @@ fn exploration_policy_parity_on_shooting() {
 #[test]
 fn goal_policy_parity_on_unlock() {
     check_parity(TaskName::Unlock, 7, Which::Goal);
+}
+
+/// The skirmish 3m at its preset's hidden size 64, both policies.
+#[test]
+fn goal_policy_parity_on_3m_at_hidden_64() {
+    let (dir, _) = run_dir_hidden(TaskName::M3, 3, 64, "3m-64");
+    let (header, _) = export(&dir, Which::Goal).unwrap();
+    assert_eq!(
+        (header.hidden, header.n_actions, header.obs_dim),
+        (64, 9, 30)
+    );
+    check_parity_of(&dir, TaskName::M3, 3, Which::Goal);
+    check_parity_of(&dir, TaskName::M3, 3, Which::Explore);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A 3m run that `isa train` wrote (a tiny budget: its exploration policy; phase B finds no
+/// win in so few steps, so it has no goal-conditioned policy yet).
+#[test]
+fn exploration_policy_parity_on_a_trained_3m_run() {
+    let dir = trained_run(TaskName::M3, 8, 2_000, "export-3m");
+    check_parity_of(&dir, TaskName::M3, 3, Which::Explore);
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]

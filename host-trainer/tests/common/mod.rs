@@ -9,9 +9,15 @@ use host_trainer::train::{EXPLORE_POLICY, GOAL_POLICY};
 use isa_core::env::MultiAgentEnv;
 use isa_core::rng::Rng;
 
-/// A run directory as `isa train` leaves it: scopes, goals, and (random) networks for both
-/// policies.
+/// A run directory as `isa train` leaves it: scopes, goals, and (random) networks of hidden
+/// size 12 (the grid presets') for both policies.
+#[allow(dead_code)] // not every test file that includes this module uses each helper
 pub fn run_dir(task: TaskName, n: usize, tag: &str) -> (PathBuf, usize) {
+    run_dir_hidden(task, n, 12, tag)
+}
+
+/// [`run_dir`] with networks of `hidden` units (64: the skirmish presets').
+pub fn run_dir_hidden(task: TaskName, n: usize, hidden: usize, tag: &str) -> (PathBuf, usize) {
     let dir = std::env::temp_dir().join(format!("isa-export-{tag}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let cfg = ScopeConfig {
@@ -64,7 +70,7 @@ pub fn run_dir(task: TaskName, n: usize, tag: &str) -> (PathBuf, usize) {
     let g = report.scopes.goal_len();
     let base = env.obs_dim() + env.n_actions() + n;
     for (file, width) in [(EXPLORE_POLICY, base), (GOAL_POLICY, base + g)] {
-        let learner = Learner::new(width, 12, env.n_actions(), 5e-4, 1e-5, &mut rng).unwrap();
+        let learner = Learner::new(width, hidden, env.n_actions(), 5e-4, 1e-5, &mut rng).unwrap();
         // The actor's head at gain 1 rather than 0.01, so that logits are of order 1 and the
         // greedy actions differ from step to step.
         let head = learner.actor_vars.data().lock().unwrap()["actor.head.weight"].clone();
@@ -72,4 +78,36 @@ pub fn run_dir(task: TaskName, n: usize, tag: &str) -> (PathBuf, usize) {
         learner.save(&dir.join(file)).unwrap();
     }
     (dir, g)
+}
+
+/// A run directory written by `isa train` itself on `task` with a tiny configuration: the
+/// task's preset with `hidden` units, a 300-transition scope phase and a budget of `steps`
+/// env steps (seconds of one core); each episode's first goal, once phase B has found one,
+/// starts phase C. Returns the directory.
+#[allow(dead_code)]
+pub fn trained_run(task: TaskName, hidden: usize, steps: usize, tag: &str) -> PathBuf {
+    use host_trainer::config::TrainConfig;
+    use host_trainer::train::{train, TrainOptions};
+    let dir = std::env::temp_dir().join(format!("isa-trained-{tag}-{}", std::process::id()));
+    let mut cfg = TrainConfig::preset(task);
+    cfg.scope_transitions = 300;
+    cfg.scope_episodes_per_draw = 1;
+    cfg.num_envs = 2;
+    cfg.buffer_episodes = 4;
+    cfg.episodes_per_update = 2;
+    cfg.update_epochs = 1;
+    cfg.hidden = hidden;
+    cfg.test_interval = steps;
+    cfg.test_episodes = 2;
+    cfg.total_steps = steps;
+    let opts = TrainOptions {
+        task,
+        seed: 0,
+        config: cfg,
+        out: dir.clone(),
+        progress: false,
+        shared_bars: None,
+    };
+    train(&opts).unwrap();
+    dir
 }
