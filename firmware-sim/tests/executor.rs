@@ -301,15 +301,21 @@ fn every_builtin_scenario_runs_at_the_presets_size() {
 /// A hidden size beyond the node's capacity is a capacity error naming it.
 #[test]
 fn a_policy_beyond_the_nodes_capacity_is_refused() {
-    let bytes = skirmish_policy(TaskId::M3, firmware_sim::node::MAX_HIDDEN + 1);
-    let file = PolicyFile::parse(&bytes).unwrap();
-    let err = run(&file, TaskId::M3, &cfg(1, 0, Faults::NONE)).unwrap_err();
-    assert_eq!(
-        err,
-        RunError::Policy(PolicyError::Capacity {
-            what: "hidden size",
-            got: 65,
-            max: 64
-        })
-    );
+    for hidden in [firmware_sim::node::MAX_HIDDEN + 1, 128] {
+        let bytes = skirmish_policy(TaskId::M3, hidden);
+        let file = PolicyFile::parse(&bytes).unwrap();
+        let err = run(&file, TaskId::M3, &cfg(1, 0, Faults::NONE)).unwrap_err();
+        assert_eq!(
+            err,
+            RunError::Policy(PolicyError::Capacity {
+                what: "hidden size",
+                got: hidden,
+                max: 64
+            })
+        );
+        assert_eq!(
+            err.to_string(),
+            format!("policy hidden size is {hidden}, this build holds at most 64")
+        );
+    }
 }

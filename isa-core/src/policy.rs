@@ -45,6 +45,9 @@
 //! products are a few lines of Arm assembly on Cortex-M cores with an FPU and plain loops
 //! elsewhere: the same numbers bit for bit on every target. On an emulated Cortex-M4 one
 //! decision of the navigation policy takes about 2,930 instructions (`tests/firmware`).
+//! Other sizes, such as the skirmish presets' 64, take a general path over arrays of the
+//! hidden capacity `H`: a 3m decision at hidden 64 (29,257 parameters) takes about 9 µs on
+//! the host (`firmware-sim`).
 
 use core::fmt;
 
@@ -759,13 +762,15 @@ fn forward_fixed(
 }
 
 impl<const P: usize, const H: usize, const I: usize> Policy<P, H, I> {
-    /// Copies a validated file's actor into fixed storage, checking the capacities.
+    /// Copies a validated file's actor into fixed storage, checking the capacities: the
+    /// hidden size, then the input length, then the parameter count (which follows from
+    /// them and the actions), the first one exceeded its [`PolicyError::Capacity`].
     pub fn load(file: &PolicyFile<'_>) -> Result<Self, PolicyError> {
         let h = *file.header();
         for (what, got, max) in [
-            ("parameter count", h.param_count(), P),
             ("hidden size", h.hidden, H),
             ("input length", h.input, I),
+            ("parameter count", h.param_count(), P),
         ] {
             if got > max {
                 return Err(PolicyError::Capacity { what, got, max });
