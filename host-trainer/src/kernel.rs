@@ -26,6 +26,9 @@
 // zipping six iterators, and the slices are cut to that length so that no bounds check remains.
 #![allow(clippy::needless_range_loop)]
 
+#[cfg(target_arch = "x86_64")]
+mod blocked;
+
 /// The shape of a network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Dims {
@@ -100,6 +103,8 @@ pub struct Batch {
     pub active: Vec<usize>,
     /// Inputs, `[t][i][b]`.
     x: Vec<f32>,
+    /// The same, `[t][b][i]` (for the first layer's weight gradient as one product per step).
+    xt: Vec<f32>,
 }
 
 impl Batch {
@@ -119,6 +124,7 @@ impl Batch {
             input,
             active: Vec::new(),
             x: Vec::new(),
+            xt: Vec::new(),
         }
     }
 
@@ -152,11 +158,13 @@ impl Batch {
             .extend((0..t).map(|step| seqs.iter().filter(|s| s.len() / input > step).count()));
         // Padded cells are never read: the buffer is not cleared.
         self.x.resize(t * input * b, 0.0);
+        self.xt.resize(t * b * input, 0.0);
         for (k, s) in seqs.iter().enumerate() {
             for (step, row) in s.chunks_exact(input).enumerate() {
                 for (i, &v) in row.iter().enumerate() {
                     self.x[(step * input + i) * b + k] = v;
                 }
+                self.xt[(step * b + k) * input..][..input].copy_from_slice(row);
             }
         }
         (self.b, self.t) = (b, t);
@@ -202,6 +210,8 @@ pub struct Tape {
     dh_next: Vec<f32>,
     dy: Vec<f32>,
     dz: Vec<f32>,
+    /// Scratch `[b][H]`: a step's h_{t-1} or z, transposed (the blocked passes).
+    ht: Vec<f32>,
 }
 
 /// Makes `v` hold `n` values without clearing it: for buffers the pass writes at every index
@@ -291,22 +301,59 @@ pub fn forward(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape) {
         unsafe { forward_avx2(d, p, batch, tape) };
         return;
     }
-    forward_impl::<false>(d, p, batch, tape)
+    forward_impl::<false, false>(d, p, batch, tape)
 }
 
 /// [`forward`] as compiled for any CPU, whatever this one has (for tests and comparisons).
 pub fn forward_portable(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape) {
-    forward_impl::<false>(d, p, batch, tape)
+    forward_impl::<false, false>(d, p, batch, tape)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn forward_avx2(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape) {
-    forward_impl::<true>(d, p, batch, tape)
+    forward_impl::<true, true>(d, p, batch, tape)
+}
+
+/// `C = A B + init` ([`blocked::gemm`]) in a pass compiled with `BLOCKED`.
+///
+/// # Safety
+///
+/// Only in a function compiled for AVX2 and FMA (`BLOCKED` passes are).
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+unsafe fn gemm(
+    m: usize,
+    n: usize,
+    depth: usize,
+    a: blocked::Lhs<'_>,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+    init: blocked::Init<'_>,
+) {
+    // SAFETY: the caller runs on a CPU with AVX2 and FMA.
+    unsafe { blocked::gemm(m, n, depth, a, b, ldb, c, ldc, init) }
+}
+
+/// The passes' matrix products as register-tiled products (x86-64 with AVX2 and FMA only)
+/// rather than rows of `axpy`s: the same sums in the same order (each output element's terms
+/// in increasing index, fused), except the weight gradients', whose terms over the batch are
+/// summed in another order.
+const fn blocked_available() -> bool {
+    cfg!(target_arch = "x86_64")
 }
 
 #[inline(always)]
-fn forward_impl<const FMA: bool>(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape) {
+fn forward_impl<const FMA: bool, const BLOCKED: bool>(
+    d: Dims,
+    p: &[f32],
+    batch: &Batch,
+    tape: &mut Tape,
+) {
+    const { assert!(!BLOCKED || (FMA && blocked_available())) };
     let (ni, nh, no) = (d.input, d.hidden, d.output);
     let (b, t) = (batch.b, batch.t);
     let o = d.offsets();
@@ -330,28 +377,61 @@ fn forward_impl<const FMA: bool>(d: Dims, p: &[f32], batch: &Batch, tape: &mut T
         let x = &batch.x[s * ni * b..(s + 1) * ni * b];
         // z = relu(W_fc x + b_fc)
         let z = &mut tape.z[s * hb..(s + 1) * hb];
-        for j in 0..nh {
-            let zj = &mut z[j * b..j * b + bt];
-            zj.fill(p[o.fc_b + j]);
-            for i in 0..ni {
-                axpy::<FMA>(zj, p[o.fc_w + j * ni + i], &x[i * b..i * b + bt]);
-            }
-            for v in zj.iter_mut() {
-                *v = v.max(0.0);
+        let (h_prev, h_rest) = tape.h[s * hb..].split_at_mut(hb);
+        #[cfg(target_arch = "x86_64")]
+        if BLOCKED {
+            use blocked::{Init, Lhs};
+            let w = |at: usize, rows: usize, cols: usize| {
+                Lhs::row_major(&p[at..at + rows * cols], cols)
+            };
+            // SAFETY: (the three products) `BLOCKED` passes run on AVX2 and FMA only.
+            unsafe {
+                let fc_b = Init::Bias(&p[o.fc_b..o.fc_b + nh]);
+                gemm(nh, bt, ni, w(o.fc_w, nh, ni), x, b, z, b, fc_b);
+                for j in 0..nh {
+                    for v in &mut z[j * b..j * b + bt] {
+                        *v = v.max(0.0);
+                    }
+                }
+                let (g3, b_ih) = (3 * nh, Init::Bias(&p[o.b_ih..o.b_ih + 3 * nh]));
+                gemm(g3, bt, nh, w(o.w_ih, g3, nh), z, b, &mut tape.xp, b, b_ih);
+                let b_hh = Init::Bias(&p[o.b_hh..o.b_hh + 3 * nh]);
+                gemm(
+                    g3,
+                    bt,
+                    nh,
+                    w(o.w_hh, g3, nh),
+                    h_prev,
+                    b,
+                    &mut tape.hp,
+                    b,
+                    b_hh,
+                );
             }
         }
-        // Gate projections.
-        let (h_prev, h_rest) = tape.h[s * hb..].split_at_mut(hb);
-        for g in 0..3 * nh {
-            let xg = &mut tape.xp[g * b..g * b + bt];
-            xg.fill(p[o.b_ih + g]);
-            for k in 0..nh {
-                axpy::<FMA>(xg, p[o.w_ih + g * nh + k], &z[k * b..k * b + bt]);
+        if !BLOCKED {
+            for j in 0..nh {
+                let zj = &mut z[j * b..j * b + bt];
+                zj.fill(p[o.fc_b + j]);
+                for i in 0..ni {
+                    axpy::<FMA>(zj, p[o.fc_w + j * ni + i], &x[i * b..i * b + bt]);
+                }
+                for v in zj.iter_mut() {
+                    *v = v.max(0.0);
+                }
             }
-            let hg = &mut tape.hp[g * b..g * b + bt];
-            hg.fill(p[o.b_hh + g]);
-            for k in 0..nh {
-                axpy::<FMA>(hg, p[o.w_hh + g * nh + k], &h_prev[k * b..k * b + bt]);
+            // Gate projections.
+            for g in 0..3 * nh {
+                let xg = &mut tape.xp[g * b..g * b + bt];
+                xg.fill(p[o.b_ih + g]);
+                for k in 0..nh {
+                    axpy::<FMA>(xg, p[o.w_ih + g * nh + k], &z[k * b..k * b + bt]);
+                }
+                let hg = &mut tape.hp[g * b..g * b + bt];
+                hg.fill(p[o.b_hh + g]);
+                for k in 0..nh {
+                    axpy::<FMA>(hg, p[o.w_hh + g * nh + k], &h_prev[k * b..k * b + bt]);
+                }
             }
         }
         // The GRU cell. (Every slice below has length `bt`, so that the loops carry no
@@ -440,28 +520,29 @@ pub fn backward(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape, grad: &mut [
         unsafe { backward_avx2(d, p, batch, tape, grad) };
         return;
     }
-    backward_impl::<false>(d, p, batch, tape, grad)
+    backward_impl::<false, false>(d, p, batch, tape, grad)
 }
 
 /// [`backward`] as compiled for any CPU, whatever this one has (for tests and comparisons).
 pub fn backward_portable(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape, grad: &mut [f32]) {
-    backward_impl::<false>(d, p, batch, tape, grad)
+    backward_impl::<false, false>(d, p, batch, tape, grad)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn backward_avx2(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape, grad: &mut [f32]) {
-    backward_impl::<true>(d, p, batch, tape, grad)
+    backward_impl::<true, true>(d, p, batch, tape, grad)
 }
 
 #[inline(always)]
-fn backward_impl<const FMA: bool>(
+fn backward_impl<const FMA: bool, const BLOCKED: bool>(
     d: Dims,
     p: &[f32],
     batch: &Batch,
     tape: &mut Tape,
     grad: &mut [f32],
 ) {
+    const { assert!(!BLOCKED || (FMA && blocked_available())) };
     let (ni, nh, no) = (d.input, d.hidden, d.output);
     let (b, t) = (batch.b, batch.t);
     let o = d.offsets();
@@ -472,6 +553,9 @@ fn backward_impl<const FMA: bool>(
     grown(&mut tape.dy, hb);
     grown(&mut tape.dz, hb);
     grown(&mut tape.row, 2 * b);
+    if BLOCKED {
+        grown(&mut tape.ht, b * nh.max(ni));
+    }
     // tape.xp / tape.hp hold the gate gradients d(xp) and d(hp) here.
     grown(&mut tape.xp, 3 * hb);
     grown(&mut tape.hp, 3 * hb);
@@ -556,6 +640,55 @@ fn backward_impl<const FMA: bool>(
                 dnext[q] = dh * u;
             }
         }
+        let z = &tape.z[s * hb..(s + 1) * hb];
+        #[cfg(target_arch = "x86_64")]
+        if BLOCKED {
+            use blocked::{Init, Lhs};
+            // W^T of a row-major `rows x cols` weight matrix at `at`.
+            let wt = |at: usize, rows: usize, cols: usize| {
+                Lhs::transposed(&p[at..at + rows * cols], cols)
+            };
+            // A `[rows][b]` activation block as the left operand.
+            let act = |v| Lhs::row_major(v, b);
+            let g3 = 3 * nh;
+            for g in 0..g3 {
+                grad[o.b_hh + g] += sum(&tape.hp[g * b..g * b + bt]);
+                grad[o.b_ih + g] += sum(&tape.xp[g * b..g * b + bt]);
+            }
+            // SAFETY: (every product and transpose) `BLOCKED` passes run on AVX2 and FMA only.
+            unsafe {
+                // The gradient carried to h_{t-1}, then the recurrent weights'.
+                let (dhp, dxp) = (&tape.hp[..g3 * b], &tape.xp[..g3 * b]);
+                let dnext = &mut tape.dh_next;
+                gemm(nh, bt, g3, wt(o.w_hh, g3, nh), dhp, b, dnext, b, Init::Load);
+                blocked::transpose(nh, bt, h_prev, b, &mut tape.ht, nh);
+                let gw = &mut grad[o.w_hh..o.w_hh + g3 * nh];
+                gemm(g3, nh, bt, act(dhp), &tape.ht, nh, gw, nh, Init::Load);
+                // The gradient at z, then the input weights'.
+                let dz = &mut tape.dz;
+                gemm(nh, bt, g3, wt(o.w_ih, g3, nh), dxp, b, dz, b, Init::Zero);
+                blocked::transpose(nh, bt, z, b, &mut tape.ht, nh);
+                let gw = &mut grad[o.w_ih..o.w_ih + g3 * nh];
+                gemm(g3, nh, bt, act(dxp), &tape.ht, nh, gw, nh, Init::Load);
+            }
+            // ReLU and the first layer.
+            for j in 0..nh {
+                let dz = &mut tape.dz[j * b..j * b + bt];
+                for (g, &zv) in dz.iter_mut().zip(&z[j * b..j * b + bt]) {
+                    if zv <= 0.0 {
+                        *g = 0.0;
+                    }
+                }
+                grad[o.fc_b + j] += sum(dz);
+            }
+            let xt = &batch.xt[s * b * ni..(s + 1) * b * ni];
+            let gw = &mut grad[o.fc_w..o.fc_w + nh * ni];
+            // SAFETY: as above.
+            unsafe { gemm(nh, ni, bt, act(&tape.dz), xt, ni, gw, ni, Init::Load) };
+        }
+        if BLOCKED {
+            continue;
+        }
         // Recurrent weights, and the gradient carried to h_{t-1}.
         for g in 0..3 * nh {
             let dg = &tape.hp[g * b..g * b + bt];
@@ -570,7 +703,6 @@ fn backward_impl<const FMA: bool>(
             }
         }
         // Input weights, and the gradient at z.
-        let z = &tape.z[s * hb..(s + 1) * hb];
         for k in 0..nh {
             tape.dz[k * b..k * b + bt].fill(0.0);
         }

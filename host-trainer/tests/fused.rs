@@ -364,6 +364,79 @@ fn portable_and_dispatched_passes_agree() -> Result<()> {
     Ok(())
 }
 
+/// The same at a skirmish's width (H = 64, 42 inputs, 9 actions) on a ragged batch of 70
+/// sequences, so that the dispatched passes' products run whole register tiles and partial
+/// ones in both dimensions.
+#[test]
+fn portable_and_dispatched_passes_agree_at_hidden_64() -> Result<()> {
+    let dims = Dims {
+        input: 42,
+        hidden: 64,
+        output: 9,
+    };
+    let mut rng = Rng::new(13);
+    let params: Vec<f32> = (0..dims.param_count())
+        .map(|_| (rng.next_f32() - 0.5) * 0.4)
+        .collect();
+    let mut lens: Vec<usize> = (0..70).map(|k| 1 + (k * 7) % 23).collect();
+    lens.sort_by_key(|&l| std::cmp::Reverse(l));
+    let seqs: Vec<Vec<f32>> = lens
+        .iter()
+        .map(|&len| {
+            (0..len * dims.input)
+                .map(|_| rng.next_f32() * 4.0 - 2.0)
+                .collect()
+        })
+        .collect();
+    let inputs: Vec<&[f32]> = seqs.iter().map(|s| s.as_slice()).collect();
+    let batch = Batch::new(dims.input, &inputs).map_err(anyhow::Error::msg)?;
+    let mut grads = Vec::new();
+    let mut outs = Vec::new();
+    for portable in [false, true] {
+        let mut tape = Tape::default();
+        let mut grad = vec![0.0f32; dims.param_count()];
+        if portable {
+            kernel::forward_portable(dims, &params, &batch, &mut tape);
+        } else {
+            kernel::forward(dims, &params, &batch, &mut tape);
+        }
+        // A gradient at every valid output (padded cells hold zero, as the losses write).
+        tape.dout = vec![0.0; tape.out.len()];
+        for t in 0..batch.t {
+            for o in 0..dims.output {
+                for q in 0..batch.active[t] {
+                    let at = (t * dims.output + o) * batch.b + q;
+                    tape.dout[at] = tape.out[at] - 0.3;
+                }
+            }
+        }
+        if portable {
+            kernel::backward_portable(dims, &params, &batch, &mut tape, &mut grad);
+        } else {
+            kernel::backward(dims, &params, &batch, &mut tape, &mut grad);
+        }
+        let mut valid = Vec::new();
+        for t in 0..batch.t {
+            for o in 0..dims.output {
+                for q in 0..batch.active[t] {
+                    valid.push(tape.out[(t * dims.output + o) * batch.b + q]);
+                }
+            }
+        }
+        outs.push(valid);
+        grads.push(grad);
+    }
+    for (a, b) in outs[0].iter().zip(&outs[1]) {
+        assert!((a - b).abs() < 1e-5, "outputs {a} vs {b}");
+    }
+    let scale = grads[1].iter().fold(0.0f32, |m, g| m.max(g.abs()));
+    assert!(scale > 1e-3);
+    for (k, (a, b)) in grads[0].iter().zip(&grads[1]).enumerate() {
+        assert!((a - b).abs() < 1e-4 * scale, "gradient {k}: {a} vs {b}");
+    }
+    Ok(())
+}
+
 /// A workspace reused across batches (as the learner reuses it across updates) gives exactly
 /// what a fresh one gives: no value of an earlier, larger batch leaks into a later one.
 #[test]
