@@ -210,8 +210,11 @@ pub struct Tape {
     dh_next: Vec<f32>,
     dy: Vec<f32>,
     dz: Vec<f32>,
-    /// Scratch `[b][H]`: a step's h_{t-1} or z, transposed (the blocked passes).
+    /// Scratch `[b][H]`: a step's h_{t-1}, z or y, transposed (the blocked passes).
     ht: Vec<f32>,
+    /// Scratch `[H][b]`: a step's LayerNorm output `y = xhat * w_ln + b_ln` (the blocked
+    /// passes).
+    y: Vec<f32>,
 }
 
 /// Makes `v` hold `n` values without clearing it: for buffers the pass writes at every index
@@ -233,6 +236,41 @@ fn sized(v: &mut Vec<f32>, n: usize) {
 /// The exponential, logistic and tanh of `isa-core`'s policy: branch-free, always inlined,
 /// so that loops over them vectorise here too.
 pub use isa_core::policy::{exp, sigmoid, tanh};
+
+/// [`exp`], bit for bit, with its power of two built from the bits of the rounded
+/// `x log2(e) + 1.5 * 2^23` instead of an `as i32` cast of `k`: a saturating conversion,
+/// which LLVM does not vectorise for AVX2 (eight scalar conversions and NaN checks a vector).
+/// The two agree on every input: `k` is an integer in `[-126, 127]`, and `k + 1.5 * 2^23`
+/// holds it in its low mantissa bits.
+#[inline(always)]
+pub fn exp_vectorised(x: f32) -> f32 {
+    const LOG2E: f32 = core::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    const ROUND: f32 = 12_582_912.0; // 1.5 * 2^23: adding it rounds to an integer
+    let x = x.clamp(-87.0, 88.0);
+    let rounded = x * LOG2E + ROUND;
+    let k = rounded - ROUND;
+    let r = x - k * LN2_HI - k * LN2_LO;
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    let k_int = rounded.to_bits().wrapping_sub(ROUND.to_bits());
+    p * f32::from_bits(k_int.wrapping_add(127) << 23)
+}
+
+/// [`sigmoid`] through [`exp_vectorised`] (the same bits).
+#[inline(always)]
+fn sigmoid_v(x: f32) -> f32 {
+    1.0 / (1.0 + exp_vectorised(-x))
+}
+
+/// [`tanh`] through [`exp_vectorised`] (the same bits).
+#[inline(always)]
+fn tanh_v(x: f32) -> f32 {
+    1.0 - 2.0 / (exp_vectorised(2.0 * x) + 1.0)
+}
 
 /// `a * b + c`, fused when compiled for FMA.
 #[inline(always)]
@@ -371,6 +409,9 @@ fn forward_impl<const FMA: bool, const BLOCKED: bool>(
     grown(&mut tape.xp, 3 * nh * b);
     grown(&mut tape.hp, 3 * nh * b);
     grown(&mut tape.row, 2 * b);
+    if BLOCKED {
+        grown(&mut tape.y, nh * b);
+    }
     let hb = nh * b;
     for s in 0..t {
         let bt = batch.active[s];
@@ -452,9 +493,9 @@ fn forward_impl<const FMA: bool, const BLOCKED: bool>(
             let ns = &mut tape.n[at..][..bt];
             let hpns = &mut tape.hpn[at..][..bt];
             for q in 0..bt {
-                let r = sigmoid(xr[q] + hr[q]);
-                let u = sigmoid(xu[q] + hu[q]);
-                let n = tanh(xn[q] + r * hn[q]);
+                let r = sigmoid_v(xr[q] + hr[q]);
+                let u = sigmoid_v(xu[q] + hu[q]);
+                let n = tanh_v(xn[q] + r * hn[q]);
                 hw[q] = n + u * (hp[q] - n);
                 rs[q] = r;
                 us[q] = u;
@@ -490,6 +531,21 @@ fn forward_impl<const FMA: bool, const BLOCKED: bool>(
         }
         // Head: out = W_head (xhat * w_ln + b_ln) + b_head.
         let out = &mut tape.out[s * no * b..(s + 1) * no * b];
+        #[cfg(target_arch = "x86_64")]
+        if BLOCKED {
+            let y = &mut tape.y;
+            for k in 0..nh {
+                let (w, bias) = (p[o.ln_w + k], p[o.ln_b + k]);
+                for (y, &x) in y[k * b..][..bt].iter_mut().zip(&xhat[k * b..][..bt]) {
+                    *y = x * w + bias;
+                }
+            }
+            let head_w = blocked::Lhs::row_major(&p[o.head_w..o.head_w + no * nh], nh);
+            let head_b = blocked::Init::Bias(&p[o.head_b..o.head_b + no]);
+            // SAFETY: `BLOCKED` passes run on AVX2 and FMA only.
+            unsafe { gemm(no, bt, nh, head_w, y, b, out, b, head_b) };
+            continue;
+        }
         for c in 0..no {
             out[c * b..c * b + bt].fill(p[o.head_b + c]);
         }
@@ -555,6 +611,7 @@ fn backward_impl<const FMA: bool, const BLOCKED: bool>(
     grown(&mut tape.row, 2 * b);
     if BLOCKED {
         grown(&mut tape.ht, b * nh.max(ni));
+        grown(&mut tape.y, hb);
     }
     // tape.xp / tape.hp hold the gate gradients d(xp) and d(hp) here.
     grown(&mut tape.xp, 3 * hb);
@@ -566,8 +623,51 @@ fn backward_impl<const FMA: bool, const BLOCKED: bool>(
         let xhat = &tape.xhat[s * hb..(s + 1) * hb];
         let rstd = &tape.rstd[s * b..s * b + bt];
         // Head and LayerNorm's affine part.
+        #[cfg(target_arch = "x86_64")]
+        if BLOCKED {
+            use blocked::{Init, Lhs};
+            let y = &mut tape.y;
+            for k in 0..nh {
+                let (w, bias) = (p[o.ln_w + k], p[o.ln_b + k]);
+                for (y, &x) in y[k * b..][..bt].iter_mut().zip(&xhat[k * b..][..bt]) {
+                    *y = x * w + bias;
+                }
+            }
+            let head_w = &p[o.head_w..o.head_w + no * nh];
+            // SAFETY: (the products and the transpose) `BLOCKED` passes run on AVX2 and FMA.
+            unsafe {
+                let dy = &mut tape.dy;
+                gemm(
+                    nh,
+                    bt,
+                    no,
+                    Lhs::transposed(head_w, nh),
+                    dout,
+                    b,
+                    dy,
+                    b,
+                    Init::Zero,
+                );
+                blocked::transpose(nh, bt, y, b, &mut tape.ht, nh);
+                let gw = &mut grad[o.head_w..o.head_w + no * nh];
+                let dout = Lhs::row_major(dout, b);
+                gemm(no, nh, bt, dout, &tape.ht, nh, gw, nh, Init::Load);
+            }
+            for k in 0..nh {
+                let w = p[o.ln_w + k];
+                let (dy, xk) = (&mut tape.dy[k * b..][..bt], &xhat[k * b..][..bt]);
+                grad[o.ln_w + k] += dot::<FMA>(dy, xk);
+                grad[o.ln_b + k] += sum(dy);
+                for v in dy.iter_mut() {
+                    *v *= w; // now d(xhat)
+                }
+            }
+        }
         let y = &mut tape.row[..bt];
         for k in 0..nh {
+            if BLOCKED {
+                break;
+            }
             let (w, bias) = (p[o.ln_w + k], p[o.ln_b + k]);
             let xk = &xhat[k * b..][..bt];
             for (y, &x) in y.iter_mut().zip(xk) {

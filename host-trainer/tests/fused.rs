@@ -592,3 +592,32 @@ fn fast_exp_is_accurate_over_the_whole_range() {
     assert!(kernel::exp(200.0) > 1e38 && kernel::exp(200.0).is_finite());
     assert!(kernel::exp(f32::NAN).is_nan());
 }
+
+/// The kernel's vectorisable exponential is isa-core's, bit for bit: on a dense sweep of
+/// [-100, 100], the clamps' edges, the extremes, infinities and zeros.
+#[test]
+fn vectorised_exp_is_isa_cores_bit_for_bit() {
+    let mut xs: Vec<f32> = (-2_000_000..=2_000_000).map(|k| k as f32 * 5e-5).collect();
+    xs.extend([
+        -87.0,
+        88.0,
+        -87.000_01,
+        88.000_01,
+        f32::MAX,
+        f32::MIN,
+        f32::MIN_POSITIVE,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        0.0,
+        -0.0,
+    ]);
+    let mut rng = Rng::new(21);
+    xs.extend((0..200_000).map(|_| f32::from_bits(rng.next_u32())));
+    for x in xs {
+        let (a, b) = (kernel::exp_vectorised(x), kernel::exp(x));
+        assert!(
+            a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
+            "exp({x:e}): {a:e} vs {b:e}"
+        );
+    }
+}
