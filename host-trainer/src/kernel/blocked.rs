@@ -410,10 +410,68 @@ pub(super) fn transpose(
         (cols - 1) * ldd + rows <= dst.len(),
         "transpose: destination too short"
     );
+    let (rows8, cols8) = (rows / 8 * 8, cols / 8 * 8);
+    for i in (0..rows8).step_by(8) {
+        for j in (0..cols8).step_by(8) {
+            // SAFETY: rows `i..i + 8` and columns `j..j + 8` of the source, and the transposed
+            // block of the destination, are within the bounds just checked.
+            unsafe {
+                let (s, d) = (
+                    src.as_ptr().add(i * lds + j),
+                    dst.as_mut_ptr().add(j * ldd + i),
+                );
+                transpose8(s, lds, d, ldd);
+            }
+        }
+    }
     for i in 0..rows {
-        let s = &src[i * lds..][..cols];
-        for (j, &v) in s.iter().enumerate() {
-            dst[j * ldd + i] = v;
+        let from = if i < rows8 { cols8 } else { 0 };
+        for j in from..cols {
+            dst[j * ldd + i] = src[i * lds + j];
+        }
+    }
+}
+
+/// The 8 x 8 block at `s` (rows `lds` apart) into the one at `d` (rows `ldd` apart),
+/// transposed.
+///
+/// # Safety
+///
+/// Both blocks are within their allocations.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn transpose8(s: *const f32, lds: usize, d: *mut f32, ldd: usize) {
+    // SAFETY: the eight rows of eight values at `s` and at `d` are in bounds (the caller's).
+    unsafe {
+        let r: [__m256; 8] = core::array::from_fn(|k| _mm256_loadu_ps(s.add(k * lds)));
+        let t0 = _mm256_unpacklo_ps(r[0], r[1]);
+        let t1 = _mm256_unpackhi_ps(r[0], r[1]);
+        let t2 = _mm256_unpacklo_ps(r[2], r[3]);
+        let t3 = _mm256_unpackhi_ps(r[2], r[3]);
+        let t4 = _mm256_unpacklo_ps(r[4], r[5]);
+        let t5 = _mm256_unpackhi_ps(r[4], r[5]);
+        let t6 = _mm256_unpacklo_ps(r[6], r[7]);
+        let t7 = _mm256_unpackhi_ps(r[6], r[7]);
+        let u0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+        let u1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+        let u2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+        let u3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+        let u4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+        let u5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+        let u6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+        let u7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+        let out = [
+            _mm256_permute2f128_ps::<0x20>(u0, u4),
+            _mm256_permute2f128_ps::<0x20>(u1, u5),
+            _mm256_permute2f128_ps::<0x20>(u2, u6),
+            _mm256_permute2f128_ps::<0x20>(u3, u7),
+            _mm256_permute2f128_ps::<0x31>(u0, u4),
+            _mm256_permute2f128_ps::<0x31>(u1, u5),
+            _mm256_permute2f128_ps::<0x31>(u2, u6),
+            _mm256_permute2f128_ps::<0x31>(u3, u7),
+        ];
+        for (k, &v) in out.iter().enumerate() {
+            _mm256_storeu_ps(d.add(k * ldd), v);
         }
     }
 }
@@ -518,16 +576,18 @@ mod tests {
         if !(std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")) {
             return;
         }
-        let (rows, cols, lds, ldd) = (5, 7, 9, 6);
-        let src: Vec<f32> = (0..rows * lds).map(|v| v as f32).collect();
-        let mut dst = vec![-1.0f32; cols * ldd];
-        // SAFETY: the CPU has AVX2 and FMA (checked above).
-        unsafe { transpose(rows, cols, &src, lds, &mut dst, ldd) };
-        for i in 0..rows {
+        for (rows, cols) in [(5, 7), (8, 8), (12, 37), (64, 192), (17, 9)] {
+            let (lds, ldd) = (cols + 2, rows + 1);
+            let src: Vec<f32> = (0..rows * lds).map(|v| v as f32).collect();
+            let mut dst = vec![-1.0f32; cols * ldd];
+            // SAFETY: the CPU has AVX2 and FMA (checked above).
+            unsafe { transpose(rows, cols, &src, lds, &mut dst, ldd) };
             for j in 0..cols {
-                assert_eq!(dst[j * ldd + i], src[i * lds + j]);
+                for i in 0..rows {
+                    assert_eq!(dst[j * ldd + i], src[i * lds + j], "{rows} x {cols}");
+                }
+                assert_eq!(dst[j * ldd + rows], -1.0, "padding left alone");
             }
         }
-        assert_eq!(dst[5], -1.0, "padding left alone");
     }
 }
