@@ -11,8 +11,18 @@
 //! Layout: time-major, the batch innermost (`[t][unit][b]`), every sequence starting from a
 //! zero hidden state, sequences sorted longest first, so that at step `t` the live sequences
 //! are the first `active[t]` and every inner loop is a contiguous run over them (which the
-//! compiler vectorises; on x86-64 CPUs with AVX2 the same code is compiled a second time for
-//! it, picked at run time). Padded steps after an episode's end are not computed at all.
+//! compiler vectorises). Padded steps after an episode's end are not computed at all.
+//!
+//! On x86-64 CPUs with AVX2 and FMA (checked at run time) the passes are compiled a second
+//! time, and each step's matrix products (the gates' `W z` and `W h` over the live
+//! sequences, the head, the gradients carried back through them, and the weight gradients
+//! `dW += dG X^T`) run as register-tiled products (`kernel/blocked.rs`, in AVX-512 registers where
+//! the CPU has them) instead of rows of `axpy`s: at the skirmish's H = 64 this is what an
+//! update's time goes into. They compute the same sums in the same order as the portable
+//! loops (each element's terms in increasing index, fused), so the outputs, losses and the
+//! gradients carried to activations keep the FMA compilation's bits; only the weight
+//! gradients' sums over the batch run in another order (per step and sequence, sequentially,
+//! where the portable loops sum 16 lanes per step): they differ in the last bits.
 //!
 //! Parameters are one flat vector, in the order of [`Dims::params`] (PyTorch's names and
 //! layouts, gate order r, z, n).
