@@ -366,7 +366,7 @@ fn portable_and_dispatched_passes_agree() -> Result<()> {
 
 /// The same at a skirmish's width (H = 64, 42 inputs, 9 actions) on a ragged batch of 70
 /// sequences, so that the dispatched passes' products run whole register tiles and partial
-/// ones in both dimensions.
+/// ones in both dimensions, the dispatched one after an earlier pass on the same tape.
 #[test]
 fn portable_and_dispatched_passes_agree_at_hidden_64() -> Result<()> {
     let dims = Dims {
@@ -392,9 +392,16 @@ fn portable_and_dispatched_passes_agree_at_hidden_64() -> Result<()> {
     let batch = Batch::new(dims.input, &inputs).map_err(anyhow::Error::msg)?;
     let mut grads = Vec::new();
     let mut outs = Vec::new();
-    for portable in [false, true] {
+    // The dispatched passes on a reused tape (after a pass with other gradients, as the
+    // learner reuses it from epoch to epoch), on a fresh one, then the portable passes.
+    for (reused, portable) in [(true, false), (false, false), (false, true)] {
         let mut tape = Tape::default();
         let mut grad = vec![0.0f32; dims.param_count()];
+        if reused {
+            kernel::forward(dims, &params, &batch, &mut tape);
+            tape.dout = tape.out.iter().map(|&y| 3.0 * y + 1.0).collect();
+            kernel::backward(dims, &params, &batch, &mut tape, &mut grad);
+        }
         if portable {
             kernel::forward_portable(dims, &params, &batch, &mut tape);
         } else {
@@ -426,12 +433,20 @@ fn portable_and_dispatched_passes_agree_at_hidden_64() -> Result<()> {
         outs.push(valid);
         grads.push(grad);
     }
-    for (a, b) in outs[0].iter().zip(&outs[1]) {
+    assert_eq!(outs[0], outs[1], "a reused tape changes the outputs");
+    for (k, (a, b)) in grads[0].iter().zip(&grads[1]).enumerate() {
+        assert_eq!(
+            a.to_bits(),
+            b.to_bits(),
+            "a reused tape changes gradient {k}"
+        );
+    }
+    for (a, b) in outs[1].iter().zip(&outs[2]) {
         assert!((a - b).abs() < 1e-5, "outputs {a} vs {b}");
     }
-    let scale = grads[1].iter().fold(0.0f32, |m, g| m.max(g.abs()));
+    let scale = grads[2].iter().fold(0.0f32, |m, g| m.max(g.abs()));
     assert!(scale > 1e-3);
-    for (k, (a, b)) in grads[0].iter().zip(&grads[1]).enumerate() {
+    for (k, (a, b)) in grads[1].iter().zip(&grads[2]).enumerate() {
         assert!((a - b).abs() < 1e-4 * scale, "gradient {k}: {a} vs {b}");
     }
     Ok(())
