@@ -11,8 +11,18 @@
 //! Layout: time-major, the batch innermost (`[t][unit][b]`), every sequence starting from a
 //! zero hidden state, sequences sorted longest first, so that at step `t` the live sequences
 //! are the first `active[t]` and every inner loop is a contiguous run over them (which the
-//! compiler vectorises; on x86-64 CPUs with AVX2 the same code is compiled a second time for
-//! it, picked at run time). Padded steps after an episode's end are not computed at all.
+//! compiler vectorises). Padded steps after an episode's end are not computed at all.
+//!
+//! On x86-64 CPUs with AVX2 and FMA (checked at run time) the passes are compiled a second
+//! time, and each step's matrix products (the gates' `W z` and `W h` over the live
+//! sequences, the head, the gradients carried back through them, and the weight gradients
+//! `dW += dG X^T`) run as register-tiled products (`kernel/blocked.rs`, in AVX-512 registers where
+//! the CPU has them) instead of rows of `axpy`s: at the skirmish's H = 64 this is what an
+//! update's time goes into. They compute the same sums in the same order as the portable
+//! loops (each element's terms in increasing index, fused), so the outputs, losses and the
+//! gradients carried to activations keep the FMA compilation's bits; only the weight
+//! gradients' sums over the batch run in another order (per step and sequence, sequentially,
+//! where the portable loops sum 16 lanes per step): they differ in the last bits.
 //!
 //! Parameters are one flat vector, in the order of [`Dims::params`] (PyTorch's names and
 //! layouts, gate order r, z, n).
@@ -25,6 +35,9 @@
 // The loops walk several parallel slices of one length; indexing them reads more plainly than
 // zipping six iterators, and the slices are cut to that length so that no bounds check remains.
 #![allow(clippy::needless_range_loop)]
+
+#[cfg(target_arch = "x86_64")]
+mod blocked;
 
 /// The shape of a network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -100,6 +113,8 @@ pub struct Batch {
     pub active: Vec<usize>,
     /// Inputs, `[t][i][b]`.
     x: Vec<f32>,
+    /// The same, `[t][b][i]` (for the first layer's weight gradient as one product per step).
+    xt: Vec<f32>,
 }
 
 impl Batch {
@@ -119,6 +134,7 @@ impl Batch {
             input,
             active: Vec::new(),
             x: Vec::new(),
+            xt: Vec::new(),
         }
     }
 
@@ -152,11 +168,13 @@ impl Batch {
             .extend((0..t).map(|step| seqs.iter().filter(|s| s.len() / input > step).count()));
         // Padded cells are never read: the buffer is not cleared.
         self.x.resize(t * input * b, 0.0);
+        self.xt.resize(t * b * input, 0.0);
         for (k, s) in seqs.iter().enumerate() {
             for (step, row) in s.chunks_exact(input).enumerate() {
                 for (i, &v) in row.iter().enumerate() {
                     self.x[(step * input + i) * b + k] = v;
                 }
+                self.xt[(step * b + k) * input..][..input].copy_from_slice(row);
             }
         }
         (self.b, self.t) = (b, t);
@@ -202,6 +220,11 @@ pub struct Tape {
     dh_next: Vec<f32>,
     dy: Vec<f32>,
     dz: Vec<f32>,
+    /// Scratch `[b][H]`: a step's h_{t-1}, z or y, transposed (the blocked passes).
+    ht: Vec<f32>,
+    /// Scratch `[H][b]`: a step's LayerNorm output `y = xhat * w_ln + b_ln` (the blocked
+    /// passes).
+    y: Vec<f32>,
 }
 
 /// Makes `v` hold `n` values without clearing it: for buffers the pass writes at every index
@@ -223,6 +246,41 @@ fn sized(v: &mut Vec<f32>, n: usize) {
 /// The exponential, logistic and tanh of `isa-core`'s policy: branch-free, always inlined,
 /// so that loops over them vectorise here too.
 pub use isa_core::policy::{exp, sigmoid, tanh};
+
+/// [`exp`], bit for bit, with its power of two built from the bits of the rounded
+/// `x log2(e) + 1.5 * 2^23` instead of an `as i32` cast of `k`: a saturating conversion,
+/// which LLVM does not vectorise for AVX2 (eight scalar conversions and NaN checks a vector).
+/// The two agree on every input: `k` is an integer in `[-126, 127]`, and `k + 1.5 * 2^23`
+/// holds it in its low mantissa bits.
+#[inline(always)]
+pub fn exp_vectorised(x: f32) -> f32 {
+    const LOG2E: f32 = core::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    const ROUND: f32 = 12_582_912.0; // 1.5 * 2^23: adding it rounds to an integer
+    let x = x.clamp(-87.0, 88.0);
+    let rounded = x * LOG2E + ROUND;
+    let k = rounded - ROUND;
+    let r = x - k * LN2_HI - k * LN2_LO;
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    let k_int = rounded.to_bits().wrapping_sub(ROUND.to_bits());
+    p * f32::from_bits(k_int.wrapping_add(127) << 23)
+}
+
+/// [`sigmoid`] through [`exp_vectorised`] (the same bits).
+#[inline(always)]
+fn sigmoid_v(x: f32) -> f32 {
+    1.0 / (1.0 + exp_vectorised(-x))
+}
+
+/// [`tanh`] through [`exp_vectorised`] (the same bits).
+#[inline(always)]
+fn tanh_v(x: f32) -> f32 {
+    1.0 - 2.0 / (exp_vectorised(2.0 * x) + 1.0)
+}
 
 /// `a * b + c`, fused when compiled for FMA.
 #[inline(always)]
@@ -291,22 +349,59 @@ pub fn forward(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape) {
         unsafe { forward_avx2(d, p, batch, tape) };
         return;
     }
-    forward_impl::<false>(d, p, batch, tape)
+    forward_impl::<false, false>(d, p, batch, tape)
 }
 
 /// [`forward`] as compiled for any CPU, whatever this one has (for tests and comparisons).
 pub fn forward_portable(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape) {
-    forward_impl::<false>(d, p, batch, tape)
+    forward_impl::<false, false>(d, p, batch, tape)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn forward_avx2(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape) {
-    forward_impl::<true>(d, p, batch, tape)
+    forward_impl::<true, true>(d, p, batch, tape)
+}
+
+/// `C = A B + init` ([`blocked::gemm`]) in a pass compiled with `BLOCKED`.
+///
+/// # Safety
+///
+/// Only in a function compiled for AVX2 and FMA (`BLOCKED` passes are).
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+unsafe fn gemm(
+    m: usize,
+    n: usize,
+    depth: usize,
+    a: blocked::Lhs<'_>,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+    init: blocked::Init<'_>,
+) {
+    // SAFETY: the caller runs on a CPU with AVX2 and FMA.
+    unsafe { blocked::gemm(m, n, depth, a, b, ldb, c, ldc, init) }
+}
+
+/// The passes' matrix products as register-tiled products (x86-64 with AVX2 and FMA only)
+/// rather than rows of `axpy`s: the same sums in the same order (each output element's terms
+/// in increasing index, fused), except the weight gradients', whose terms over the batch are
+/// summed in another order.
+const fn blocked_available() -> bool {
+    cfg!(target_arch = "x86_64")
 }
 
 #[inline(always)]
-fn forward_impl<const FMA: bool>(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape) {
+fn forward_impl<const FMA: bool, const BLOCKED: bool>(
+    d: Dims,
+    p: &[f32],
+    batch: &Batch,
+    tape: &mut Tape,
+) {
+    const { assert!(!BLOCKED || (FMA && blocked_available())) };
     let (ni, nh, no) = (d.input, d.hidden, d.output);
     let (b, t) = (batch.b, batch.t);
     let o = d.offsets();
@@ -324,34 +419,70 @@ fn forward_impl<const FMA: bool>(d: Dims, p: &[f32], batch: &Batch, tape: &mut T
     grown(&mut tape.xp, 3 * nh * b);
     grown(&mut tape.hp, 3 * nh * b);
     grown(&mut tape.row, 2 * b);
+    if BLOCKED {
+        grown(&mut tape.y, nh * b);
+    }
     let hb = nh * b;
     for s in 0..t {
         let bt = batch.active[s];
         let x = &batch.x[s * ni * b..(s + 1) * ni * b];
         // z = relu(W_fc x + b_fc)
         let z = &mut tape.z[s * hb..(s + 1) * hb];
-        for j in 0..nh {
-            let zj = &mut z[j * b..j * b + bt];
-            zj.fill(p[o.fc_b + j]);
-            for i in 0..ni {
-                axpy::<FMA>(zj, p[o.fc_w + j * ni + i], &x[i * b..i * b + bt]);
-            }
-            for v in zj.iter_mut() {
-                *v = v.max(0.0);
+        let (h_prev, h_rest) = tape.h[s * hb..].split_at_mut(hb);
+        #[cfg(target_arch = "x86_64")]
+        if BLOCKED {
+            use blocked::{Init, Lhs};
+            let w = |at: usize, rows: usize, cols: usize| {
+                Lhs::row_major(&p[at..at + rows * cols], cols)
+            };
+            // SAFETY: (the three products) `BLOCKED` passes run on AVX2 and FMA only.
+            unsafe {
+                let fc_b = Init::Bias(&p[o.fc_b..o.fc_b + nh]);
+                gemm(nh, bt, ni, w(o.fc_w, nh, ni), x, b, z, b, fc_b);
+                for j in 0..nh {
+                    for v in &mut z[j * b..j * b + bt] {
+                        *v = v.max(0.0);
+                    }
+                }
+                let (g3, b_ih) = (3 * nh, Init::Bias(&p[o.b_ih..o.b_ih + 3 * nh]));
+                gemm(g3, bt, nh, w(o.w_ih, g3, nh), z, b, &mut tape.xp, b, b_ih);
+                let b_hh = Init::Bias(&p[o.b_hh..o.b_hh + 3 * nh]);
+                gemm(
+                    g3,
+                    bt,
+                    nh,
+                    w(o.w_hh, g3, nh),
+                    h_prev,
+                    b,
+                    &mut tape.hp,
+                    b,
+                    b_hh,
+                );
             }
         }
-        // Gate projections.
-        let (h_prev, h_rest) = tape.h[s * hb..].split_at_mut(hb);
-        for g in 0..3 * nh {
-            let xg = &mut tape.xp[g * b..g * b + bt];
-            xg.fill(p[o.b_ih + g]);
-            for k in 0..nh {
-                axpy::<FMA>(xg, p[o.w_ih + g * nh + k], &z[k * b..k * b + bt]);
+        if !BLOCKED {
+            for j in 0..nh {
+                let zj = &mut z[j * b..j * b + bt];
+                zj.fill(p[o.fc_b + j]);
+                for i in 0..ni {
+                    axpy::<FMA>(zj, p[o.fc_w + j * ni + i], &x[i * b..i * b + bt]);
+                }
+                for v in zj.iter_mut() {
+                    *v = v.max(0.0);
+                }
             }
-            let hg = &mut tape.hp[g * b..g * b + bt];
-            hg.fill(p[o.b_hh + g]);
-            for k in 0..nh {
-                axpy::<FMA>(hg, p[o.w_hh + g * nh + k], &h_prev[k * b..k * b + bt]);
+            // Gate projections.
+            for g in 0..3 * nh {
+                let xg = &mut tape.xp[g * b..g * b + bt];
+                xg.fill(p[o.b_ih + g]);
+                for k in 0..nh {
+                    axpy::<FMA>(xg, p[o.w_ih + g * nh + k], &z[k * b..k * b + bt]);
+                }
+                let hg = &mut tape.hp[g * b..g * b + bt];
+                hg.fill(p[o.b_hh + g]);
+                for k in 0..nh {
+                    axpy::<FMA>(hg, p[o.w_hh + g * nh + k], &h_prev[k * b..k * b + bt]);
+                }
             }
         }
         // The GRU cell. (Every slice below has length `bt`, so that the loops carry no
@@ -372,9 +503,9 @@ fn forward_impl<const FMA: bool>(d: Dims, p: &[f32], batch: &Batch, tape: &mut T
             let ns = &mut tape.n[at..][..bt];
             let hpns = &mut tape.hpn[at..][..bt];
             for q in 0..bt {
-                let r = sigmoid(xr[q] + hr[q]);
-                let u = sigmoid(xu[q] + hu[q]);
-                let n = tanh(xn[q] + r * hn[q]);
+                let r = sigmoid_v(xr[q] + hr[q]);
+                let u = sigmoid_v(xu[q] + hu[q]);
+                let n = tanh_v(xn[q] + r * hn[q]);
                 hw[q] = n + u * (hp[q] - n);
                 rs[q] = r;
                 us[q] = u;
@@ -410,6 +541,21 @@ fn forward_impl<const FMA: bool>(d: Dims, p: &[f32], batch: &Batch, tape: &mut T
         }
         // Head: out = W_head (xhat * w_ln + b_ln) + b_head.
         let out = &mut tape.out[s * no * b..(s + 1) * no * b];
+        #[cfg(target_arch = "x86_64")]
+        if BLOCKED {
+            let y = &mut tape.y;
+            for k in 0..nh {
+                let (w, bias) = (p[o.ln_w + k], p[o.ln_b + k]);
+                for (y, &x) in y[k * b..][..bt].iter_mut().zip(&xhat[k * b..][..bt]) {
+                    *y = x * w + bias;
+                }
+            }
+            let head_w = blocked::Lhs::row_major(&p[o.head_w..o.head_w + no * nh], nh);
+            let head_b = blocked::Init::Bias(&p[o.head_b..o.head_b + no]);
+            // SAFETY: `BLOCKED` passes run on AVX2 and FMA only.
+            unsafe { gemm(no, bt, nh, head_w, y, b, out, b, head_b) };
+            continue;
+        }
         for c in 0..no {
             out[c * b..c * b + bt].fill(p[o.head_b + c]);
         }
@@ -440,28 +586,29 @@ pub fn backward(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape, grad: &mut [
         unsafe { backward_avx2(d, p, batch, tape, grad) };
         return;
     }
-    backward_impl::<false>(d, p, batch, tape, grad)
+    backward_impl::<false, false>(d, p, batch, tape, grad)
 }
 
 /// [`backward`] as compiled for any CPU, whatever this one has (for tests and comparisons).
 pub fn backward_portable(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape, grad: &mut [f32]) {
-    backward_impl::<false>(d, p, batch, tape, grad)
+    backward_impl::<false, false>(d, p, batch, tape, grad)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn backward_avx2(d: Dims, p: &[f32], batch: &Batch, tape: &mut Tape, grad: &mut [f32]) {
-    backward_impl::<true>(d, p, batch, tape, grad)
+    backward_impl::<true, true>(d, p, batch, tape, grad)
 }
 
 #[inline(always)]
-fn backward_impl<const FMA: bool>(
+fn backward_impl<const FMA: bool, const BLOCKED: bool>(
     d: Dims,
     p: &[f32],
     batch: &Batch,
     tape: &mut Tape,
     grad: &mut [f32],
 ) {
+    const { assert!(!BLOCKED || (FMA && blocked_available())) };
     let (ni, nh, no) = (d.input, d.hidden, d.output);
     let (b, t) = (batch.b, batch.t);
     let o = d.offsets();
@@ -472,6 +619,10 @@ fn backward_impl<const FMA: bool>(
     grown(&mut tape.dy, hb);
     grown(&mut tape.dz, hb);
     grown(&mut tape.row, 2 * b);
+    if BLOCKED {
+        grown(&mut tape.ht, b * nh.max(ni));
+        grown(&mut tape.y, hb);
+    }
     // tape.xp / tape.hp hold the gate gradients d(xp) and d(hp) here.
     grown(&mut tape.xp, 3 * hb);
     grown(&mut tape.hp, 3 * hb);
@@ -482,8 +633,51 @@ fn backward_impl<const FMA: bool>(
         let xhat = &tape.xhat[s * hb..(s + 1) * hb];
         let rstd = &tape.rstd[s * b..s * b + bt];
         // Head and LayerNorm's affine part.
+        #[cfg(target_arch = "x86_64")]
+        if BLOCKED {
+            use blocked::{Init, Lhs};
+            let y = &mut tape.y;
+            for k in 0..nh {
+                let (w, bias) = (p[o.ln_w + k], p[o.ln_b + k]);
+                for (y, &x) in y[k * b..][..bt].iter_mut().zip(&xhat[k * b..][..bt]) {
+                    *y = x * w + bias;
+                }
+            }
+            let head_w = &p[o.head_w..o.head_w + no * nh];
+            // SAFETY: (the products and the transpose) `BLOCKED` passes run on AVX2 and FMA.
+            unsafe {
+                let dy = &mut tape.dy;
+                gemm(
+                    nh,
+                    bt,
+                    no,
+                    Lhs::transposed(head_w, nh),
+                    dout,
+                    b,
+                    dy,
+                    b,
+                    Init::Zero,
+                );
+                blocked::transpose(nh, bt, y, b, &mut tape.ht, nh);
+                let gw = &mut grad[o.head_w..o.head_w + no * nh];
+                let dout = Lhs::row_major(dout, b);
+                gemm(no, nh, bt, dout, &tape.ht, nh, gw, nh, Init::Load);
+            }
+            for k in 0..nh {
+                let w = p[o.ln_w + k];
+                let (dy, xk) = (&mut tape.dy[k * b..][..bt], &xhat[k * b..][..bt]);
+                grad[o.ln_w + k] += dot::<FMA>(dy, xk);
+                grad[o.ln_b + k] += sum(dy);
+                for v in dy.iter_mut() {
+                    *v *= w; // now d(xhat)
+                }
+            }
+        }
         let y = &mut tape.row[..bt];
         for k in 0..nh {
+            if BLOCKED {
+                break;
+            }
             let (w, bias) = (p[o.ln_w + k], p[o.ln_b + k]);
             let xk = &xhat[k * b..][..bt];
             for (y, &x) in y.iter_mut().zip(xk) {
@@ -556,6 +750,55 @@ fn backward_impl<const FMA: bool>(
                 dnext[q] = dh * u;
             }
         }
+        let z = &tape.z[s * hb..(s + 1) * hb];
+        #[cfg(target_arch = "x86_64")]
+        if BLOCKED {
+            use blocked::{Init, Lhs};
+            // W^T of a row-major `rows x cols` weight matrix at `at`.
+            let wt = |at: usize, rows: usize, cols: usize| {
+                Lhs::transposed(&p[at..at + rows * cols], cols)
+            };
+            // A `[rows][b]` activation block as the left operand.
+            let act = |v| Lhs::row_major(v, b);
+            let g3 = 3 * nh;
+            for g in 0..g3 {
+                grad[o.b_hh + g] += sum(&tape.hp[g * b..g * b + bt]);
+                grad[o.b_ih + g] += sum(&tape.xp[g * b..g * b + bt]);
+            }
+            // SAFETY: (every product and transpose) `BLOCKED` passes run on AVX2 and FMA only.
+            unsafe {
+                // The gradient carried to h_{t-1}, then the recurrent weights'.
+                let (dhp, dxp) = (&tape.hp[..g3 * b], &tape.xp[..g3 * b]);
+                let dnext = &mut tape.dh_next;
+                gemm(nh, bt, g3, wt(o.w_hh, g3, nh), dhp, b, dnext, b, Init::Load);
+                blocked::transpose(nh, bt, h_prev, b, &mut tape.ht, nh);
+                let gw = &mut grad[o.w_hh..o.w_hh + g3 * nh];
+                gemm(g3, nh, bt, act(dhp), &tape.ht, nh, gw, nh, Init::Load);
+                // The gradient at z, then the input weights'.
+                let dz = &mut tape.dz;
+                gemm(nh, bt, g3, wt(o.w_ih, g3, nh), dxp, b, dz, b, Init::Zero);
+                blocked::transpose(nh, bt, z, b, &mut tape.ht, nh);
+                let gw = &mut grad[o.w_ih..o.w_ih + g3 * nh];
+                gemm(g3, nh, bt, act(dxp), &tape.ht, nh, gw, nh, Init::Load);
+            }
+            // ReLU and the first layer.
+            for j in 0..nh {
+                let dz = &mut tape.dz[j * b..j * b + bt];
+                for (g, &zv) in dz.iter_mut().zip(&z[j * b..j * b + bt]) {
+                    if zv <= 0.0 {
+                        *g = 0.0;
+                    }
+                }
+                grad[o.fc_b + j] += sum(dz);
+            }
+            let xt = &batch.xt[s * b * ni..(s + 1) * b * ni];
+            let gw = &mut grad[o.fc_w..o.fc_w + nh * ni];
+            // SAFETY: as above.
+            unsafe { gemm(nh, ni, bt, act(&tape.dz), xt, ni, gw, ni, Init::Load) };
+        }
+        if BLOCKED {
+            continue;
+        }
         // Recurrent weights, and the gradient carried to h_{t-1}.
         for g in 0..3 * nh {
             let dg = &tape.hp[g * b..g * b + bt];
@@ -570,7 +813,6 @@ fn backward_impl<const FMA: bool>(
             }
         }
         // Input weights, and the gradient at z.
-        let z = &tape.z[s * hb..(s + 1) * hb];
         for k in 0..nh {
             tape.dz[k * b..k * b + bt].fill(0.0);
         }

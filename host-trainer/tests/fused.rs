@@ -364,6 +364,94 @@ fn portable_and_dispatched_passes_agree() -> Result<()> {
     Ok(())
 }
 
+/// The same at a skirmish's width (H = 64, 42 inputs, 9 actions) on a ragged batch of 70
+/// sequences, so that the dispatched passes' products run whole register tiles and partial
+/// ones in both dimensions, the dispatched one after an earlier pass on the same tape.
+#[test]
+fn portable_and_dispatched_passes_agree_at_hidden_64() -> Result<()> {
+    let dims = Dims {
+        input: 42,
+        hidden: 64,
+        output: 9,
+    };
+    let mut rng = Rng::new(13);
+    let params: Vec<f32> = (0..dims.param_count())
+        .map(|_| (rng.next_f32() - 0.5) * 0.4)
+        .collect();
+    let mut lens: Vec<usize> = (0..70).map(|k| 1 + (k * 7) % 23).collect();
+    lens.sort_by_key(|&l| std::cmp::Reverse(l));
+    let seqs: Vec<Vec<f32>> = lens
+        .iter()
+        .map(|&len| {
+            (0..len * dims.input)
+                .map(|_| rng.next_f32() * 4.0 - 2.0)
+                .collect()
+        })
+        .collect();
+    let inputs: Vec<&[f32]> = seqs.iter().map(|s| s.as_slice()).collect();
+    let batch = Batch::new(dims.input, &inputs).map_err(anyhow::Error::msg)?;
+    let mut grads = Vec::new();
+    let mut outs = Vec::new();
+    // The dispatched passes on a reused tape (after a pass with other gradients, as the
+    // learner reuses it from epoch to epoch), on a fresh one, then the portable passes.
+    for (reused, portable) in [(true, false), (false, false), (false, true)] {
+        let mut tape = Tape::default();
+        let mut grad = vec![0.0f32; dims.param_count()];
+        if reused {
+            kernel::forward(dims, &params, &batch, &mut tape);
+            tape.dout = tape.out.iter().map(|&y| 3.0 * y + 1.0).collect();
+            kernel::backward(dims, &params, &batch, &mut tape, &mut grad);
+        }
+        if portable {
+            kernel::forward_portable(dims, &params, &batch, &mut tape);
+        } else {
+            kernel::forward(dims, &params, &batch, &mut tape);
+        }
+        // A gradient at every valid output (padded cells hold zero, as the losses write).
+        tape.dout = vec![0.0; tape.out.len()];
+        for t in 0..batch.t {
+            for o in 0..dims.output {
+                for q in 0..batch.active[t] {
+                    let at = (t * dims.output + o) * batch.b + q;
+                    tape.dout[at] = tape.out[at] - 0.3;
+                }
+            }
+        }
+        if portable {
+            kernel::backward_portable(dims, &params, &batch, &mut tape, &mut grad);
+        } else {
+            kernel::backward(dims, &params, &batch, &mut tape, &mut grad);
+        }
+        let mut valid = Vec::new();
+        for t in 0..batch.t {
+            for o in 0..dims.output {
+                for q in 0..batch.active[t] {
+                    valid.push(tape.out[(t * dims.output + o) * batch.b + q]);
+                }
+            }
+        }
+        outs.push(valid);
+        grads.push(grad);
+    }
+    assert_eq!(outs[0], outs[1], "a reused tape changes the outputs");
+    for (k, (a, b)) in grads[0].iter().zip(&grads[1]).enumerate() {
+        assert_eq!(
+            a.to_bits(),
+            b.to_bits(),
+            "a reused tape changes gradient {k}"
+        );
+    }
+    for (a, b) in outs[1].iter().zip(&outs[2]) {
+        assert!((a - b).abs() < 1e-5, "outputs {a} vs {b}");
+    }
+    let scale = grads[2].iter().fold(0.0f32, |m, g| m.max(g.abs()));
+    assert!(scale > 1e-3);
+    for (k, (a, b)) in grads[1].iter().zip(&grads[2]).enumerate() {
+        assert!((a - b).abs() < 1e-4 * scale, "gradient {k}: {a} vs {b}");
+    }
+    Ok(())
+}
+
 /// A workspace reused across batches (as the learner reuses it across updates) gives exactly
 /// what a fresh one gives: no value of an earlier, larger batch leaks into a later one.
 #[test]
@@ -518,4 +606,33 @@ fn fast_exp_is_accurate_over_the_whole_range() {
     assert!(kernel::exp(-200.0) < 1e-37 && kernel::exp(-200.0) >= 0.0);
     assert!(kernel::exp(200.0) > 1e38 && kernel::exp(200.0).is_finite());
     assert!(kernel::exp(f32::NAN).is_nan());
+}
+
+/// The kernel's vectorisable exponential is isa-core's, bit for bit: on a dense sweep of
+/// [-100, 100], the clamps' edges, the extremes, infinities and zeros.
+#[test]
+fn vectorised_exp_is_isa_cores_bit_for_bit() {
+    let mut xs: Vec<f32> = (-2_000_000..=2_000_000).map(|k| k as f32 * 5e-5).collect();
+    xs.extend([
+        -87.0,
+        88.0,
+        -87.000_01,
+        88.000_01,
+        f32::MAX,
+        f32::MIN,
+        f32::MIN_POSITIVE,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        0.0,
+        -0.0,
+    ]);
+    let mut rng = Rng::new(21);
+    xs.extend((0..200_000).map(|_| f32::from_bits(rng.next_u32())));
+    for x in xs {
+        let (a, b) = (kernel::exp_vectorised(x), kernel::exp(x));
+        assert!(
+            a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
+            "exp({x:e}): {a:e} vs {b:e}"
+        );
+    }
 }
