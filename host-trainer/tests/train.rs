@@ -4,21 +4,9 @@ use host_trainer::config::TrainConfig;
 use host_trainer::task::TaskName;
 use host_trainer::train::{train, TrainOptions};
 
-fn tiny(task: TaskName, agents: usize, steps: usize) -> TrainConfig {
-    let mut cfg = TrainConfig::preset(task);
-    cfg.agents = agents;
-    cfg.scope_transitions = 300;
-    cfg.scope_episodes_per_draw = 1;
-    cfg.num_envs = 2;
-    cfg.buffer_episodes = 4;
-    cfg.episodes_per_update = 2;
-    cfg.update_epochs = 1;
-    cfg.hidden = 4;
-    cfg.test_interval = 300;
-    cfg.test_episodes = 2;
-    cfg.total_steps = steps;
-    cfg
-}
+mod common;
+
+use common::tiny;
 
 #[test]
 fn a_short_run_writes_its_directory() {

@@ -84,22 +84,33 @@ pub fn run_dir_hidden(task: TaskName, n: usize, hidden: usize, tag: &str) -> (Pa
 /// task's preset with `hidden` units, a 300-transition scope phase and a budget of `steps`
 /// env steps (seconds of one core); each episode's first goal, once phase B has found one,
 /// starts phase C. Returns the directory.
+/// A run of `steps` env steps that takes seconds: `agents` agents, 2 environments, updates
+/// of 4 episodes in 1 epoch, hidden size 4, 300 scope transitions, a 2-episode test every 300
+/// steps.
 #[allow(dead_code)]
-pub fn trained_run(task: TaskName, hidden: usize, steps: usize, tag: &str) -> PathBuf {
-    use host_trainer::config::TrainConfig;
-    use host_trainer::train::{train, TrainOptions};
-    let dir = std::env::temp_dir().join(format!("isa-trained-{tag}-{}", std::process::id()));
-    let mut cfg = TrainConfig::preset(task);
+pub fn tiny(task: TaskName, agents: usize, steps: usize) -> host_trainer::config::TrainConfig {
+    let mut cfg = host_trainer::config::TrainConfig::preset(task);
+    cfg.agents = agents;
     cfg.scope_transitions = 300;
     cfg.scope_episodes_per_draw = 1;
     cfg.num_envs = 2;
     cfg.buffer_episodes = 4;
     cfg.episodes_per_update = 2;
     cfg.update_epochs = 1;
-    cfg.hidden = hidden;
-    cfg.test_interval = steps;
+    cfg.hidden = 4;
+    cfg.test_interval = 300;
     cfg.test_episodes = 2;
     cfg.total_steps = steps;
+    cfg
+}
+
+#[allow(dead_code)]
+pub fn trained_run(task: TaskName, hidden: usize, steps: usize, tag: &str) -> PathBuf {
+    use host_trainer::train::{train, TrainOptions};
+    let dir = std::env::temp_dir().join(format!("isa-trained-{tag}-{}", std::process::id()));
+    let mut cfg = tiny(task, task.default_agents(), steps);
+    cfg.hidden = hidden;
+    cfg.test_interval = steps;
     let opts = TrainOptions {
         task,
         seed: 0,
