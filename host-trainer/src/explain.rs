@@ -16,7 +16,7 @@ use crate::config::{Ablation, TrainConfig};
 use crate::eval::{greedy_actions, load, Loaded};
 use crate::export::Which;
 use crate::heatmap::register_fonts;
-use crate::task::action_name;
+use crate::task::action_names;
 use crate::train::agent_input;
 
 /// One agent's step in the log.
@@ -113,6 +113,7 @@ pub fn explain(run: &Path, seed: u64) -> Result<Explanation> {
 
     env.reset(0);
     let a_n = env.n_actions();
+    let names = action_names(scopes.task, a_n);
     let mut prev = vec![a_n; n];
     let mut h = learner.actor.zero_hidden(n)?;
     let (mut state, mut next) = (vec![0.0; env.state_dim()], vec![0.0; env.state_dim()]);
@@ -153,7 +154,7 @@ pub fn explain(run: &Path, seed: u64) -> Result<Explanation> {
             steps.push(AgentStep {
                 step: t,
                 agent: i,
-                action: action_name(scopes.task, a),
+                action: names.get(a).cloned().unwrap_or_else(|| "?".to_string()),
                 touches_common: touches,
                 common: r.map_or(0.0, |r| r.common),
                 special: r.map_or(0.0, |r| r.special),

@@ -17,7 +17,7 @@ use isa_core::rng::Rng;
 use isa_core::scope::{DimSet, Scopes};
 use serde::Serialize;
 
-use crate::task::{action_name, dim_name, make_task, TaskName};
+use crate::task::{action_names, dim_names, make_task, TaskName};
 
 /// Distinct contexts (fixed a_{-i} tuples) one agent's data may hold.
 pub const MAX_CONTEXTS: usize = 512;
@@ -411,8 +411,8 @@ impl ScopeReport {
             n_actions,
             transitions: Vec::new(),
             contexts: Vec::new(),
-            action_names: (0..n_actions).map(|a| action_name(cfg.task, a)).collect(),
-            dim_names: (0..dims).map(|k| dim_name(cfg.task, n_agents, k)).collect(),
+            action_names: action_names(cfg.task, n_actions),
+            dim_names: dim_names(cfg.task, n_agents, dims),
             d_action: (0..n_agents)
                 .map(|i| {
                     (0..n_actions)

@@ -187,25 +187,57 @@ pub fn make_task(task: TaskName, agents: Option<usize>) -> Result<Task> {
 /// A short name for action `a` of `task`: `stay`, `y-1`, ..., `shoot` on the grid;
 /// `noop`, `stop`, `north`, ..., `attack2` in a skirmish.
 pub fn action_name(task: TaskName, a: usize) -> String {
-    match task.kind() {
-        TaskKind::Grid(_) => {
-            const NAMES: [&str; 6] = ["stay", "y-1", "y+1", "x-1", "x+1", "shoot"];
-            NAMES.get(a).copied().unwrap_or("?").to_string()
-        }
-        TaskKind::Skirmish(name) => builtin(name)
-            .and_then(|s| s.action_label(a))
-            .map_or_else(|| "?".to_string(), |l| l.to_string()),
-    }
+    action_label(task, scenario_of(task).as_ref(), a)
+}
+
+/// [`action_name`] of actions `0..n` (a skirmish's scenario parsed once).
+pub fn action_names(task: TaskName, n: usize) -> Vec<String> {
+    let scenario = scenario_of(task);
+    (0..n)
+        .map(|a| action_label(task, scenario.as_ref(), a))
+        .collect()
 }
 
 /// A short name for state dimension `k` of `task` with `n` agents: on the grid `x3`, `y3`
 /// for agent 3's position, `Lx2`/`Ly2` for landmark or lock 2, `shots` for the shot counter;
 /// in a skirmish `a0.health`, `a0.last.attack2`, `e1.health`, ...
 pub fn dim_name(task: TaskName, n: usize, k: usize) -> String {
+    dim_label(task, scenario_of(task).as_ref(), n, k)
+}
+
+/// [`dim_name`] of dimensions `0..dims` (a skirmish's scenario parsed once).
+pub fn dim_names(task: TaskName, n: usize, dims: usize) -> Vec<String> {
+    let scenario = scenario_of(task);
+    (0..dims)
+        .map(|k| dim_label(task, scenario.as_ref(), n, k))
+        .collect()
+}
+
+/// The built-in scenario of a skirmish task; `None` for a grid task.
+fn scenario_of(task: TaskName) -> Option<Scenario> {
+    match task.kind() {
+        TaskKind::Grid(_) => None,
+        TaskKind::Skirmish(name) => builtin(name),
+    }
+}
+
+fn action_label(task: TaskName, scenario: Option<&Scenario>, a: usize) -> String {
+    match task.kind() {
+        TaskKind::Grid(_) => {
+            const NAMES: [&str; 6] = ["stay", "y-1", "y+1", "x-1", "x+1", "shoot"];
+            NAMES.get(a).copied().unwrap_or("?").to_string()
+        }
+        TaskKind::Skirmish(_) => scenario
+            .and_then(|s| s.action_label(a))
+            .map_or_else(|| "?".to_string(), |l| l.to_string()),
+    }
+}
+
+fn dim_label(task: TaskName, scenario: Option<&Scenario>, n: usize, k: usize) -> String {
     let kind = match task.kind() {
         TaskKind::Grid(kind) => kind,
-        TaskKind::Skirmish(name) => {
-            return builtin(name)
+        TaskKind::Skirmish(_) => {
+            return scenario
                 .and_then(|s| s.state_dim_label(k))
                 .map_or_else(|| format!("d{k}"), |l| l.to_string());
         }
@@ -242,6 +274,8 @@ mod tests {
         assert_eq!(action_name(TaskName::M3, 6), "attack0");
         assert_eq!(action_name(TaskName::Shooting, 5), "shoot");
         assert_eq!(dim_name(TaskName::Shooting, 3, 6), "shots");
+        assert_eq!(dim_names(TaskName::M3, 3, 48)[39], "e0.health");
+        assert_eq!(action_names(TaskName::Shooting, 6)[5], "shoot");
         let err = make_task(TaskName::M8, Some(3)).unwrap_err().to_string();
         assert!(err.contains("8m has 8 agents"), "{err}");
     }
