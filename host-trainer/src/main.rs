@@ -170,12 +170,12 @@ struct BenchArgs {
 
 #[derive(clap::Args, Debug)]
 struct TrainArgs {
-    /// The task.
-    #[arg(long, value_enum, default_value_t = TaskName::Navigation)]
-    task: TaskName,
-    /// Seed of everything random in the run.
-    #[arg(long, default_value_t = 0, conflicts_with = "seeds")]
-    seed: u64,
+    /// The task [default: navigation; with --resume, the checkpoint's].
+    #[arg(long, value_enum)]
+    task: Option<TaskName>,
+    /// Seed of everything random in the run [default: 0; with --resume, the checkpoint's].
+    #[arg(long, conflicts_with = "seeds")]
+    seed: Option<u64>,
     /// Several seeds, one run each into OUT/seed-{s}: `0..5` (0 to 4), `0..=4`, or `0,3,7`.
     #[arg(long)]
     seeds: Option<String>,
@@ -205,9 +205,9 @@ struct TrainArgs {
     /// is spent); 0: none.
     #[arg(long, value_name = "STEPS", default_value_t = train::DEFAULT_CHECKPOINT_EVERY)]
     checkpoint_every: usize,
-    /// Continue the stopped run in DIR from its checkpoint, with the run's own --task, --seed,
-    /// --steps and --config (a checkpoint of another run is refused). It ends with the metrics
-    /// of the uninterrupted run.
+    /// Continue the stopped run in DIR from its checkpoint. Its task, seed and configuration
+    /// come from the checkpoint; a flag that says otherwise is refused. It ends with the
+    /// metrics of the uninterrupted run.
     #[arg(long, value_name = "DIR", conflicts_with = "out")]
     resume: Option<PathBuf>,
     /// For tests: stop with an error at the first loop boundary at or after this env step.
@@ -313,9 +313,28 @@ fn run_replay(args: ReplayArgs) -> Result<()> {
 }
 
 fn run_train(args: TrainArgs) -> Result<()> {
-    let mut config = match &args.config {
-        Some(path) => TrainConfig::from_file(args.task, path)?,
-        None => TrainConfig::preset(args.task),
+    // A resumed run is what its checkpoint says it is, unless a flag says otherwise (and
+    // then the checkpoint is refused, naming what differs).
+    let saved = match (&args.resume, &args.seeds) {
+        (Some(dir), None) => Some(train::checkpoint::RunOf::read(dir)?),
+        // A sweep: any seed's checkpoint gives the task and the configuration.
+        (Some(dir), Some(seeds)) => host_trainer::seeds::parse_seeds(seeds)?
+            .into_iter()
+            .map(|s| host_trainer::seeds::seed_dir(dir, s))
+            .find(|d| d.join(train::CHECKPOINT).exists())
+            .map(|d| train::checkpoint::RunOf::read(&d))
+            .transpose()?,
+        (None, _) => None,
+    };
+    let task = args
+        .task
+        .or(saved.as_ref().map(|s| s.task))
+        .unwrap_or(TaskName::Navigation);
+    let seed = args.seed.or(saved.as_ref().map(|s| s.seed)).unwrap_or(0);
+    let mut config = match (&args.config, saved) {
+        (Some(path), _) => TrainConfig::from_file(task, path)?,
+        (None, Some(s)) if s.task == task => s.config,
+        (None, _) => TrainConfig::preset(task),
     };
     if let Some(steps) = args.steps {
         config.total_steps = steps;
@@ -335,16 +354,16 @@ fn run_train(args: TrainArgs) -> Result<()> {
         .transpose()?;
     let seed_name = match &args.seeds {
         Some(_) => "seeds".to_string(),
-        None => args.seed.to_string(),
+        None => seed.to_string(),
     };
     let out = args
         .resume
         .clone()
         .or(args.out.clone())
-        .unwrap_or_else(|| train::default_run_dir(args.task, &method, &seed_name));
+        .unwrap_or_else(|| train::default_run_dir(task, &method, &seed_name));
     let opts = TrainOptions {
-        task: args.task,
-        seed: args.seed,
+        task,
+        seed,
         config,
         out: out.clone(),
         progress: !args.no_progress,

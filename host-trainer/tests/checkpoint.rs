@@ -198,7 +198,12 @@ fn a_stopped_and_resumed_run_ends_as_the_uninterrupted_one() {
 
 #[test]
 fn a_killed_binary_resumes_to_the_uninterrupted_run() {
-    let steps = 3_000;
+    // Long enough to be killed 150 ms after its first checkpoint in an optimised build too.
+    let steps = if cfg!(debug_assertions) {
+        3_000
+    } else {
+        40_000
+    };
     let full = dir("bin-full");
     train_with(&shooting(&full, steps), &every(1_000)).unwrap();
 
@@ -241,7 +246,18 @@ fn a_killed_binary_resumes_to_the_uninterrupted_run() {
     child.kill().unwrap();
     child.wait().unwrap();
     assert!(!run.join("summary.json").exists(), "killed before its end");
-    let out = isa(&["--resume"]).arg(&run).output().unwrap();
+    // The checkpoint says which run it is: no flag repeated.
+    let out = Command::new(env!("CARGO_BIN_EXE_isa"))
+        .args([
+            "train",
+            "--no-progress",
+            "--checkpoint-every",
+            "1000",
+            "--resume",
+        ])
+        .arg(&run)
+        .output()
+        .unwrap();
     assert!(
         out.status.success(),
         "{}",
@@ -380,4 +396,90 @@ fn the_baseline_and_the_unscoped_ablation_resume_too() {
             std::fs::remove_dir_all(d).ok();
         }
     }
+}
+
+#[test]
+fn the_binary_resumes_from_the_checkpoint_alone_and_refuses_a_contrary_flag() {
+    let run = finished_run("cli-flags");
+    let isa = |extra: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_isa"))
+            .args(["train", "--no-progress", "--checkpoint-every", "500"])
+            .args(extra)
+            .arg("--resume")
+            .arg(&run)
+            .output()
+            .unwrap();
+        (
+            out.status.success(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let refused = |extra: &[&str], expected: &str| {
+        let (ok, err) = isa(extra);
+        assert!(!ok, "{extra:?} must be refused");
+        assert!(err.contains(expected), "expected `{expected}` in: {err}");
+    };
+    refused(
+        &["--steps", "5000"],
+        "`total_steps` is 1500 in the checkpoint, 5000 here",
+    );
+    refused(
+        &["--task", "navigation"],
+        "this run is task navigation (seed 0)",
+    );
+    refused(&["--seed", "3"], "this run is task shooting (seed 3)");
+    refused(
+        &["--algo", "ippo"],
+        "`algo` is \"isa\" in the checkpoint, \"ippo\" here",
+    );
+    // The finished run resumed with no flag: it ends as it ended (the last test, after the
+    // last checkpoint, is run again).
+    let before = rows(&run);
+    let (ok, err) = isa(&[]);
+    assert!(ok, "{err}");
+    assert_eq!(rows(&run), before);
+    std::fs::remove_dir_all(&run).ok();
+}
+
+#[test]
+fn a_stopped_sweep_resumes_from_its_seeds_checkpoints() {
+    let full = finished_run("sweep-full");
+    let sweep = dir("sweep");
+    let config = sweep.with_extension("toml");
+    std::fs::write(
+        &config,
+        toml::to_string(&shooting(&sweep, 1_500).config).unwrap(),
+    )
+    .unwrap();
+    let isa = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_isa"))
+            .args(["train", "--no-progress", "--checkpoint-every", "500"])
+            .args(["--seeds", "0..2"])
+            .args(args)
+            .arg(&sweep)
+            .output()
+            .unwrap()
+    };
+    let cfg = config.to_str().unwrap();
+    let stopped = isa(&[
+        "--task",
+        "shooting",
+        "--config",
+        cfg,
+        "--stop-at",
+        "1000",
+        "--out",
+    ]);
+    assert!(!stopped.status.success(), "both seeds were stopped");
+    let resumed = isa(&["--resume"]);
+    assert!(
+        resumed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&resumed.stderr)
+    );
+    assert_same_run(&full, &sweep.join("seed-0"));
+    assert!(sweep.join("seed-1").join("summary.json").exists());
+    std::fs::remove_dir_all(full).ok();
+    std::fs::remove_dir_all(&sweep).ok();
+    std::fs::remove_file(config).ok();
 }

@@ -45,9 +45,9 @@
 //!
 //! # Resume
 //!
-//! `isa train --resume DIR` with the run's own `--task`, `--seed`, `--steps` and `--config`
-//! refuses a checkpoint of another task, seed or configuration (naming the keys that
-//! differ), one whose networks have other shapes, and a damaged or truncated file; it cuts
+//! `isa train --resume DIR` takes the run's task, seed and configuration from the checkpoint
+//! ([`RunOf`]); given another task, seed or configuration by a flag, it refuses the
+//! checkpoint (naming the keys that differ), one whose networks have other shapes, and a damaged or truncated file; it cuts
 //! `metrics.csv` and `metrics.jsonl` back to the rows the checkpoint counts and continues.
 //! The rows then written are the uninterrupted run's, bit for bit, except `sps` (wall
 //! clock); `tests/checkpoint.rs` checks it.
@@ -74,7 +74,7 @@ use super::{
 use crate::config::TrainConfig;
 use crate::ppo::{Learner, Sequence, UpdateStats, ValueNorm};
 use crate::scope::TeamScopes;
-use crate::task::make_task;
+use crate::task::{make_task, TaskName};
 
 /// The checkpoint's file name in the run directory.
 pub const CHECKPOINT: &str = "checkpoint.safetensors";
@@ -595,6 +595,56 @@ fn save(run: &mut Run<'_, '_>) -> Result<()> {
 // Read and restore
 // ---------------------------------------------------------------------------------------------
 
+/// What a run's checkpoint says the run is: its task, seed and configuration. `isa train
+/// --resume DIR` starts from these, so that a run resumes with no flag repeated.
+#[derive(Debug, Clone)]
+pub struct RunOf {
+    pub task: TaskName,
+    pub seed: u64,
+    pub config: TrainConfig,
+}
+
+impl RunOf {
+    /// Reads the checkpoint in `dir` (refused as [`Saved::read`] refuses it: missing, damaged,
+    /// or of a task this build does not know).
+    pub fn read(dir: &Path) -> Result<Self> {
+        let (path, _, state) = load(dir)?;
+        let task = TaskName::from_name(&state.task).with_context(|| {
+            format!(
+                "refusing {}: it is a checkpoint of task `{}`, which this build does not know",
+                path.display(),
+                state.task
+            )
+        })?;
+        Ok(RunOf {
+            task,
+            seed: state.seed,
+            config: state.config,
+        })
+    }
+}
+
+/// The checkpoint of the run in `dir`: its path, bytes and parsed state.
+fn load(dir: &Path) -> Result<(PathBuf, Vec<u8>, State)> {
+    let path = dir.join(CHECKPOINT);
+    let bytes = match fs::read(&path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => bail!(
+            "no checkpoint to resume: {} does not exist (was the run started with \
+             --checkpoint-every 0, or stopped before its first checkpoint?)",
+            path.display()
+        ),
+        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+    };
+    let state = parse(&bytes).with_context(|| {
+        format!(
+            "refusing {}: the file is damaged or truncated",
+            path.display()
+        )
+    })?;
+    Ok((path, bytes, state))
+}
+
 /// A checkpoint read from disk and checked against the run that resumes it.
 pub(super) struct Saved {
     path: PathBuf,
@@ -606,22 +656,7 @@ impl Saved {
     /// Reads `opts.out`'s checkpoint and refuses it unless it is whole and of the same task,
     /// seed and configuration as `opts`.
     pub fn read(opts: &TrainOptions) -> Result<Self> {
-        let path = opts.out.join(CHECKPOINT);
-        let bytes = match fs::read(&path) {
-            Ok(b) => b,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => bail!(
-                "no checkpoint to resume: {} does not exist (was the run started with \
-                 --checkpoint-every 0, or stopped before its first checkpoint?)",
-                path.display()
-            ),
-            Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
-        };
-        let state = parse(&bytes).with_context(|| {
-            format!(
-                "refusing {}: the file is damaged or truncated",
-                path.display()
-            )
-        })?;
+        let (path, bytes, state) = load(&opts.out)?;
         let theirs = format!("task {} (seed {})", state.task, state.seed);
         if state.task != opts.task.name() || state.seed != opts.seed {
             bail!(
