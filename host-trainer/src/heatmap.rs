@@ -65,7 +65,10 @@ pub fn draw(report: &ScopeReport, path: &Path) -> Result<()> {
     let cell_h = (900 / rows).clamp(4, 22) as i32;
     let label_w = 86;
     let top = 64;
-    let bottom = 44;
+    // Dimension names run down under their columns: room for the longest.
+    let dim_px = (cell_w - 2).clamp(7, 11);
+    let longest = report.dim_names.iter().map(|n| n.chars().count()).max();
+    let bottom = 16 + (longest.unwrap_or(0) as i32 * dim_px * 3 / 5).max(28);
     let gap = 40;
     let bar_w = 70;
     let panel_w = cell_w * dims as i32;
@@ -98,7 +101,9 @@ pub fn draw(report: &ScopeReport, path: &Path) -> Result<()> {
         ("pooled: I(X;Y) / mean H (reference)", &report.scores_pooled),
     ];
     let label_font = (FONT, (cell_h - 2).clamp(8, 13)).into_font();
-    let dim_font = (FONT, (cell_w - 4).clamp(7, 11)).into_font();
+    let dim_font = (FONT, dim_px)
+        .into_font()
+        .transform(FontTransform::Rotate90);
     for (p, (name, table)) in panels.iter().enumerate() {
         let x0 = label_w + p as i32 * (panel_w + gap + label_w);
         root.draw(&Text::new(
@@ -144,13 +149,14 @@ pub fn draw(report: &ScopeReport, path: &Path) -> Result<()> {
             ))
             .map_err(err)?;
         }
-        // Dimension names under the columns, thinned out when the cells are narrow.
-        let every = (40 / cell_w).max(1) as usize;
+        // Dimension names down under the columns, thinned out when the cells are narrower
+        // than the text is high.
+        let every = (dim_px / cell_w + 1).max(1) as usize;
         for k in (0..dims).step_by(every) {
-            let x = x0 + k as i32 * cell_w;
+            let x = x0 + k as i32 * cell_w + (cell_w + dim_px) / 2;
             root.draw(&Text::new(
                 report.dim_names[k].clone(),
-                (x, top + panel_h + 4 + (k / every % 2) as i32 * 14),
+                (x, top + panel_h + 4),
                 dim_font.clone(),
             ))
             .map_err(err)?;
@@ -181,7 +187,7 @@ pub fn draw(report: &ScopeReport, path: &Path) -> Result<()> {
     };
     root.draw(&Text::new(
         legend,
-        (bx - 10, top + panel_h.max(100) + 10),
+        (bx, top + panel_h.max(100) + 10),
         (FONT, 11).into_font(),
     ))
     .map_err(err)?;
