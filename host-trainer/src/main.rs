@@ -566,6 +566,7 @@ fn run_plot(args: PlotArgs) -> Result<()> {
         .map(|(label, n)| format!("{label} ({n} runs)"))
         .collect();
     say!("{}: {}", args.out.display(), what.join(", "));
+    say!("\n{}", host_trainer::plot::table(&args.groups)?);
     Ok(())
 }
 

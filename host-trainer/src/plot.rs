@@ -91,6 +91,102 @@ pub fn band(curves: &[Curve]) -> Vec<(f64, f64, f64, f64)> {
         .collect()
 }
 
+/// One run of a group, as `isa plot`'s table shows it (from the raw tests, unsmoothed).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunRow {
+    /// The run directory's name (`seed-0`, ...).
+    pub name: String,
+    /// Env step of the last test.
+    pub last_step: f64,
+    /// Success rate of the last test.
+    pub final_rate: f64,
+    /// First env step whose test reached 0.9.
+    pub first_at_0_9: Option<f64>,
+    /// The run wrote its `summary.json` (it spent its budget).
+    pub finished: bool,
+}
+
+impl RunRow {
+    /// Reads the run in `run`.
+    pub fn read(run: &Path) -> Result<Self> {
+        let curve = read_curve(run)?;
+        let (last_step, final_rate) = *curve.last().context("a curve holds a test")?;
+        Ok(RunRow {
+            name: run
+                .file_name()
+                .map_or_else(|| run.display().to_string(), |n| n.to_string_lossy().into()),
+            last_step,
+            final_rate,
+            first_at_0_9: curve.iter().find(|p| p.1 >= 0.9).map(|p| p.0),
+            finished: run.join("summary.json").exists(),
+        })
+    }
+}
+
+/// A Markdown table of `groups`: one row per group, one cell per run (final success rate,
+/// first env step at 0.9; runs still going say at which step they stand), and the mean final
+/// rate over the group's finished runs.
+pub fn table(groups: &[PathBuf]) -> Result<String> {
+    let mut rows = Vec::new();
+    for g in groups {
+        let runs = group_runs(g)?
+            .iter()
+            .map(|r| RunRow::read(r))
+            .collect::<Result<Vec<_>>>()?;
+        rows.push((group_label(g), runs));
+    }
+    let width = rows.iter().map(|r| r.1.len()).max().unwrap_or(0);
+    let steps = |x: f64| {
+        if x >= 1e6 {
+            format!("{:.2}M", x / 1e6)
+        } else {
+            format!("{:.1}k", x / 1e3)
+        }
+    };
+    let mut out = String::from("| group |");
+    for k in 0..width {
+        out += &format!(" run {} |", k + 1);
+    }
+    out += " mean final (finished runs) |\n|---|";
+    out += &"---|".repeat(width + 1);
+    out.push('\n');
+    for (label, runs) in &rows {
+        out += &format!("| {label} |");
+        for k in 0..width {
+            let Some(r) = runs.get(k) else {
+                out += " |";
+                continue;
+            };
+            let at = r.first_at_0_9.map_or("never".into(), steps);
+            let mut cell = format!(" {}: {:.2}, 0.9 at {at}", r.name, r.final_rate);
+            if !r.finished {
+                cell += &format!(" (running, at {})", steps(r.last_step));
+            }
+            out += &cell;
+            out += " |";
+        }
+        let done: Vec<f64> = runs
+            .iter()
+            .filter(|r| r.finished)
+            .map(|r| r.final_rate)
+            .collect();
+        if done.is_empty() {
+            out += " - |\n";
+        } else {
+            let mean = done.iter().sum::<f64>() / done.len() as f64;
+            out += &format!(" {mean:.2} ({} of {}) |\n", done.len(), runs.len());
+        }
+    }
+    Ok(out)
+}
+
+/// A group's name in the legend and the table: its directory's name.
+fn group_label(g: &Path) -> String {
+    g.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| g.display().to_string())
+}
+
 const COLOURS: [RGBColor; 6] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
@@ -130,11 +226,7 @@ pub fn draw(
             .iter()
             .map(|r| read_curve(r).map(|c| smooth(&c, window)))
             .collect::<Result<Vec<_>>>()?;
-        let label = g
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_else(|| g.display().to_string());
-        series.push((label, runs.len(), band(&curves)));
+        series.push((group_label(g), runs.len(), band(&curves)));
     }
     let x_max = series
         .iter()

@@ -1,6 +1,6 @@
 //! `isa plot`: the band over seeds, the smoothing, the groups, and a picture written.
 
-use host_trainer::plot::{band, draw, group_runs, read_curve, smooth};
+use host_trainer::plot::{band, draw, group_runs, read_curve, smooth, table};
 
 fn run(dir: &std::path::Path, rows: &[(u32, f32)]) {
     std::fs::create_dir_all(dir).unwrap();
@@ -50,5 +50,29 @@ fn bands_smoothing_and_a_picture() {
     std::fs::write(a.join("metrics.csv"), "env_step,test_success_rate\n100,x\n").unwrap();
     let err = read_curve(&a).unwrap_err().to_string();
     assert!(err.contains("line 2"), "{err}");
+    std::fs::remove_dir_all(&root).ok();
+}
+
+#[test]
+fn the_table_gives_each_run_its_final_rate_and_first_step_at_0_9() {
+    let root = std::env::temp_dir().join(format!("isa-plot-table-{}", std::process::id()));
+    let (a, b, c) = (
+        root.join("isa/seed-0"),
+        root.join("isa/seed-1"),
+        root.join("ippo/seed-0"),
+    );
+    run(&a, &[(100, 0.5), (200, 0.9375), (300, 0.875)]);
+    std::fs::write(a.join("summary.json"), "{}").unwrap();
+    run(&b, &[(100, 1.0), (1_500_000, 0.25)]);
+    run(&c, &[(100, 0.0), (200, 0.0)]);
+    std::fs::write(c.join("summary.json"), "{}").unwrap();
+    let got = table(&[root.join("isa"), root.join("ippo")]).unwrap();
+    let want = "\
+| group | run 1 | run 2 | mean final (finished runs) |
+|---|---|---|---|
+| isa | seed-0: 0.88, 0.9 at 0.2k | seed-1: 0.25, 0.9 at 0.1k (running, at 1.50M) | 0.88 (1 of 2) |
+| ippo | seed-0: 0.00, 0.9 at never | | 0.00 (1 of 1) |
+";
+    assert_eq!(got, want);
     std::fs::remove_dir_all(&root).ok();
 }
