@@ -1,5 +1,7 @@
-//! The influence-scope estimate once the data is collected: navigation, 7 agents, 2,400
-//! transitions each, 28 dims, 5 actions, both scorings (target: under 5 ms).
+//! The influence-scope phase (`isa scope`'s collection, then the estimate) on each task with
+//! its preset: the grid tasks (2,000 transitions per agent; the estimate's target on
+//! navigation: under 5 ms), and the skirmish scenarios 3m, 2s_vs_1sc (2-step window) and 8m
+//! (10,000 transitions per agent), the "influence scope" share of ISA's overhead.
 //!
 //! Run: `cargo bench -p host-trainer --bench scope`
 
@@ -9,23 +11,28 @@ use host_trainer::task::{make_task, TaskName};
 
 fn scope_estimate(c: &mut Criterion) {
     let mut group = c.benchmark_group("scope");
-    for (task, agents) in [
-        (TaskName::Navigation, 7),
-        (TaskName::Unlock, 7),
-        (TaskName::Shooting, 3),
+    group.sample_size(10);
+    for task in [
+        TaskName::Navigation,
+        TaskName::Unlock,
+        TaskName::Shooting,
+        TaskName::M3,
+        TaskName::S2Vs1Sc,
+        TaskName::M8,
     ] {
+        let preset = task.scope_preset();
         let cfg = ScopeConfig {
             task,
-            agents,
+            agents: task.default_agents(),
             seed: 0,
             delta: 0.3,
-            transitions: 2_000,
-            episodes_per_draw: 8,
+            transitions: preset.transitions,
+            episodes_per_draw: preset.episodes_per_draw,
             scoring: Scoring::Conditioned,
-            w_bin: 0.05,
-            windows: 1,
+            w_bin: preset.w_bin,
+            windows: preset.windows,
         };
-        let mut env = make_task(task, Some(agents)).expect("a built-in task");
+        let mut env = make_task(task, None).expect("a built-in task");
         let data = collect(&mut env, &cfg).expect("collection succeeds");
         group.bench_function(format!("analyse/{}", task.name()), |b| {
             b.iter(|| analyse(std::hint::black_box(&data), &cfg).expect("scores"))

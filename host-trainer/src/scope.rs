@@ -21,8 +21,10 @@ use crate::task::{action_names, dim_names, make_task, TaskName};
 
 /// Distinct contexts (fixed a_{-i} tuples) one agent's data may hold.
 pub const MAX_CONTEXTS: usize = 512;
-/// Distinct bins of one state dimension's change.
-pub const MAX_BINS: usize = 32;
+/// Distinct bins of one state dimension's change: a dimension in [-1, 1] (a skirmish unit's
+/// position) changes by -2..=2, which w_bin 0.01 cuts into up to 401 bins (a unit's death
+/// zeroes its position: one jump of any size).
+pub const MAX_BINS: usize = 512;
 /// Actions per agent.
 pub const MAX_ACTIONS: usize = 32;
 /// Agents of a team.
@@ -32,7 +34,8 @@ pub const MAX_TRANSITIONS: usize = 1_000_000;
 
 /// The histogram type used for every score.
 pub type Histogram = JointHistogram<MAX_CONTEXTS, MAX_BINS, MAX_ACTIONS>;
-/// The one histogram of the process: 2 MiB, built at compile time in a `static` (isa-core's
+/// The one histogram of the process: 32 MiB of zeros (pages a score never reaches stay
+/// untouched), built at compile time in a `static` (isa-core's
 /// `const fn new`), so it never passes through a stack. Scoring holds the lock for a few
 /// milliseconds.
 static HISTOGRAM: Mutex<Histogram> = Mutex::new(Histogram::new());

@@ -419,3 +419,37 @@ fn skirmish_scopes_find_the_enemy_health_as_the_common_scope() {
         }
     }
 }
+
+/// The large scenarios with their presets (10,000 transitions per agent, w_bin 0.01): a dead
+/// unit's position jumps to 0, so a position's change takes many distinct bins (more than 32
+/// on 8m, which once made the scope phase fail). 8m finds every enemy's health in common;
+/// on 8m_vs_9m and 10m_vs_11m the common scope is enemy health (random play does not bring
+/// every agent within range of every enemy, and D^c is an intersection).
+#[test]
+fn the_large_skirmish_scenarios_fit_the_histogram() {
+    for task in [TaskName::M8, TaskName::M8Vs9M, TaskName::M10Vs11M] {
+        let preset = task.scope_preset();
+        let cfg = ScopeConfig {
+            w_bin: preset.w_bin,
+            windows: preset.windows,
+            transitions: preset.transitions,
+            ..config(task, task.default_agents(), 0, Scoring::Conditioned)
+        };
+        let report = estimate(&cfg).unwrap();
+        let health: Vec<usize> = (0..report.state_dims)
+            .filter(|&k| {
+                report.dim_names[k].starts_with('e') && report.dim_names[k].ends_with(".health")
+            })
+            .collect();
+        assert!(!report.d_c.is_empty(), "{}", task.name());
+        assert!(
+            report.d_c.iter().all(|k| health.contains(k)),
+            "{}: D^c {:?}",
+            task.name(),
+            report.d_c
+        );
+        if task == TaskName::M8 {
+            assert_eq!(report.d_c, health);
+        }
+    }
+}
