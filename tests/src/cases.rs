@@ -11,6 +11,7 @@ use isa_core::rng::Rng;
 use isa_core::scope::{DimSet, Scopes};
 use isa_core::skirmish::{Scenario, Skirmish, SkirmishOptions};
 
+use crate::trace::Decision;
 use crate::{check, check_close, Case, CaseResult};
 
 /// Every case of this module, by name (the host test checks it runs exactly these).
@@ -258,6 +259,21 @@ const TRACE: &[u8] =
 pub fn policy_decisions_match_the_host() -> CaseResult {
     let file = PolicyFile::parse(POLICY).map_err(|_| "the policy file does not parse")?;
     let policy = Policy::<1600, 16, 40>::load(&file).map_err(|_| "the policy does not load")?;
+    play_trace(&policy, |state, input, d| {
+        let action = policy
+            .act(state, input, isa_core::env::ActionMask(d.avail), None)
+            .map_err(|_| "no decision")?;
+        check(action == d.action, "a decision differs from the host's")
+    })
+}
+
+/// Plays the recorded trace through `policy` as a node does: for each decision, the agent's
+/// state (reset at an episode's first step) and the input built from the recorded
+/// observation and goal go to `decide`.
+fn play_trace<const P: usize, const H: usize, const I: usize>(
+    policy: &Policy<P, H, I>,
+    mut decide: impl FnMut(&mut AgentState<H>, &[f32], Decision) -> CaseResult,
+) -> CaseResult {
     let h = *policy.header();
     let trace = crate::trace::Trace::parse(TRACE)?;
     check(
@@ -265,22 +281,26 @@ pub fn policy_decisions_match_the_host() -> CaseResult {
         "the trace's sizes are not the policy's",
     )?;
     check(trace.len() > 20, "too short a trace")?;
-    let mut state = AgentState::<16>::default();
-    let (mut goal, mut obs, mut x) = ([0.0f32; 16], [0.0f32; 32], [0.0f32; 40]);
-    let (goal, obs) = (&mut goal[..trace.goal_len], &mut obs[..trace.obs_dim]);
+    let mut state = AgentState::<H>::default();
+    let (mut goal, mut obs, mut x) = ([0.0f32; 16], [0.0f32; 32], [0.0f32; I]);
+    let goal = goal
+        .get_mut(..trace.goal_len)
+        .ok_or("the trace's goal is too long")?;
+    let obs = obs
+        .get_mut(..trace.obs_dim)
+        .ok_or("the trace's observation is too long")?;
+    let input = x
+        .get_mut(..h.input)
+        .ok_or("the policy's input is too long")?;
     for r in 0..trace.len() {
         let d = trace.decision(r, goal, obs)?;
         if d.first {
             state.reset();
         }
-        let input = &mut x[..h.input];
         policy
             .write_input(trace.agent, &state, obs, goal, input)
             .map_err(|_| "the input does not build")?;
-        let action = policy
-            .act(&mut state, input, isa_core::env::ActionMask(d.avail), None)
-            .map_err(|_| "no decision")?;
-        check(action == d.action, "a decision differs from the host's")?;
+        decide(&mut state, input, d)?;
     }
     Ok(())
 }
@@ -345,25 +365,14 @@ const POLICY_NUMBERS_FNV: u32 = 0xa066_6d32;
 pub fn policy_numbers_match_the_host() -> CaseResult {
     let file = PolicyFile::parse(POLICY).map_err(|_| "the policy file does not parse")?;
     let policy = Policy::<1600, 12, 40>::load(&file).map_err(|_| "the policy does not load")?;
-    let h = *policy.header();
-    let trace = crate::trace::Trace::parse(TRACE)?;
-    let mut state = AgentState::<12>::default();
-    let (mut goal, mut obs, mut x) = ([0.0f32; 16], [0.0f32; 32], [0.0f32; 40]);
-    let (goal, obs) = (&mut goal[..trace.goal_len], &mut obs[..trace.obs_dim]);
     let mut logits = [0.0f32; 8];
-    let logits = logits.get_mut(..h.n_actions).ok_or("too many actions")?;
+    let logits = logits
+        .get_mut(..policy.header().n_actions)
+        .ok_or("too many actions")?;
     let mut fnv = 0x811c_9dc5u32;
-    for r in 0..trace.len() {
-        let d = trace.decision(r, goal, obs)?;
-        if d.first {
-            state.reset();
-        }
-        let input = &mut x[..h.input];
+    play_trace(&policy, |state, input, d| {
         policy
-            .write_input(trace.agent, &state, obs, goal, input)
-            .map_err(|_| "the input does not build")?;
-        policy
-            .forward(&mut state, input, logits)
+            .forward(state, input, logits)
             .map_err(|_| "no forward pass")?;
         state.prev_action = Some(d.action);
         for v in logits.iter().chain(&state.hidden) {
@@ -371,7 +380,8 @@ pub fn policy_numbers_match_the_host() -> CaseResult {
                 fnv = (fnv ^ byte as u32).wrapping_mul(0x0100_0193);
             }
         }
-    }
+        Ok(())
+    })?;
     check(
         fnv == POLICY_NUMBERS_FNV,
         "the forward pass's numbers differ from the host's",
