@@ -44,40 +44,46 @@ pub const GOAL_POLICY: &str = "goal.safetensors";
 pub const GOAL_CAPACITY: usize = 100;
 /// Longest state a goal can have.
 pub const GOAL_DIMS: usize = 256;
-/// Distinct hashed projections one visit counter holds.
+/// Slots of one shard of a visit counter ([`Counts`]).
 pub const COUNTER_SLOTS: usize = 1 << 14;
+/// Shards a visit counter may grow to: 67,108,864 slots, 768 MiB, about 42 million keys.
+pub const MAX_COUNTER_SHARDS: usize = 1 << 12;
 
 type Goals = GoalBuffer<GOAL_CAPACITY, GOAL_DIMS>;
 type Counter = VisitCounter<COUNTER_SLOTS>;
 
-/// Visit counts in one or more isa-core [`VisitCounter`]s ("shards") of [`COUNTER_SLOTS`]
-/// each, a key's shard picked by bits 48.. of its hash (the slot within a shard by its low
-/// bits, so the two are independent). One shard is exactly one `VisitCounter`; the
-/// "w/o influence scope" ablation counts whole states, up to one new key per env step, and
-/// gets enough shards for its budget.
+/// Visit counts in isa-core [`VisitCounter`]s ("shards") of [`COUNTER_SLOTS`] each, a key's
+/// shard picked by bits 48.. of its hash (the slot within a shard by its low bits, so the two
+/// are independent). It starts with one shard and doubles them whenever a shard reaches 5/8
+/// of its slots, moving each key to its shard among the new count: the counts are exact
+/// whatever the number of shards, as the reference's Python dictionaries are (a 3m agent's
+/// position, cooldown and last action take 10,000s of keys in a long exploration, and the
+/// "w/o influence scope" ablation's whole states can be new at every env step). Beyond
+/// [`MAX_COUNTER_SHARDS`] a new key is refused with [`CounterFull`].
 struct Counts {
     shards: Vec<Box<Counter>>,
+    max_shards: usize,
 }
 
 impl Counts {
-    /// Shards for `keys` distinct keys at most about 5/8 full (at least one, a power of two).
-    fn for_keys(keys: usize) -> Self {
-        let shards = keys.div_ceil(COUNTER_SLOTS * 5 / 8).next_power_of_two();
+    /// Keys a shard takes before the shards double.
+    const GROW_AT: usize = COUNTER_SLOTS * 5 / 8;
+
+    /// One empty shard, growing to at most `max_shards` (a power of two).
+    fn new(max_shards: usize) -> Self {
         Counts {
-            shards: (0..shards).map(|_| Box::new(Counter::new())).collect(),
+            shards: vec![Box::new(Counter::new())],
+            max_shards: max_shards.next_power_of_two(),
         }
     }
 
-    /// [`VisitCounter::observe`] in the key's shard.
+    /// [`VisitCounter::observe`] across the shards.
     fn observe(
         &mut self,
         values: &[f32],
         scale: f32,
         scratch: &mut [i32],
     ) -> Result<u32, CounterError> {
-        if let [one] = self.shards.as_mut_slice() {
-            return one.observe(values, scale, scratch);
-        }
         let got = scratch.len();
         let Some(key) = scratch.get_mut(..values.len()) else {
             return Err(CounterError::Quantize(QuantizeError::Len(LenMismatch {
@@ -87,9 +93,7 @@ impl Counts {
             })));
         };
         quantize(values, scale, key)?;
-        let hash = hash_key(key);
-        let shard = hash_shard(hash, self.shards.len());
-        Ok(self.shards[shard].increment_hash(hash)?)
+        Ok(self.add_hash(hash_key(key), 1)?)
     }
 
     /// Every counted key as `(hash, count)`, shard by shard (what a checkpoint stores).
@@ -97,17 +101,37 @@ impl Counts {
         self.shards.iter().flat_map(|s| s.entries())
     }
 
-    /// Forgets every key.
+    /// Forgets every key (the shards stay).
     fn clear(&mut self) {
         for s in &mut self.shards {
             s.clear();
         }
     }
 
-    /// [`VisitCounter::add_hash`] in the hash's shard (a checkpoint's restore).
+    /// [`VisitCounter::add_hash`] in the hash's shard, the shards doubled first if that one
+    /// is 5/8 full (a checkpoint's restore, and every count).
     fn add_hash(&mut self, hash: u64, visits: u32) -> Result<u32, CounterFull> {
-        let shard = hash_shard(hash, self.shards.len());
+        let mut shard = hash_shard(hash, self.shards.len());
+        if self.shards[shard].len() >= Self::GROW_AT && self.shards.len() < self.max_shards {
+            self.grow()?;
+            shard = hash_shard(hash, self.shards.len());
+        }
         self.shards[shard].add_hash(hash, visits)
+    }
+
+    /// Doubles the shards: shard `s`'s keys stay or move to `s + n` by their next hash bit.
+    fn grow(&mut self) -> Result<(), CounterFull> {
+        let n = self.shards.len();
+        self.shards.extend((0..n).map(|_| Box::new(Counter::new())));
+        for s in 0..n {
+            let keys: Vec<(u64, u32)> = self.shards[s].entries().collect();
+            self.shards[s].clear();
+            for (hash, visits) in keys {
+                let to = hash_shard(hash, 2 * n);
+                self.shards[to].add_hash(hash, visits)?;
+            }
+        }
+        Ok(())
     }
 }
 
@@ -379,14 +403,8 @@ impl<'a> Isa<'a> {
         Ok(Isa {
             cfg,
             scopes,
-            // Whole states (no scope) can be new at every step of the budget; the scoped
-            // projections fit one table (a full table stops the run with `CounterFull`).
-            common_counter: Counts::for_keys(if cfg.measures_scope() {
-                1
-            } else {
-                cfg.total_steps
-            }),
-            special_counters: (0..n).map(|_| Counts::for_keys(1)).collect(),
+            common_counter: Counts::new(MAX_COUNTER_SHARDS),
+            special_counters: (0..n).map(|_| Counts::new(MAX_COUNTER_SHARDS)).collect(),
             goals: Box::new(Goals::new(state_dim).map_err(|e| anyhow::anyhow!("{e}"))?),
             scratch: vec![0; state_dim.max(1)],
             proj: Vec::new(),
@@ -1472,16 +1490,16 @@ mod tests {
     }
 
     #[test]
-    fn sharded_counts_equal_one_table() {
-        let mut one = Counts::for_keys(1);
-        let mut many = Counts::for_keys(COUNTER_SLOTS * 4);
-        assert_eq!((one.shards.len(), many.shards.len()), (1, 8));
+    fn growing_counts_stay_exact() {
+        let mut one = Counts::new(1);
+        let mut many = Counts::new(MAX_COUNTER_SHARDS);
         let mut scratch = [0i32; 2];
         let mut rng = Rng::new(5);
-        // More distinct keys than one table holds: the sharded counter keeps counting exactly.
+        // More distinct keys than one table holds: the shards double (1 to 8) and every
+        // count stays exact; a counter kept to one shard counts the same while it has room.
         let mut exact = std::collections::HashMap::new();
-        for t in 0..3 * COUNTER_SLOTS {
-            let v = [rng.below(200) as f32, (t % 150) as f32];
+        for t in 0..4 * COUNTER_SLOTS {
+            let v = [rng.below(1000) as f32, (t % 150) as f32];
             let c = many.observe(&v, 1.0, &mut scratch).unwrap();
             let e = exact.entry((v[0] as i32, v[1] as i32)).or_insert(0);
             *e += 1;
@@ -1490,7 +1508,35 @@ mod tests {
                 assert_eq!(one.observe(&v, 1.0, &mut scratch).unwrap(), c);
             }
         }
-        assert!(exact.len() > COUNTER_SLOTS, "{} keys", exact.len());
+        assert!(exact.len() > 3 * COUNTER_SLOTS, "{} keys", exact.len());
+        assert_eq!(many.shards.len(), 8);
+        assert_eq!(many.entries().count(), exact.len());
+        for (&(a, b), &n) in &exact {
+            let hash = hash_key(&[a, b]);
+            let s = hash_shard(hash, many.shards.len());
+            assert_eq!(many.shards[s].get_hash(hash), n);
+        }
+        // Rebuilt from its entries (a checkpoint), it answers the same.
+        let mut back = Counts::new(MAX_COUNTER_SHARDS);
+        for (h, c) in many.entries() {
+            back.add_hash(h, c).unwrap();
+        }
+        let v = [3.0, 4.0];
+        assert_eq!(
+            back.observe(&v, 1.0, &mut scratch).unwrap(),
+            many.observe(&v, 1.0, &mut scratch).unwrap()
+        );
+        // At its shard limit, a full counter refuses a new key and keeps the old ones.
+        for t in 0.. {
+            let v = [t as f32, -1.0];
+            match one.observe(&v, 1.0, &mut scratch) {
+                Ok(_) => {}
+                Err(CounterError::Full(_)) => break,
+                Err(e) => panic!("{e}"),
+            }
+        }
+        assert_eq!(one.shards.len(), 1);
+        assert_eq!(one.entries().count(), COUNTER_SLOTS);
         let err = many
             .observe(&[1.0, 2.0, 3.0], 1.0, &mut scratch)
             .unwrap_err();

@@ -367,7 +367,7 @@ fn no_checkpoint_is_written_with_every_0() {
 fn the_baseline_and_the_unscoped_ablation_resume_too() {
     use host_trainer::config::{Ablation, Algo};
     // IPPO (no scope phase, team reward) and w/o influence scope, whose whole-state counts
-    // sit in 2 counter shards for an 11,000-step budget; each stopped once and resumed.
+    // grow past one counter shard in an 11,000-step budget; each stopped once and resumed.
     for (algo, ablation, steps) in [
         (Algo::Ippo, Ablation::None, 3_000),
         (Algo::Isa, Ablation::NoScope, 11_000),
