@@ -52,6 +52,34 @@ impl Faults {
     }
 }
 
+/// The faults in force, as a reader wants them: `none`, or the non-zero ones
+/// (`drop 0.10, delay 0.05 (1 to 3 steps)`).
+impl core::fmt::Display for Faults {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        let mut parts = Vec::new();
+        if self.drop > 0.0 {
+            parts.push(format!("drop {:.2}", self.drop));
+        }
+        if self.delay > 0.0 {
+            parts.push(format!(
+                "delay {:.2} (1 to {} steps)",
+                self.delay, self.max_delay
+            ));
+        }
+        if self.duplicate > 0.0 {
+            parts.push(format!("duplicate {:.2}", self.duplicate));
+        }
+        if self.restart > 0.0 {
+            parts.push(format!("restart {:.2}", self.restart));
+        }
+        if parts.is_empty() {
+            f.write_str("none")
+        } else {
+            f.write_str(&parts.join(", "))
+        }
+    }
+}
+
 /// What a link did to the messages sent over it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct LinkStats {

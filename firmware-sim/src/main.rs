@@ -53,8 +53,8 @@ struct Common {
     /// The task (must be the policy's): a grid task or a built-in skirmish scenario.
     #[arg(long, value_parser = task_parser(), default_value = "navigation")]
     task: TaskId,
-    /// Episodes.
-    #[arg(long, default_value_t = 32)]
+    /// Episodes (at least 1).
+    #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
     episodes: u64,
     /// Seed of the goal draws and of the faults.
     #[arg(long, default_value_t = 0)]
@@ -64,19 +64,19 @@ struct Common {
 #[derive(clap::Args, Debug)]
 struct FaultArgs {
     /// Chance that a message is lost.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     drop: f32,
     /// Chance that a message is delayed by 1 to --max-delay steps.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     delay: f32,
     /// Longest delay, in steps.
     #[arg(long, default_value_t = 0)]
     max_delay: u32,
     /// Chance that a message is delivered twice.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     duplicate: f32,
     /// Chance per node and step of a restart (recurrent state lost).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     restart: f32,
 }
 
@@ -93,7 +93,12 @@ struct SweepArgs {
     #[command(flatten)]
     common: Common,
     /// Drop rates to try, comma-separated.
-    #[arg(long, value_delimiter = ',', default_value = "0,0.05,0.1,0.2,0.3,0.5")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "0,0.05,0.1,0.2,0.3,0.5",
+        allow_negative_numbers = true
+    )]
     drops: Vec<f32>,
 }
 
@@ -172,7 +177,7 @@ fn main_inner(out: &mut String) -> Result<(), String> {
             let h = file.header();
             say!(
                 out,
-                "{:?} policy of {}, {} nodes, faults {:?}:",
+                "{:?} policy of {}, {} nodes, faults: {}:",
                 h.kind,
                 h.task,
                 h.n_agents,
@@ -206,6 +211,14 @@ fn main_inner(out: &mut String) -> Result<(), String> {
             let bytes = read(&a.common.policy)?;
             let file = PolicyFile::parse(&bytes)
                 .map_err(|e| format!("{}: {e}", a.common.policy.display()))?;
+            // Every rate is checked before the table starts.
+            for &drop in &a.drops {
+                Faults {
+                    drop,
+                    ..Faults::NONE
+                }
+                .validate()?;
+            }
             say!(
                 out,
                 "| drop rate | success rate | mean return | mean length | stays |"

@@ -179,6 +179,9 @@ pub fn centralised(
     episodes: u64,
     seed: u64,
 ) -> Result<(u64, f64, f64), RunError> {
+    if episodes == 0 {
+        return Err(RunError::Config("a run needs at least one episode".into()));
+    }
     let mut env = make_env(file, task)?;
     let n = env.n_agents();
     let mut policies: Vec<Box<NodePolicy>> = (0..n)
@@ -222,6 +225,9 @@ enum ToNode {
 /// A decentralised run: see the module docs.
 pub fn run(file: &PolicyFile<'_>, task: TaskId, cfg: &RunConfig) -> Result<Report, RunError> {
     cfg.faults.validate().map_err(RunError::Config)?;
+    if cfg.episodes == 0 {
+        return Err(RunError::Config("a run needs at least one episode".into()));
+    }
     let mut env = make_env(file, task)?;
     let n = env.n_agents();
     let h = *file.header();

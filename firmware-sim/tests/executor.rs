@@ -319,3 +319,44 @@ fn a_policy_beyond_the_nodes_capacity_is_refused() {
         );
     }
 }
+
+/// The binary: a bad rate is refused with the range (a negative one too, not taken for a
+/// flag), before any table row; zero episodes are refused; the faults print readably.
+#[test]
+fn the_binary_refuses_bad_settings_and_prints_its_faults() {
+    let dir = std::env::temp_dir().join(format!("fw-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let policy = dir.join("nav.isa");
+    std::fs::write(&policy, NAV).unwrap();
+    let fw = |args: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
+            .args(args)
+            .arg("--policy")
+            .arg(&policy)
+            .output()
+            .unwrap()
+    };
+    for (args, needle) in [
+        (
+            &["run", "--drop", "-0.5"][..],
+            "fault probability drop = -0.5 is not in [0, 1]",
+        ),
+        (
+            &["sweep", "--drops", "0,1.5"][..],
+            "fault probability drop = 1.5 is not in [0, 1]",
+        ),
+        (&["run", "--episodes", "0"][..], "0 is not in 1..="),
+    ] {
+        let out = fw(args);
+        assert!(!out.status.success(), "{args:?} was accepted");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "{args:?}: {err}");
+        assert!(out.stdout.is_empty(), "{args:?} printed a table first");
+    }
+    let out = fw(&["run", "--episodes", "1", "--drop", "0.1"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("faults: drop 0.10:"), "{text}");
+    let out = fw(&["run", "--episodes", "1"]);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("faults: none:"));
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -112,6 +112,9 @@ pub fn greedy_actions(env: &isa_core::task::Task, logits: &[Vec<f32>]) -> Vec<u8
 
 /// Plays `episodes` greedy episodes of run `run`'s `which` policy.
 pub fn eval(run: &Path, which: Which, episodes: u64, seed: u64) -> Result<EvalReport> {
+    if episodes == 0 {
+        bail!("an evaluation needs at least one episode");
+    }
     let Loaded {
         scopes,
         mut env,

@@ -188,25 +188,28 @@ pub fn draw_goal(e: &Explanation, path: &Path) -> Result<()> {
         bail!("nothing to draw");
     }
     let cell = 44i32;
-    let (left, top) = (70i32, 70i32);
-    let w = left + cell * dims as i32 + 20;
-    let h = top + cell * n as i32 + 60;
-    let root = BitMapBackend::new(path, (w as u32, h as u32)).into_drawing_area();
-    root.fill(&WHITE)?;
     let title = format!(
         "{}: the goal state decomposed into the agents' goals (blue D^c, orange D^(i-c))",
         e.task
     );
+    // Dimension names run down above their columns; room for the longest, and for the title.
+    let longest = e.dim_names.iter().map(|s| s.chars().count()).max();
+    let (left, top) = (70i32, 48 + 8 * longest.unwrap_or(0) as i32);
+    let title_w = 10 * title.chars().count() as i32;
+    let w = (left + cell * dims as i32 + 20).max(title_w + 20);
+    let h = top + cell * n as i32 + 20;
+    crate::heatmap::create_picture(path)?;
+    let root = BitMapBackend::new(path, (w as u32, h as u32)).into_drawing_area();
+    root.fill(&WHITE)?;
     root.draw(&Text::new(title, (10, 10), ("sans-serif", 18).into_font()))?;
     let common = RGBColor(120, 170, 220);
     let special = RGBColor(250, 180, 110);
+    let label_font = ("sans-serif", 13)
+        .into_font()
+        .transform(FontTransform::Rotate90);
     for (j, name) in e.dim_names.iter().enumerate().take(dims) {
-        let x = left + cell * j as i32 + 6;
-        root.draw(&Text::new(
-            name.clone(),
-            (x, top - 22),
-            ("sans-serif", 13).into_font(),
-        ))?;
+        let x = left + cell * j as i32 + cell / 2 + 7;
+        root.draw(&Text::new(name.clone(), (x, 42), label_font.clone()))?;
     }
     for i in 0..n {
         let y = top + cell * i as i32;
@@ -230,9 +233,9 @@ pub fn draw_goal(e: &Explanation, path: &Path) -> Result<()> {
             ))?;
             if fill != RGBColor(245, 245, 245) {
                 root.draw(&Text::new(
-                    format!("{}", e.goal[j]),
-                    (x + 8, y + cell / 2 - 8),
-                    ("sans-serif", 14).into_font(),
+                    short(e.goal[j]),
+                    (x + 4, y + cell / 2 - 8),
+                    ("sans-serif", 13).into_font(),
                 ))?;
             }
         }
@@ -240,4 +243,13 @@ pub fn draw_goal(e: &Explanation, path: &Path) -> Result<()> {
     root.present()
         .with_context(|| format!("writing {}", path.display()))?;
     Ok(())
+}
+
+/// A goal value in a cell: whole numbers as they are, others to two decimals.
+fn short(v: f32) -> String {
+    if v.fract() == 0.0 && v.abs() < 1e6 {
+        format!("{}", v + 0.0)
+    } else {
+        format!("{v:.2}")
+    }
 }

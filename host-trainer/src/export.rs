@@ -60,6 +60,12 @@ impl Which {
 impl RunScopes {
     /// Reads `scope.json` of the run directory `run`.
     pub fn read(run: &Path) -> Result<Self> {
+        if !run.is_dir() {
+            bail!(
+                "{} is not a run directory (`isa train --out DIR` makes one)",
+                run.display()
+            );
+        }
         let path = run.join("scope.json");
         let text =
             fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;

@@ -23,6 +23,14 @@ pub fn register_fonts() {
     });
 }
 
+/// Creates (or truncates) the picture file `path`, so that a path that cannot be written is
+/// an error naming it before anything is drawn (plotters' own error prints its internals).
+pub fn create_picture(path: &Path) -> Result<()> {
+    std::fs::File::create(path)
+        .map(drop)
+        .map_err(|e| anyhow!("creating {}: {e}", path.display()))
+}
+
 /// A perceptually ordered colour map (viridis, 9 anchors, linear in between) for `t` in [0, 1].
 pub fn viridis(t: f32) -> RGBColor {
     const ANCHORS: [(u8, u8, u8); 9] = [
@@ -76,6 +84,7 @@ pub fn draw(report: &ScopeReport, path: &Path) -> Result<()> {
     let width = (label_w + panel_w + gap + label_w + panel_w + bar_w + 20) as u32;
     let height = (top + panel_h + bottom) as u32;
 
+    create_picture(path)?;
     let root = BitMapBackend::new(path, (width, height)).into_drawing_area();
     root.fill(&WHITE)
         .map_err(|e| anyhow!("drawing {}: {e}", path.display()))?;

@@ -80,9 +80,9 @@ struct RenderArgs {
     /// Milliseconds per GIF frame (one agent step is 0.5 s of game time).
     #[arg(long, default_value_t = 200)]
     frame_ms: u32,
-    /// Frames of the PNG strip, evenly spaced.
-    #[arg(long, default_value_t = 6)]
-    strip: usize,
+    /// Frames of the PNG strip, evenly spaced (1 to 64).
+    #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u8).range(1..=64))]
+    strip: u8,
 }
 
 #[derive(clap::Args, Debug)]
@@ -125,8 +125,8 @@ struct EvalArgs {
     /// Which policy.
     #[arg(long, value_enum, default_value_t = export::Which::Goal)]
     policy: export::Which,
-    /// Episodes.
-    #[arg(long, default_value_t = 32)]
+    /// Episodes (at least 1).
+    #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
     episodes: u64,
     /// Seed of the goal draws.
     #[arg(long, default_value_t = 0)]
@@ -499,7 +499,7 @@ fn run_render(args: RenderArgs) -> Result<()> {
         seed: args.seed,
         out: args.out.clone(),
         frame_ms: args.frame_ms,
-        strip: args.strip,
+        strip: usize::from(args.strip),
     })?;
     let outcome = if r.won {
         "won"
@@ -532,18 +532,29 @@ fn run_explain(args: ExplainArgs) -> Result<()> {
         if e.success { "success" } else { "no success" },
         e.team_rewards.len()
     );
-    say!("step agent action D^c    R^c   a1*R^(i-c)    R_i");
+    let aw = e
+        .steps
+        .iter()
+        .map(|s| s.action.len())
+        .max()
+        .unwrap_or(0)
+        .max(6);
+    say!(
+        "step agent {:<aw$} D^c    R^c   a1*R^(i-c)    R_i",
+        "action"
+    );
+    // `+ 0.0` prints a negative zero (alpha_1 = 0 times a negative part) as 0.
     for s in &e.steps {
         say!(
-            "{:>4} {:>5} {:<6} {:<4} {:>+7.3}{} {:>+10.3} {:>+7.3}",
+            "{:>4} {:>5} {:<aw$} {:<4} {:>+7.3}{} {:>+10.3} {:>+7.3}",
             s.step,
             s.agent,
             s.action,
             if s.touches_common { "yes" } else { "no" },
-            s.common,
+            s.common + 0.0,
             if s.gated { "*" } else { " " },
-            s.special,
-            s.credit
+            s.special + 0.0,
+            s.credit + 0.0
         );
     }
     say!("(* the common part was withheld: the action cannot move D^c)");
@@ -563,7 +574,7 @@ fn run_plot(args: PlotArgs) -> Result<()> {
     let groups = host_trainer::plot::draw(&args.groups, &args.title, args.smooth, &args.out)?;
     let what: Vec<String> = groups
         .iter()
-        .map(|(label, n)| format!("{label} ({n} runs)"))
+        .map(|(label, n)| format!("{label} ({n} run{})", if *n == 1 { "" } else { "s" }))
         .collect();
     say!("{}: {}", args.out.display(), what.join(", "));
     say!("\n{}", host_trainer::plot::table(&args.groups)?);

@@ -232,6 +232,13 @@ pub fn draw(
         .iter()
         .flat_map(|s| s.2.iter().map(|p| p.0))
         .fold(1.0f64, f64::max);
+    crate::heatmap::create_picture(out)?;
+    // Millions for long runs, thousands for short ones, so that no two ticks read alike.
+    let (unit, decimals, x_desc) = match x_max {
+        x if x >= 1e6 => (1e6, 1, "env steps (millions)"),
+        x if x >= 1e4 => (1e3, 0, "env steps (thousands)"),
+        _ => (1.0, 0, "env steps"),
+    };
     let root = BitMapBackend::new(out, (1000, 600)).into_drawing_area();
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)
@@ -244,9 +251,9 @@ pub fn draw(
         .configure_mesh()
         .light_line_style(RGBColor(240, 240, 240))
         .bold_line_style(RGBColor(215, 215, 215))
-        .x_desc("env steps (millions)")
+        .x_desc(x_desc)
         .y_desc("greedy test success rate")
-        .x_label_formatter(&|x| format!("{:.1}", x / 1e6))
+        .x_label_formatter(&|x| format!("{:.*}", decimals, x / unit))
         .label_style(("sans-serif", 16))
         .axis_desc_style(("sans-serif", 18))
         .draw()?;

@@ -345,6 +345,7 @@ fn limit(frames: &[Frame]) -> usize {
 /// The animation: every frame, `frame_ms` apart (the last one held three times as long).
 fn draw_gif(frames: &[Frame], title: &str, frame_ms: u32, path: &Path) -> Result<usize> {
     register_fonts();
+    crate::heatmap::create_picture(path)?;
     let root = BitMapBackend::gif(path, (PANEL.0, PANEL.1 + 24), frame_ms.max(10))
         .with_context(|| format!("creating {}", path.display()))?
         .into_drawing_area();
@@ -381,6 +382,7 @@ fn draw_strip(frames: &[Frame], title: &str, count: usize, path: &Path) -> Resul
             .collect()
     };
     let w = PANEL.0 * count as u32;
+    crate::heatmap::create_picture(path)?;
     let root = BitMapBackend::new(path, (w, PANEL.1 + 30)).into_drawing_area();
     root.fill(&WHITE)?;
     root.draw(&Text::new(

@@ -157,6 +157,26 @@ fn bad_flags_are_clear_errors() {
             vec!["replay", "--task", "unlock", "--agents", "99"],
             "the unlock task takes at most 50 agents",
         ),
+        (
+            vec!["eval", "--run", "/nonexistent/run"],
+            "/nonexistent/run is not a run directory",
+        ),
+        (
+            vec!["eval", "--run", "/tmp", "--episodes", "0"],
+            "0 is not in 1..=100000000",
+        ),
+        (
+            vec!["render", "--task", "3m", "--strip", "0"],
+            "0 is not in 1..=64",
+        ),
+        (
+            vec!["render", "--task", "3m", "--out", "/nonexistent/dir/e.gif"],
+            "creating /nonexistent/dir/e.gif: No such file or directory",
+        ),
+        (
+            vec!["train", "--resume", "/nonexistent/run"],
+            "no checkpoint to resume: /nonexistent/run/checkpoint.safetensors does not exist",
+        ),
     ] {
         let out = isa(&args, "");
         assert!(!out.status.success(), "{args:?} was accepted");
