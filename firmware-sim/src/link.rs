@@ -53,24 +53,24 @@ impl Faults {
 }
 
 /// The faults in force, as a reader wants them: `none`, or the non-zero ones
-/// (`drop 0.10, delay 0.05 (1 to 3 steps)`).
+/// (`drop 0.1, delay 0.05 (1 to 3 steps)`), each rate as given.
 impl core::fmt::Display for Faults {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         let mut parts = Vec::new();
         if self.drop > 0.0 {
-            parts.push(format!("drop {:.2}", self.drop));
+            parts.push(format!("drop {}", self.drop));
         }
         if self.delay > 0.0 {
             parts.push(format!(
-                "delay {:.2} (1 to {} steps)",
+                "delay {} (1 to {} steps)",
                 self.delay, self.max_delay
             ));
         }
         if self.duplicate > 0.0 {
-            parts.push(format!("duplicate {:.2}", self.duplicate));
+            parts.push(format!("duplicate {}", self.duplicate));
         }
         if self.restart > 0.0 {
-            parts.push(format!("restart {:.2}", self.restart));
+            parts.push(format!("restart {}", self.restart));
         }
         if parts.is_empty() {
             f.write_str("none")

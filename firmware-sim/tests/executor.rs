@@ -355,7 +355,7 @@ fn the_binary_refuses_bad_settings_and_prints_its_faults() {
     }
     let out = fw(&["run", "--episodes", "1", "--drop", "0.1"]);
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(text.contains("faults: drop 0.10:"), "{text}");
+    assert!(text.contains("faults: drop 0.1:"), "{text}");
     let out = fw(&["run", "--episodes", "1"]);
     assert!(String::from_utf8_lossy(&out.stdout).contains("faults: none:"));
     std::fs::remove_dir_all(&dir).ok();

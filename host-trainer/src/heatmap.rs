@@ -194,9 +194,11 @@ pub fn draw(report: &ScopeReport, path: &Path) -> Result<()> {
     } else {
         "red: in D(a) (MI)".to_string()
     };
+    // Right-aligned under the colour bar (about 6.5 px per character at 11 px).
+    let lx = (width as i32 - 6 - 13 * legend.chars().count() as i32 / 2).min(bx);
     root.draw(&Text::new(
         legend,
-        (bx, top + panel_h.max(100) + 10),
+        (lx, top + panel_h.max(100) + 10),
         (FONT, 11).into_font(),
     ))
     .map_err(err)?;

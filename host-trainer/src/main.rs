@@ -317,13 +317,24 @@ fn run_train(args: TrainArgs) -> Result<()> {
     // then the checkpoint is refused, naming what differs).
     let saved = match (&args.resume, &args.seeds) {
         (Some(dir), None) => Some(train::checkpoint::RunOf::read(dir)?),
-        // A sweep: any seed's checkpoint gives the task and the configuration.
-        (Some(dir), Some(seeds)) => host_trainer::seeds::parse_seeds(seeds)?
-            .into_iter()
-            .map(|s| host_trainer::seeds::seed_dir(dir, s))
-            .find(|d| d.join(train::CHECKPOINT).exists())
-            .map(|d| train::checkpoint::RunOf::read(&d))
-            .transpose()?,
+        // A sweep: any seed's readable checkpoint gives the task and the configuration (a
+        // damaged one fails its own seed only, when that seed resumes).
+        (Some(dir), Some(seeds)) => {
+            let found = host_trainer::seeds::parse_seeds(seeds)?
+                .into_iter()
+                .map(|s| host_trainer::seeds::seed_dir(dir, s))
+                .filter(|d| d.join(train::CHECKPOINT).exists())
+                .find_map(|d| train::checkpoint::RunOf::read(&d).ok());
+            if found.is_none() && args.task.is_none() {
+                anyhow::bail!(
+                    "no seed folder of {} holds a readable checkpoint, so nothing says which \
+                     run this sweep is: give its --task (and its other options) to start \
+                     the seeds afresh",
+                    dir.display()
+                );
+            }
+            found
+        }
         (None, _) => None,
     };
     let task = args
@@ -331,7 +342,16 @@ fn run_train(args: TrainArgs) -> Result<()> {
         .or(saved.as_ref().map(|s| s.task))
         .unwrap_or(TaskName::Navigation);
     let seed = args.seed.or(saved.as_ref().map(|s| s.seed)).unwrap_or(0);
+    // A --config file is laid over the checkpoint's configuration when resuming (so that
+    // keys agreeing with the checkpoint pass), else over the task's preset.
     let mut config = match (&args.config, saved) {
+        (Some(path), Some(s)) if s.task == task => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            s.config
+                .overlay(&text)
+                .with_context(|| format!("in {}", path.display()))?
+        }
         (Some(path), _) => TrainConfig::from_file(task, path)?,
         (None, Some(s)) if s.task == task => s.config,
         (None, _) => TrainConfig::preset(task),
@@ -543,7 +563,9 @@ fn run_explain(args: ExplainArgs) -> Result<()> {
         "step agent {:<aw$} D^c    R^c   a1*R^(i-c)    R_i",
         "action"
     );
-    // `+ 0.0` prints a negative zero (alpha_1 = 0 times a negative part) as 0.
+    // A part that rounds to zero prints as +0.000, never -0.000 (alpha_1 = 0 times a
+    // negative special part is a negative zero).
+    let z = |x: f32| if x.abs() < 5e-4 { 0.0 } else { x };
     for s in &e.steps {
         say!(
             "{:>4} {:>5} {:<aw$} {:<4} {:>+7.3}{} {:>+10.3} {:>+7.3}",
@@ -551,10 +573,10 @@ fn run_explain(args: ExplainArgs) -> Result<()> {
             s.agent,
             s.action,
             if s.touches_common { "yes" } else { "no" },
-            s.common + 0.0,
+            z(s.common),
             if s.gated { "*" } else { " " },
-            s.special + 0.0,
-            s.credit + 0.0
+            z(s.special),
+            z(s.credit)
         );
     }
     say!("(* the common part was withheld: the action cannot move D^c)");

@@ -137,7 +137,7 @@ pub fn table(groups: &[PathBuf]) -> Result<String> {
     }
     let width = rows.iter().map(|r| r.1.len()).max().unwrap_or(0);
     let steps = |x: f64| {
-        if x >= 1e6 {
+        if x >= 999_500.0 {
             format!("{:.2}M", x / 1e6)
         } else {
             format!("{:.1}k", x / 1e3)

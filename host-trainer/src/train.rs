@@ -46,7 +46,8 @@ pub const GOAL_CAPACITY: usize = 100;
 pub const GOAL_DIMS: usize = 256;
 /// Slots of one shard of a visit counter ([`Counts`]).
 pub const COUNTER_SLOTS: usize = 1 << 14;
-/// Shards a visit counter may grow to: 67,108,864 slots, 768 MiB, about 42 million keys.
+/// Shards a visit counter may grow to: 67,108,864 slots of 12 bytes (768 MiB; each shard
+/// 192 KiB). At the limit shards fill up to all their slots, lookups slowing past 5/8.
 pub const MAX_COUNTER_SHARDS: usize = 1 << 12;
 
 type Goals = GoalBuffer<GOAL_CAPACITY, GOAL_DIMS>;
@@ -1521,6 +1522,13 @@ mod tests {
         for (h, c) in many.entries() {
             back.add_hash(h, c).unwrap();
         }
+        let sorted = |c: &Counts| {
+            let mut e: Vec<(u64, u32)> = c.entries().collect();
+            e.sort_unstable();
+            e
+        };
+        assert_eq!(back.shards.len(), many.shards.len());
+        assert_eq!(sorted(&back), sorted(&many));
         let v = [3.0, 4.0];
         assert_eq!(
             back.observe(&v, 1.0, &mut scratch).unwrap(),

@@ -366,11 +366,12 @@ fn no_checkpoint_is_written_with_every_0() {
 #[test]
 fn the_baseline_and_the_unscoped_ablation_resume_too() {
     use host_trainer::config::{Ablation, Algo};
-    // IPPO (no scope phase, team reward) and w/o influence scope, whose whole-state counts
-    // grow past one counter shard in an 11,000-step budget; each stopped once and resumed.
-    for (algo, ablation, steps) in [
-        (Algo::Ippo, Ablation::None, 3_000),
-        (Algo::Isa, Ablation::NoScope, 11_000),
+    // IPPO (no scope phase, team reward) and w/o influence scope (whole-state counts);
+    // each stopped once and resumed. (A counter grown to several shards restores through
+    // the same entries; `train.rs`'s `growing_counts_stay_exact` checks that.)
+    for (algo, ablation, steps, stop_at) in [
+        (Algo::Ippo, Ablation::None, 3_000, 1_800),
+        (Algo::Isa, Ablation::NoScope, 11_000, 5_800),
     ] {
         let options = |out: &Path| {
             let mut o = navigation(out, steps);
@@ -382,7 +383,7 @@ fn the_baseline_and_the_unscoped_ablation_resume_too() {
         let (full, cut) = (dir(&format!("full-{tag}")), dir(&format!("cut-{tag}")));
         train_with(&options(&full), &every(1_000)).unwrap();
         let stop = Checkpoints {
-            stop_at: Some(steps / 2 + 300),
+            stop_at: Some(stop_at),
             ..every(1_000)
         };
         train_with(&options(&cut), &stop).unwrap_err();
@@ -432,6 +433,18 @@ fn the_binary_resumes_from_the_checkpoint_alone_and_refuses_a_contrary_flag() {
         &["--algo", "ippo"],
         "`algo` is \"isa\" in the checkpoint, \"ippo\" here",
     );
+    // A --config whose keys agree with the checkpoint passes (it is laid over the
+    // checkpoint's configuration); one that changes a key is refused.
+    let agreeing = run.with_extension("agree.toml");
+    std::fs::write(&agreeing, "total_steps = 1500\n").unwrap();
+    let (ok, err) = isa(&["--config", agreeing.to_str().unwrap()]);
+    assert!(ok, "{err}");
+    std::fs::write(&agreeing, "hidden = 16\n").unwrap();
+    refused(
+        &["--config", agreeing.to_str().unwrap()],
+        "`hidden` is 8 in the checkpoint, 16 here",
+    );
+    std::fs::remove_file(&agreeing).ok();
     // The finished run resumed with no flag: it ends as it ended (the last test, after the
     // last checkpoint, is run again).
     let before = rows(&run);
@@ -461,6 +474,12 @@ fn a_stopped_sweep_resumes_from_its_seeds_checkpoints() {
             .unwrap()
     };
     let cfg = config.to_str().unwrap();
+    // Before any seed has a checkpoint, nothing says which run the sweep is.
+    std::fs::create_dir_all(&sweep).unwrap();
+    let early = isa(&["--resume"]);
+    assert!(!early.status.success());
+    let err = String::from_utf8_lossy(&early.stderr);
+    assert!(err.contains("holds a readable checkpoint"), "{err}");
     let stopped = isa(&[
         "--task",
         "shooting",

@@ -661,7 +661,7 @@ impl Saved {
         if state.task != opts.task.name() || state.seed != opts.seed {
             bail!(
                 "refusing {}: it is a checkpoint of {theirs}, this run is task {} (seed {}); \
-                 resume with the run's own --task and --seed",
+                 resume without --task and --seed (the checkpoint gives them)",
                 path.display(),
                 opts.task.name(),
                 opts.seed
@@ -670,8 +670,8 @@ impl Saved {
         let diff = config_diff(&state.config, &opts.config)?;
         if !diff.is_empty() {
             bail!(
-                "refusing {}: it was written with another configuration ({}); resume with the \
-                 run's own --steps and --config",
+                "refusing {}: it was written with another configuration ({}); resume without \
+                 the flags that change it (the checkpoint gives the run's configuration)",
                 path.display(),
                 diff.join(", ")
             );
