@@ -241,3 +241,31 @@ fn several_seeds_go_into_one_folder() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Every built-in task trains end to end at its preset's shapes (tiny budgets): the scope
+/// phase, exploration and the summary, with no capacity or dimension error (8m once failed
+/// in its scope phase, and its visit counters filled later on).
+#[test]
+fn every_builtin_task_trains() {
+    for task in TaskName::ALL {
+        let dir = std::env::temp_dir().join(format!(
+            "isa-train-every-{}-{}",
+            task.name(),
+            std::process::id()
+        ));
+        let mut config = tiny(task, task.default_agents(), 0);
+        config.total_steps = config.scope_transitions * config.agents + 1_000;
+        let opts = TrainOptions {
+            task,
+            seed: 0,
+            config,
+            out: dir.clone(),
+            progress: false,
+            shared_bars: None,
+        };
+        let s = train(&opts).unwrap_or_else(|e| panic!("{}: {e:#}", task.name()));
+        assert!(s.env_steps >= opts.config.total_steps, "{}", task.name());
+        assert!(dir.join("summary.json").exists());
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
