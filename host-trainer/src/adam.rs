@@ -35,7 +35,7 @@
 //! # Ok(()) }
 //! ```
 
-use anyhow::{bail, Context, Result};
+use crate::error::{bail, err, Context, Result};
 use candle_core::{backprop::GradStore, DType, Tensor, Var};
 use candle_nn::{ParamsAdamW, VarMap};
 
@@ -60,7 +60,7 @@ impl Adam {
         let data = vars
             .data()
             .lock()
-            .map_err(|_| anyhow::anyhow!("a parameter lock was poisoned"))?;
+            .map_err(|_| err!("a parameter lock was poisoned"))?;
         let mut named: Vec<(String, Var)> = data
             .iter()
             .filter(|(_, v)| v.dtype().is_float())

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use anyhow::{bail, Context, Result};
+use crate::error::{bail, err, Context, Result};
 use serde::{Deserialize, Serialize};
 
 use crate::task::TaskName;
@@ -238,7 +238,7 @@ impl TrainConfig {
         }
         let cfg: TrainConfig = toml::Value::Table(merged)
             .try_into()
-            .map_err(|e: toml::de::Error| anyhow::anyhow!("{}", e.to_string().trim()))?;
+            .map_err(|e: toml::de::Error| err!("{}", e.to_string().trim()))?;
         cfg.validate()?;
         Ok(cfg)
     }

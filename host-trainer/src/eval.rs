@@ -9,7 +9,7 @@
 
 use std::path::Path;
 
-use anyhow::{anyhow, bail, Context, Result};
+use crate::error::{bail, err, Context, Result};
 use candle_core::Tensor;
 use isa_core::env::MultiAgentEnv;
 use isa_core::rng::Rng;
@@ -66,7 +66,7 @@ pub fn load(run: &Path, which: Which) -> Result<Loaded> {
         .with_context(|| format!("reading {}", path.display()))?;
     let fc = tensors
         .get("actor.fc.weight")
-        .ok_or_else(|| anyhow!("{}: no actor.fc.weight", path.display()))?;
+        .ok_or_else(|| err!("{}: no actor.fc.weight", path.display()))?;
     let (hidden, width) = fc.dims2()?;
     let expected = env.obs_dim() + a_n + n + goal_len;
     if width != expected {
@@ -80,7 +80,7 @@ pub fn load(run: &Path, which: Which) -> Result<Loaded> {
     learner
         .actor_vars
         .load(&path)
-        .map_err(|e| anyhow!("loading {}: {e}", path.display()))?;
+        .map_err(|e| err!("loading {}: {e}", path.display()))?;
     let goals = read_goals(run, which, scopes.state_dim)?;
     Ok(Loaded {
         scopes,

@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use anyhow::{anyhow, bail, Context, Result};
+use crate::error::{bail, err, Context, Result};
 use isa_core::env::MultiAgentEnv;
 use isa_core::goal::goal_reward;
 use isa_core::scope::DimSet;
@@ -62,7 +62,7 @@ pub struct Explanation {
 }
 
 fn set(dims: &[usize]) -> Result<DimSet> {
-    DimSet::from_dims(dims).map_err(|e| anyhow!("a scope dimension: {e}"))
+    DimSet::from_dims(dims).map_err(|e| err!("a scope dimension: {e}"))
 }
 
 /// One greedy episode of run `run`'s goal-conditioned policy, the goal drawn as `isa eval`

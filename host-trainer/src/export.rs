@@ -9,7 +9,7 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use anyhow::{anyhow, bail, Context, Result};
+use crate::error::{bail, err, Context, Result};
 use candle_core::Device;
 use isa_core::env::MultiAgentEnv;
 use isa_core::policy::{encode, param_layout, PolicyHeader, PolicyKind, PAD};
@@ -74,12 +74,12 @@ impl RunScopes {
         let dims = |v: &Value, what: &str| -> Result<Vec<usize>> {
             let list = v
                 .as_array()
-                .ok_or_else(|| anyhow!("{}: {what} is not a list", path.display()))?;
+                .ok_or_else(|| err!("{}: {what} is not a list", path.display()))?;
             let mut out = Vec::with_capacity(list.len());
             for d in list {
                 let d = d
                     .as_u64()
-                    .ok_or_else(|| anyhow!("{}: {what} holds a non-index", path.display()))?;
+                    .ok_or_else(|| err!("{}: {what} holds a non-index", path.display()))?;
                 out.push(d as usize);
             }
             out.sort_unstable();
@@ -95,13 +95,13 @@ impl RunScopes {
         };
         let state_dim = v["state_dims"]
             .as_u64()
-            .ok_or_else(|| anyhow!("{}: no state_dims", path.display()))?
+            .ok_or_else(|| err!("{}: no state_dims", path.display()))?
             as usize;
         let d_c = dims(&v["d_c"], "d_c")?;
         let per_agent = |key: &str| -> Result<Vec<Vec<usize>>> {
             v[key]
                 .as_array()
-                .ok_or_else(|| anyhow!("{}: no {key}", path.display()))?
+                .ok_or_else(|| err!("{}: no {key}", path.display()))?
                 .iter()
                 .map(|a| dims(a, key))
                 .collect()
@@ -110,12 +110,12 @@ impl RunScopes {
         let d_i = per_agent("d_i")?;
         let d_action = v["d_action"]
             .as_array()
-            .ok_or_else(|| anyhow!("{}: no d_action", path.display()))?
+            .ok_or_else(|| err!("{}: no d_action", path.display()))?
             .iter()
             .map(|agent| {
                 agent
                     .as_array()
-                    .ok_or_else(|| anyhow!("{}: d_action is not a list of lists", path.display()))?
+                    .ok_or_else(|| err!("{}: d_action is not a list of lists", path.display()))?
                     .iter()
                     .map(|a| dims(a, "d_action"))
                     .collect::<Result<Vec<_>>>()
@@ -289,7 +289,7 @@ pub fn export(run: &Path, which: Which) -> Result<(PolicyHeader, Vec<u8>)> {
     let get = |name: &str| {
         tensors
             .get(&format!("actor.{name}"))
-            .ok_or_else(|| anyhow!("{}: no tensor actor.{name}", path.display()))
+            .ok_or_else(|| err!("{}: no tensor actor.{name}", path.display()))
     };
     let (hidden, input) = get("fc.weight")?.dims2()?;
     let (actions, _) = get("head.weight")?.dims2()?;
@@ -335,7 +335,7 @@ pub fn export(run: &Path, which: Which) -> Result<(PolicyHeader, Vec<u8>)> {
     let flat: Vec<f32> = goals.into_iter().flatten().collect();
     let mut bytes = vec![0u8; header.file_len()];
     encode(&header, &indices, &flat, &weights, &mut bytes)
-        .map_err(|e| anyhow!("encoding the policy: {e}"))?;
+        .map_err(|e| err!("encoding the policy: {e}"))?;
     Ok((header, bytes))
 }
 

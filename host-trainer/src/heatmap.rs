@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::sync::Once;
 
-use anyhow::{anyhow, Result};
+use crate::error::{err, Result};
 use plotters::prelude::*;
 use plotters::style::{register_font, FontStyle};
 
@@ -28,7 +28,7 @@ pub fn register_fonts() {
 pub fn create_picture(path: &Path) -> Result<()> {
     std::fs::File::create(path)
         .map(drop)
-        .map_err(|e| anyhow!("creating {}: {e}", path.display()))
+        .map_err(|e| err!("creating {}: {e}", path.display()))
 }
 
 /// A perceptually ordered colour map (viridis, 9 anchors, linear in between) for `t` in [0, 1].
@@ -65,9 +65,7 @@ pub fn draw(report: &ScopeReport, path: &Path) -> Result<()> {
     let dims = report.state_dims;
     let rows = n_agents * n_actions;
     if rows == 0 || dims == 0 {
-        return Err(anyhow!(
-            "nothing to draw: {rows} rows and {dims} dimensions"
-        ));
+        return Err(err!("nothing to draw: {rows} rows and {dims} dimensions"));
     }
     let cell_w = (720 / dims).clamp(4, 28) as i32;
     let cell_h = (900 / rows).clamp(4, 22) as i32;
@@ -87,7 +85,7 @@ pub fn draw(report: &ScopeReport, path: &Path) -> Result<()> {
     create_picture(path)?;
     let root = BitMapBackend::new(path, (width, height)).into_drawing_area();
     root.fill(&WHITE)
-        .map_err(|e| anyhow!("drawing {}: {e}", path.display()))?;
+        .map_err(|e| err!("drawing {}: {e}", path.display()))?;
     let c = &report.config;
     let title = format!(
         "Influence scores of {} ({} agents, seed {}, {} transitions per agent)",
@@ -96,7 +94,7 @@ pub fn draw(report: &ScopeReport, path: &Path) -> Result<()> {
         c.seed,
         report.transitions.iter().min().copied().unwrap_or(0)
     );
-    let err = |e: DrawingAreaErrorKind<_>| anyhow!("drawing {}: {e:?}", path.display());
+    let err = |e: DrawingAreaErrorKind<_>| err!("drawing {}: {e:?}", path.display());
     root.draw(&Text::new(
         title,
         (label_w, 8),
@@ -203,6 +201,6 @@ pub fn draw(report: &ScopeReport, path: &Path) -> Result<()> {
     ))
     .map_err(err)?;
     root.present()
-        .map_err(|e| anyhow!("writing {}: {e}", path.display()))?;
+        .map_err(|e| err!("writing {}: {e}", path.display()))?;
     Ok(())
 }

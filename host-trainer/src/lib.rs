@@ -11,10 +11,12 @@
 //! - [`plot`]: learning curves over seeds;
 //! - [`explain`]: one episode's credit log and its goal's decomposition;
 //! - [`seeds`]: one configuration over several seeds into one folder;
-//! - [`render`]: a skirmish episode drawn as a GIF or a PNG strip.
+//! - [`render`]: a skirmish episode drawn as a GIF or a PNG strip;
+//! - [`error`]: the library's [`Error`] and [`Result`].
 
 pub mod adam;
 pub mod config;
+pub mod error;
 pub mod eval;
 pub mod explain;
 pub mod export;
@@ -30,3 +32,5 @@ pub mod scope;
 pub mod seeds;
 pub mod task;
 pub mod train;
+
+pub use error::{Error, Result};

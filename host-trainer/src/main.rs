@@ -309,7 +309,7 @@ fn run_replay(args: ReplayArgs) -> Result<()> {
     let mut env = make_task(args.task, args.agents)?;
     let stdin = io::stdin();
     let stdout = io::stdout();
-    replay::run(&mut env, stdin.lock(), stdout.lock())
+    Ok(replay::run(&mut env, stdin.lock(), stdout.lock())?)
 }
 
 fn run_train(args: TrainArgs) -> Result<()> {
@@ -647,11 +647,14 @@ fn run_export(args: ExportArgs) -> Result<()> {
     Ok(())
 }
 
-/// Whether `e` comes from writing to a closed pipe (`isa scope | head`): not a failure.
+/// Whether `e` comes from writing to a closed pipe (`isa scope | head`): not a failure. The
+/// write failed here (an `io::Error` in the chain) or in the library (its `Error`'s own test).
 fn is_broken_pipe(e: &anyhow::Error) -> bool {
     e.chain().any(|c| {
         c.downcast_ref::<std::io::Error>()
             .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+            || c.downcast_ref::<host_trainer::Error>()
+                .is_some_and(host_trainer::Error::is_broken_pipe)
     })
 }
 

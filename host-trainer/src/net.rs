@@ -8,7 +8,7 @@
 //! Parameters are registered under stable names (`{role}.fc.weight`, `{role}.gru.weight_ih_l0`,
 //! `{role}.norm.weight`, `{role}.head.bias`, ...) so that checkpoints keep their keys.
 
-use anyhow::{bail, Result};
+use crate::error::{bail, Result};
 use candle_core::D;
 
 use crate::kernel::Dims;

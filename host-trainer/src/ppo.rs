@@ -9,7 +9,7 @@
 //! - advantages are normalised over the valid steps of the batch;
 //! - value targets are normalised by running statistics (MAPPO's `ValueNorm`).
 
-use anyhow::{bail, Result};
+use crate::error::{bail, err, Result};
 use candle_core::{backprop::GradStore, DType, Device, Tensor, Var, D};
 use candle_nn::{ParamsAdamW, VarMap};
 use isa_core::rng::Rng;
@@ -466,21 +466,20 @@ impl Learner {
             let data = vars
                 .data()
                 .lock()
-                .map_err(|_| anyhow::anyhow!("a parameter lock was poisoned"))?;
+                .map_err(|_| err!("a parameter lock was poisoned"))?;
             for (name, var) in data.iter() {
                 tensors.insert(name.clone(), var.as_tensor().clone());
             }
         }
         let tmp = path.with_extension("safetensors.tmp");
         candle_core::safetensors::save(&tensors, &tmp)
-            .map_err(|e| anyhow::anyhow!("writing {}: {e}", tmp.display()))?;
+            .map_err(|e| err!("writing {}: {e}", tmp.display()))?;
         // On disk before the rename, so that not even a power loss leaves a torn file.
         std::fs::File::open(&tmp)
             .and_then(|f| f.sync_all())
-            .map_err(|e| anyhow::anyhow!("syncing {}: {e}", tmp.display()))?;
-        std::fs::rename(&tmp, path).map_err(|e| {
-            anyhow::anyhow!("renaming {} to {}: {e}", tmp.display(), path.display())
-        })?;
+            .map_err(|e| err!("syncing {}: {e}", tmp.display()))?;
+        std::fs::rename(&tmp, path)
+            .map_err(|e| err!("renaming {} to {}: {e}", tmp.display(), path.display()))?;
         Ok(())
     }
 
@@ -533,7 +532,7 @@ impl Learner {
             });
         data.batch
             .refill(input, &inputs)
-            .map_err(anyhow::Error::msg)?;
+            .map_err(crate::Error::Message)?;
         let batch = &data.batch;
         // GAE per sequence, then advantages normalised over every real step.
         let mut advantages: Vec<Vec<f32>> = Vec::with_capacity(order.len());
@@ -639,7 +638,7 @@ impl Learner {
 
 fn lock(work: &Mutex<Workspace>) -> Result<std::sync::MutexGuard<'_, Workspace>> {
     work.lock()
-        .map_err(|_| anyhow::anyhow!("a PPO workspace lock was poisoned"))
+        .map_err(|_| err!("a PPO workspace lock was poisoned"))
 }
 
 /// Scales the gradients of `vars` in `grads` so that their joint L2 norm is at most

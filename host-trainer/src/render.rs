@@ -10,7 +10,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{anyhow, bail, Context, Result};
+use crate::error::{bail, err, Context, Error, Result};
 use isa_core::env::MultiAgentEnv;
 use isa_core::rng::Rng;
 use isa_core::skirmish::{Skirmish, Unit};
@@ -82,7 +82,7 @@ pub fn render(opts: &RenderOptions) -> Result<Rendered> {
         );
     }
     let (frames, player) = play(opts)?;
-    let last = frames.last().ok_or_else(|| anyhow!("no frame"))?;
+    let last = frames.last().ok_or_else(|| err!("no frame"))?;
     let info = last.battle.info();
     let team_return = frames.iter().map(|f| f.reward).sum();
     let title = format!("{} ({player}, seed {})", opts.task.name(), opts.seed);
@@ -347,6 +347,7 @@ fn draw_gif(frames: &[Frame], title: &str, frame_ms: u32, path: &Path) -> Result
     register_fonts();
     crate::heatmap::create_picture(path)?;
     let root = BitMapBackend::gif(path, (PANEL.0, PANEL.1 + 24), frame_ms.max(10))
+        .map_err(|e| Error::draw(&e))
         .with_context(|| format!("creating {}", path.display()))?
         .into_drawing_area();
     let (limit, view) = (limit(frames), view(frames));

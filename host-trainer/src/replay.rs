@@ -3,7 +3,7 @@
 
 use std::io::{BufRead, Write};
 
-use anyhow::{bail, Context, Result};
+use crate::error::{bail, Context, Result};
 use isa_core::env::MultiAgentEnv;
 use serde::Serialize;
 

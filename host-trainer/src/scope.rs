@@ -10,7 +10,7 @@ use std::collections::HashMap;
 use std::io::Write;
 use std::sync::Mutex;
 
-use anyhow::{bail, Context, Result};
+use crate::error::{bail, Context, Result};
 use isa_core::env::MultiAgentEnv;
 use isa_core::mi::{self, ActionScore, JointHistogram, Rollout, ScoreConfig, NO_ACTION};
 use isa_core::rng::Rng;

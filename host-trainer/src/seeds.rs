@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
-use anyhow::{bail, Context, Result};
+use crate::error::{bail, err, Context, Result};
 use indicatif::MultiProgress;
 
 use crate::train::checkpoint::CHECKPOINT;
@@ -117,7 +117,7 @@ pub fn run(
         .iter()
         .zip(results)
         .map(|(&seed, r)| {
-            let r = r.unwrap_or_else(|| Err(anyhow::anyhow!("seed {seed} did not run")));
+            let r = r.unwrap_or_else(|| Err(err!("seed {seed} did not run")));
             (seed, r)
         })
         .collect()

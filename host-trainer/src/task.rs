@@ -2,7 +2,7 @@
 //! their actions and state dimensions: the three grid tasks and the five skirmish scenarios
 //! of the paper (`isa_core::skirmish`, our light StarCraft-style simulator, not SMAC).
 
-use anyhow::{anyhow, bail, Result};
+use crate::error::{bail, err, Result};
 use isa_core::grid::{GridTask, GridTaskKind};
 use isa_core::skirmish::{Scenario, Skirmish, SkirmishOptions};
 use isa_core::task::{Task, TaskId};
@@ -167,12 +167,12 @@ pub fn make_task(task: TaskName, agents: Option<usize>) -> Result<Task> {
         TaskKind::Grid(kind) => {
             let n = agents.unwrap_or(kind.default_agents());
             Ok(GridTask::new(kind, n)
-                .map_err(|e| anyhow!("--agents {n}: {e}"))?
+                .map_err(|e| err!("--agents {n}: {e}"))?
                 .into())
         }
         TaskKind::Skirmish(name) => {
             let scenario = builtin(name)
-                .ok_or_else(|| anyhow!("the built-in scenario `{name}` does not parse"))?;
+                .ok_or_else(|| err!("the built-in scenario `{name}` does not parse"))?;
             if let Some(n) = agents.filter(|&n| n != scenario.n_agents()) {
                 bail!(
                     "--agents {n}: the scenario {name} has {} agents",

@@ -13,7 +13,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use anyhow::{bail, Context, Result};
+use crate::error::{bail, err, Context, Result};
 use candle_core::Tensor;
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use isa_core::counter::{
@@ -44,7 +44,7 @@ pub const GOAL_POLICY: &str = "goal.safetensors";
 pub const GOAL_CAPACITY: usize = 100;
 /// Longest state a goal can have.
 pub const GOAL_DIMS: usize = 256;
-/// Slots of one shard of a visit counter ([`Counts`]).
+/// Slots of one shard of a visit counter (`Counts`).
 pub const COUNTER_SLOTS: usize = 1 << 14;
 /// Shards a visit counter may grow to: 67,108,864 slots of 12 bytes (768 MiB; each shard
 /// 192 KiB). At the limit shards fill up to all their slots, lookups slowing past 5/8.
@@ -406,7 +406,7 @@ impl<'a> Isa<'a> {
             scopes,
             common_counter: Counts::new(MAX_COUNTER_SHARDS),
             special_counters: (0..n).map(|_| Counts::new(MAX_COUNTER_SHARDS)).collect(),
-            goals: Box::new(Goals::new(state_dim).map_err(|e| anyhow::anyhow!("{e}"))?),
+            goals: Box::new(Goals::new(state_dim).map_err(|e| err!("{e}"))?),
             scratch: vec![0; state_dim.max(1)],
             proj: Vec::new(),
             achieved: [Vec::new(), Vec::new()],
@@ -709,7 +709,7 @@ impl Collector {
                 if out.success {
                     isa.goals
                         .insert(&self.next_state)
-                        .map_err(|e| anyhow::anyhow!("goal buffer: {e}"))?;
+                        .map_err(|e| err!("goal buffer: {e}"))?;
                 }
                 train_success.push(out.success);
                 if out.terminal {

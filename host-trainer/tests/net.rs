@@ -72,14 +72,14 @@ fn net(varmap: &mut VarMap, head_gain: f32) -> Result<RecurrentNet> {
         hidden: 12,
         output: 5,
     };
-    RecurrentNet::new(
+    Ok(RecurrentNet::new(
         varmap,
         "actor",
         shape,
         head_gain,
         &mut Rng::new(1),
         &Device::Cpu,
-    )
+    )?)
 }
 
 #[test]

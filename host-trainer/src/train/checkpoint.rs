@@ -60,7 +60,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use anyhow::{bail, Context, Result};
+use crate::error::{bail, err, Context, Result};
 use candle_core::Tensor;
 use isa_core::env::MultiAgentEnv;
 use isa_core::rng::Rng;
@@ -334,7 +334,7 @@ impl<'d> Reader<'d> {
         let t = self
             .0
             .tensor(name)
-            .map_err(|_| anyhow::anyhow!("the checkpoint has no tensor `{name}`"))?;
+            .map_err(|_| err!("the checkpoint has no tensor `{name}`"))?;
         if t.dtype() != dtype {
             bail!(
                 "checkpoint tensor `{name}` is {:?}, expected {dtype:?}",
@@ -432,7 +432,7 @@ fn learner_tensors(t: &mut Tensors, learner: &Learner) -> Result<()> {
         let data = vars
             .data()
             .lock()
-            .map_err(|_| anyhow::anyhow!("a parameter lock was poisoned"))?;
+            .map_err(|_| err!("a parameter lock was poisoned"))?;
         for (name, var) in data.iter() {
             t.tensor(name.clone(), var.as_tensor())?;
             let shape = var.dims().to_vec();
@@ -605,7 +605,7 @@ pub struct RunOf {
 }
 
 impl RunOf {
-    /// Reads the checkpoint in `dir` (refused as [`Saved::read`] refuses it: missing, damaged,
+    /// Reads the checkpoint in `dir` (refused as `Saved::read` refuses it: missing, damaged,
     /// or of a task this build does not know).
     pub fn read(dir: &Path) -> Result<Self> {
         let (path, _, state) = load(dir)?;
@@ -775,10 +775,10 @@ impl Saved {
 
 /// The checkpoint's state, after its format, version and checksum are checked.
 fn parse(bytes: &[u8]) -> Result<State> {
-    let st = SafeTensors::deserialize(bytes)
-        .map_err(|e| anyhow::anyhow!("not a valid safetensors file: {e}"))?;
-    let (_, meta) = SafeTensors::read_metadata(bytes)
-        .map_err(|e| anyhow::anyhow!("not a valid safetensors file: {e}"))?;
+    let st =
+        SafeTensors::deserialize(bytes).map_err(|e| err!("not a valid safetensors file: {e}"))?;
+    let (_, meta) =
+        SafeTensors::read_metadata(bytes).map_err(|e| err!("not a valid safetensors file: {e}"))?;
     let meta = meta.metadata().clone().unwrap_or_default();
     let field = |k: &str| {
         meta.get(k)
@@ -833,7 +833,7 @@ fn restore_learner(r: &Reader<'_>, learner: &mut Learner, tr: &TraineeRecord) ->
         let names: Vec<(String, Vec<usize>)> = vars
             .data()
             .lock()
-            .map_err(|_| anyhow::anyhow!("a parameter lock was poisoned"))?
+            .map_err(|_| err!("a parameter lock was poisoned"))?
             .iter()
             .map(|(k, v)| (k.clone(), v.dims().to_vec()))
             .collect();
@@ -888,7 +888,7 @@ fn restore_isa(r: &Reader<'_>, isa: &mut Isa<'_>) -> Result<()> {
         for (h, c) in hashes.into_iter().zip(counts) {
             counter
                 .add_hash(h, c)
-                .map_err(|e| anyhow::anyhow!("restoring `{name}`: {e}"))?;
+                .map_err(|e| err!("restoring `{name}`: {e}"))?;
         }
     }
     if r.0.tensor(&format!("counter.special.{n}.hashes")).is_ok() {
