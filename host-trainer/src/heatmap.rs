@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::sync::Once;
 
-use crate::error::{err, Result};
+use crate::error::{err, Error, Result};
 use plotters::prelude::*;
 use plotters::style::{register_font, FontStyle};
 
@@ -94,7 +94,8 @@ pub fn draw(report: &ScopeReport, path: &Path) -> Result<()> {
         c.seed,
         report.transitions.iter().min().copied().unwrap_or(0)
     );
-    let err = |e: DrawingAreaErrorKind<_>| err!("drawing {}: {e:?}", path.display());
+    let err =
+        |e: DrawingAreaErrorKind<_>| Error::draw(&e).context(format!("drawing {}", path.display()));
     root.draw(&Text::new(
         title,
         (label_w, 8),
