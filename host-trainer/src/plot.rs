@@ -102,8 +102,36 @@ pub struct RunRow {
     pub final_rate: f64,
     /// First env step whose test reached 0.9.
     pub first_at_0_9: Option<f64>,
+    /// When that test ran in ISA's exploration phase (it tested the exploration policy):
+    /// the first step at 0.9 of the goal-conditioned phase, `Some(None)` if it never did.
+    pub first_at_0_9_goal: Option<Option<f64>>,
     /// The run wrote its `summary.json` (it spent its budget).
     pub finished: bool,
+}
+
+/// Each test's (env step, phase, success rate) from `metrics.csv` (`None` without a phase
+/// column), in file order.
+fn phased_tests(run: &Path) -> Result<Option<Vec<(f64, String, f64)>>> {
+    let path = run.join("metrics.csv");
+    let text = fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let mut lines = text.lines();
+    let cols: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let at = |name: &str| cols.iter().position(|c| *c == name);
+    let (Some(step), Some(phase), Some(rate)) =
+        (at("env_step"), at("phase"), at("test_success_rate"))
+    else {
+        return Ok(None);
+    };
+    let mut out = Vec::new();
+    for (k, line) in lines.enumerate() {
+        let f: Vec<&str> = line.split(',').collect();
+        let num = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok());
+        let (Some(s), Some(p), Some(r)) = (num(step), f.get(phase), num(rate)) else {
+            bail!("{} line {}: a malformed row", path.display(), k + 2);
+        };
+        out.push((s, p.to_string(), r));
+    }
+    Ok(Some(out))
 }
 
 impl RunRow {
@@ -111,6 +139,15 @@ impl RunRow {
     pub fn read(run: &Path) -> Result<Self> {
         let curve = read_curve(run)?;
         let (last_step, final_rate) = *curve.last().context("a curve holds a test")?;
+        let first_at_0_9_goal = phased_tests(run)?.and_then(|tests| {
+            let first = tests.iter().find(|t| t.2 >= 0.9)?;
+            (first.1 == "explore").then(|| {
+                tests
+                    .iter()
+                    .find(|t| t.1 == "goal" && t.2 >= 0.9)
+                    .map(|t| t.0)
+            })
+        });
         Ok(RunRow {
             name: run
                 .file_name()
@@ -118,6 +155,7 @@ impl RunRow {
             last_step,
             final_rate,
             first_at_0_9: curve.iter().find(|p| p.1 >= 0.9).map(|p| p.0),
+            first_at_0_9_goal,
             finished: run.join("summary.json").exists(),
         })
     }
@@ -157,7 +195,13 @@ pub fn table(groups: &[PathBuf]) -> Result<String> {
                 out += " |";
                 continue;
             };
-            let at = r.first_at_0_9.map_or("never".into(), steps);
+            let mut at = r.first_at_0_9.map_or("never".into(), steps);
+            if let Some(goal) = r.first_at_0_9_goal {
+                at += &format!(
+                    " (exploring; goal phase: {})",
+                    goal.map_or("never".into(), steps)
+                );
+            }
             let mut cell = format!(" {}: {:.2}, 0.9 at {at}", r.name, r.final_rate);
             if !r.finished {
                 cell += &format!(" (running, at {})", steps(r.last_step));

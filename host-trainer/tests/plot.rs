@@ -66,12 +66,21 @@ fn the_table_gives_each_run_its_final_rate_and_first_step_at_0_9() {
     run(&b, &[(100, 1.0), (1_500_000, 0.25)]);
     run(&c, &[(100, 0.0), (200, 0.0)]);
     std::fs::write(c.join("summary.json"), "{}").unwrap();
-    let got = table(&[root.join("isa"), root.join("ippo")]).unwrap();
+    // A run whose exploration policy's test reached 0.9 first.
+    let d = root.join("explore/seed-0");
+    std::fs::create_dir_all(&d).unwrap();
+    std::fs::write(
+        d.join("metrics.csv"),
+        "env_step,phase,test_success_rate\n100,explore,1\n200,goal,0.5\n300,goal,0.9\n",
+    )
+    .unwrap();
+    let got = table(&[root.join("isa"), root.join("ippo"), root.join("explore")]).unwrap();
     let want = "\
 | group | run 1 | run 2 | mean final (finished runs) |
 |---|---|---|---|
 | isa | seed-0: 0.88, 0.9 at 0.2k | seed-1: 0.25, 0.9 at 0.1k (running, at 1.50M) | 0.88 (1 of 2) |
 | ippo | seed-0: 0.00, 0.9 at never | | 0.00 (1 of 1) |
+| explore | seed-0: 0.90, 0.9 at 0.1k (exploring; goal phase: 0.3k) (running, at 0.3k) | | - |
 ";
     assert_eq!(got, want);
     std::fs::remove_dir_all(&root).ok();
