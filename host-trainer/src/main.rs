@@ -313,6 +313,19 @@ fn run_replay(args: ReplayArgs) -> Result<()> {
 }
 
 fn run_train(args: TrainArgs) -> Result<()> {
+    // Ctrl-C (or SIGTERM, SIGHUP): every run checkpoints at its next loop boundary and stops,
+    // losing no work; a second one quits at once.
+    ctrlc::set_handler(|| {
+        if train::checkpoint::interrupted() {
+            std::process::exit(130);
+        }
+        train::checkpoint::interrupt();
+        eprintln!(
+            "\ninterrupted: writing a checkpoint at the next loop boundary, then stopping \
+             (interrupt again to quit at once)"
+        );
+    })
+    .context("installing the Ctrl-C handler")?;
     // A resumed run is what its checkpoint says it is, unless a flag says otherwise (and
     // then the checkpoint is refused, naming what differs).
     let saved = match (&args.resume, &args.seeds) {

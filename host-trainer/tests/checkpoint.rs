@@ -502,3 +502,71 @@ fn a_stopped_sweep_resumes_from_its_seeds_checkpoints() {
     std::fs::remove_dir_all(&sweep).ok();
     std::fs::remove_file(config).ok();
 }
+
+#[test]
+fn an_interrupted_binary_checkpoints_where_it_stops_and_resumes() {
+    // Long enough to be interrupted mid-run in an optimised build too.
+    let steps = if cfg!(debug_assertions) {
+        3_000
+    } else {
+        40_000
+    };
+    let full = dir("int-full");
+    train_with(&shooting(&full, steps), &every(1_000)).unwrap();
+
+    let run = dir("int");
+    std::fs::create_dir_all(&run).unwrap();
+    let config = run.with_extension("toml");
+    std::fs::write(
+        &config,
+        toml::to_string(&shooting(&run, steps).config).unwrap(),
+    )
+    .unwrap();
+    // No periodic checkpoint: the one the run leaves is written where Ctrl-C stopped it.
+    let child = Command::new(env!("CARGO_BIN_EXE_isa"))
+        .args(["train", "--task", "shooting", "--no-progress"])
+        .args(["--checkpoint-every", "1000000000", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(&run)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t = Instant::now();
+    let rows =
+        |d: &Path| std::fs::read_to_string(d.join("metrics.csv")).map_or(0, |s| s.lines().count());
+    while rows(&run) < 3 && t.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let sent = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("interrupted at env step"), "{err}");
+    assert!(err.contains("continue with `isa train --resume"), "{err}");
+    assert!(run.join(CHECKPOINT).exists(), "{err}");
+    let (_, state) = checkpoint_contents(&run);
+    let at = state["steps"].as_u64().unwrap() as usize;
+    assert!(at < steps, "stopped at {at}, before the end");
+
+    let resumed = Command::new(env!("CARGO_BIN_EXE_isa"))
+        .args(["train", "--no-progress", "--checkpoint-every", "1000000000"])
+        .arg("--resume")
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert!(
+        resumed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&resumed.stderr)
+    );
+    assert_same_run(&full, &run);
+    std::fs::remove_dir_all(full).ok();
+    std::fs::remove_dir_all(&run).ok();
+    std::fs::remove_file(config).ok();
+}

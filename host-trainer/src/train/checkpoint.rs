@@ -58,6 +58,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::fs;
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use crate::error::{bail, err, Context, Result};
@@ -106,6 +107,21 @@ impl Default for Checkpoints {
     }
 }
 
+/// Set by [`interrupt`]: every run of the process stops at its next loop boundary, after
+/// writing its checkpoint there (so Ctrl-C loses no work; `isa train --resume` continues).
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+/// Asks every run of the process to checkpoint and stop at its next loop boundary (what
+/// `isa train` does on Ctrl-C, SIGTERM or SIGHUP).
+pub fn interrupt() {
+    INTERRUPTED.store(true, Ordering::SeqCst);
+}
+
+/// Whether [`interrupt`] was called.
+pub fn interrupted() -> bool {
+    INTERRUPTED.load(Ordering::SeqCst)
+}
+
 /// The run's state, borrowed from `train` for a save or a restore.
 pub(super) struct Run<'r, 'a> {
     pub opts: &'r TrainOptions,
@@ -148,9 +164,23 @@ impl Checkpointer {
     /// stops the run if the test hook says so.
     pub fn at_boundary(&mut self, run: &mut Run<'_, '_>) -> Result<()> {
         let steps = *run.steps;
-        if self.every > 0 && (steps >= self.next || steps >= run.opts.config.total_steps) {
+        let stop = interrupted();
+        if self.every > 0 && (steps >= self.next || steps >= run.opts.config.total_steps || stop) {
             save(run).with_context(|| format!("writing the checkpoint at env step {steps}"))?;
             self.next = next_multiple(steps, self.every);
+        }
+        if stop {
+            let dir = run.opts.out.display();
+            if self.every == 0 {
+                bail!(
+                    "interrupted at env step {steps}, without a checkpoint (--checkpoint-every \
+                     0): the run cannot be resumed"
+                );
+            }
+            bail!(
+                "interrupted at env step {steps}: checkpoint written to {dir}/{CHECKPOINT}; \
+                 continue with `isa train --resume {dir}`"
+            );
         }
         if let Some(stop) = self.stop_at.filter(|&k| steps >= k) {
             bail!("stopped at env step {steps} (asked to stop at {stop})");
