@@ -196,18 +196,18 @@ fn a_stopped_and_resumed_run_ends_as_the_uninterrupted_one() {
     }
 }
 
-#[test]
-fn a_killed_binary_resumes_to_the_uninterrupted_run() {
-    // Long enough to be killed 150 ms after its first checkpoint in an optimised build too.
+/// A binary's run to stop and resume: the uninterrupted run (`tag`-full, written by the
+/// library), an empty directory for the binary's run, and the TOML of their configuration.
+/// Long enough to be stopped mid-run in an optimised build too.
+fn binary_case(tag: &str) -> (usize, PathBuf, PathBuf, PathBuf) {
     let steps = if cfg!(debug_assertions) {
         3_000
     } else {
         40_000
     };
-    let full = dir("bin-full");
+    let full = dir(&format!("{tag}-full"));
     train_with(&shooting(&full, steps), &every(1_000)).unwrap();
-
-    let run = dir("bin-kill");
+    let run = dir(tag);
     std::fs::create_dir_all(&run).unwrap();
     let config = run.with_extension("toml");
     std::fs::write(
@@ -215,6 +215,12 @@ fn a_killed_binary_resumes_to_the_uninterrupted_run() {
         toml::to_string(&shooting(&run, steps).config).unwrap(),
     )
     .unwrap();
+    (steps, full, run, config)
+}
+
+#[test]
+fn a_killed_binary_resumes_to_the_uninterrupted_run() {
+    let (_, full, run, config) = binary_case("bin-kill");
     let isa = |extra: &[&str]| {
         let mut c = Command::new(env!("CARGO_BIN_EXE_isa"));
         c.args([
@@ -505,23 +511,7 @@ fn a_stopped_sweep_resumes_from_its_seeds_checkpoints() {
 
 #[test]
 fn an_interrupted_binary_checkpoints_where_it_stops_and_resumes() {
-    // Long enough to be interrupted mid-run in an optimised build too.
-    let steps = if cfg!(debug_assertions) {
-        3_000
-    } else {
-        40_000
-    };
-    let full = dir("int-full");
-    train_with(&shooting(&full, steps), &every(1_000)).unwrap();
-
-    let run = dir("int");
-    std::fs::create_dir_all(&run).unwrap();
-    let config = run.with_extension("toml");
-    std::fs::write(
-        &config,
-        toml::to_string(&shooting(&run, steps).config).unwrap(),
-    )
-    .unwrap();
+    let (steps, full, run, config) = binary_case("int");
     // No periodic checkpoint: the one the run leaves is written where Ctrl-C stopped it.
     let child = Command::new(env!("CARGO_BIN_EXE_isa"))
         .args(["train", "--task", "shooting", "--no-progress"])
