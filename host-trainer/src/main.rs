@@ -522,7 +522,7 @@ fn run_bench(args: BenchArgs) -> Result<()> {
         config.total_steps as f64 / r.steps_per_second / 60.0
     );
     say!(
-        "     (acting and updating only, at the random policy's episode lengths: a run's greedy \
+        "     (acting and updating only, at the untrained policy's episode lengths: a run's greedy \
          tests and goal-conditioned input add to it, and so does other work on the machine)"
     );
     Ok(())
