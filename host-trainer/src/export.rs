@@ -238,6 +238,18 @@ pub fn policy_path(run: &Path, which: Which) -> Result<PathBuf> {
 
 /// The algorithm a run's `config.toml` names (ISA for runs written before the key existed),
 /// or `None` when the file cannot be read.
+/// The policy a command takes from `run` when none is named: the goal-conditioned one, or,
+/// for an IPPO baseline run, its only policy (trained on the team reward, stored as the
+/// exploration policy's file).
+pub fn default_policy(run: &Path) -> Which {
+    if run_algo(run) == Some(Algo::Ippo) {
+        Which::Explore
+    } else {
+        Which::Goal
+    }
+}
+
+/// The algorithm of `run`, from its `config.toml` (`None` if it does not read).
 pub fn run_algo(run: &Path) -> Option<Algo> {
     let text = fs::read_to_string(run.join("config.toml")).ok()?;
     let table: toml::Table = toml::from_str(&text).ok()?;

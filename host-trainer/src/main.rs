@@ -68,9 +68,9 @@ struct RenderArgs {
     /// A trained run whose saved policy plays (default: uniformly random available actions).
     #[arg(long)]
     run: Option<PathBuf>,
-    /// Which of the run's policies.
-    #[arg(long, value_enum, default_value_t = export::Which::Goal)]
-    policy: export::Which,
+    /// Which of the run's policies [default: goal; an IPPO run's only policy, explore].
+    #[arg(long, value_enum)]
+    policy: Option<export::Which>,
     /// Seed of the episode (reset, goal draw, random actions).
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -122,9 +122,9 @@ struct EvalArgs {
     /// The run directory (`isa train --out`).
     #[arg(long)]
     run: PathBuf,
-    /// Which policy.
-    #[arg(long, value_enum, default_value_t = export::Which::Goal)]
-    policy: export::Which,
+    /// Which policy [default: goal; an IPPO run's only policy, explore].
+    #[arg(long, value_enum)]
+    policy: Option<export::Which>,
     /// Episodes (at least 1).
     #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
     episodes: u64,
@@ -141,9 +141,10 @@ struct ExportArgs {
     /// The run directory (`isa train --out`).
     #[arg(long)]
     run: PathBuf,
-    /// Which policy: the goal-conditioned one (phase C) or the exploration one (phase B).
-    #[arg(long, value_enum, default_value_t = export::Which::Goal)]
-    policy: export::Which,
+    /// Which policy: the goal-conditioned one (phase C) or the exploration one (phase B)
+    /// [default: goal; an IPPO run's only policy, explore].
+    #[arg(long, value_enum)]
+    policy: Option<export::Which>,
     /// Output file (default: RUN/policy-goal.isa or RUN/policy-explore.isa).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -529,10 +530,15 @@ fn run_bench(args: BenchArgs) -> Result<()> {
 }
 
 fn run_render(args: RenderArgs) -> Result<()> {
+    let policy = match (&args.run, args.policy) {
+        (_, Some(p)) => p,
+        (Some(run), None) => export::default_policy(run),
+        (None, None) => export::Which::Goal,
+    };
     let r = host_trainer::render::render(&host_trainer::render::RenderOptions {
         task: args.task,
         run: args.run,
-        policy: args.policy,
+        policy,
         seed: args.seed,
         out: args.out.clone(),
         frame_ms: args.frame_ms,
@@ -621,7 +627,10 @@ fn run_plot(args: PlotArgs) -> Result<()> {
 }
 
 fn run_eval(args: EvalArgs) -> Result<()> {
-    let r = host_trainer::eval::eval(&args.run, args.policy, args.episodes, args.seed)?;
+    let policy = args
+        .policy
+        .unwrap_or_else(|| export::default_policy(&args.run));
+    let r = host_trainer::eval::eval(&args.run, policy, args.episodes, args.seed)?;
     if args.json {
         say!("{}", serde_json::to_string_pretty(&r)?);
     } else {
@@ -629,7 +638,7 @@ fn run_eval(args: EvalArgs) -> Result<()> {
             "{}: {:?} policy, {} greedy episodes (seed {}): success rate {:.3}, mean return \
              {:.2}, mean length {:.1}",
             args.run.display(),
-            args.policy,
+            policy,
             r.episodes,
             args.seed,
             r.success_rate(),
@@ -641,10 +650,13 @@ fn run_eval(args: EvalArgs) -> Result<()> {
 }
 
 fn run_export(args: ExportArgs) -> Result<()> {
-    let (h, bytes) = export::export(&args.run, args.policy)?;
+    let policy = args
+        .policy
+        .unwrap_or_else(|| export::default_policy(&args.run));
+    let (h, bytes) = export::export(&args.run, policy)?;
     let out = args
         .out
-        .unwrap_or_else(|| export::default_out(&args.run, args.policy));
+        .unwrap_or_else(|| export::default_out(&args.run, policy));
     std::fs::write(&out, &bytes).with_context(|| format!("writing {}", out.display()))?;
     say!(
         "{}: {:?} policy of {}, {} agents, input {}, hidden {}, {} actions, goal {}, \

@@ -276,3 +276,69 @@ fn a_closed_pipe_is_not_a_panic() {
     assert!(status.success(), "{status:?}: {err}");
     assert!(!err.contains("panicked"), "{err}");
 }
+
+/// An IPPO baseline run's only policy is taken without `--policy`: `eval`, `export` and
+/// `render` play it (it is stored as the exploration policy's file).
+#[test]
+fn an_ippo_run_is_evaluated_exported_and_drawn_by_default() {
+    use host_trainer::config::{Algo, TrainConfig};
+    use host_trainer::task::TaskName;
+    use host_trainer::train::{train, TrainOptions};
+    let dir = scratch("ippo-run");
+    let mut config = TrainConfig::preset(TaskName::M3);
+    config.algo = Algo::Ippo;
+    config.num_envs = 2;
+    config.buffer_episodes = 4;
+    config.episodes_per_update = 2;
+    config.update_epochs = 1;
+    config.hidden = 4;
+    config.test_interval = 500;
+    config.test_episodes = 2;
+    config.total_steps = 600;
+    train(&TrainOptions {
+        task: TaskName::M3,
+        seed: 0,
+        config,
+        out: dir.clone(),
+        progress: false,
+        shared_bars: None,
+    })
+    .unwrap();
+    let run = dir.to_str().unwrap();
+    let policy = dir.join("p.isa");
+    let picture = dir.join("e.png");
+    for (args, needle) in [
+        (
+            vec!["eval", "--run", run, "--episodes", "2"],
+            "Explore policy, 2 greedy episodes",
+        ),
+        (
+            vec!["export", "--run", run, "--out", policy.to_str().unwrap()],
+            "Exploration policy of 3m",
+        ),
+        (
+            vec![
+                "render",
+                "--task",
+                "3m",
+                "--run",
+                run,
+                "--strip",
+                "2",
+                "--out",
+                picture.to_str().unwrap(),
+            ],
+            "played by explore.safetensors policy",
+        ),
+    ] {
+        let out = isa(&args, "");
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(text.contains(needle), "{args:?}: {text}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
