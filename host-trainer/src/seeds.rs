@@ -84,6 +84,15 @@ pub fn run(
                 let Some(&seed) = seeds.get(k) else {
                     break;
                 };
+                // After Ctrl-C no seed starts (the running ones checkpoint and stop).
+                if crate::train::checkpoint::interrupted() {
+                    results.lock().unwrap_or_else(|p| p.into_inner())[k] = Some(Err(err!(
+                        "seed {seed} not started: interrupted; `isa train --resume {} --seeds \
+                         ...` starts it",
+                        dir.display()
+                    )));
+                    continue;
+                }
                 let opts = TrainOptions {
                     seed,
                     out: seed_dir(dir, seed),
