@@ -227,6 +227,20 @@ pub struct Tape {
     y: Vec<f32>,
 }
 
+/// LayerNorm's affine part of one step, `y = xhat * w_ln + b_ln`, for the `bt` live
+/// sequences of each of the `nh` rows (row stride `b`): the head's input, in the forward pass
+/// and again in the backward pass (which does not keep it).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn ln_affine(y: &mut [f32], xhat: &[f32], p: &[f32], o: &Offsets, nh: usize, b: usize, bt: usize) {
+    for k in 0..nh {
+        let (w, bias) = (p[o.ln_w + k], p[o.ln_b + k]);
+        for (y, &x) in y[k * b..][..bt].iter_mut().zip(&xhat[k * b..][..bt]) {
+            *y = x * w + bias;
+        }
+    }
+}
+
 /// Makes `v` hold `n` values without clearing it: for buffers the pass writes at every index
 /// it later reads (a stale value elsewhere is never read).
 fn grown(v: &mut Vec<f32>, n: usize) {
@@ -544,12 +558,7 @@ fn forward_impl<const FMA: bool, const BLOCKED: bool>(
         #[cfg(target_arch = "x86_64")]
         if BLOCKED {
             let y = &mut tape.y;
-            for k in 0..nh {
-                let (w, bias) = (p[o.ln_w + k], p[o.ln_b + k]);
-                for (y, &x) in y[k * b..][..bt].iter_mut().zip(&xhat[k * b..][..bt]) {
-                    *y = x * w + bias;
-                }
-            }
+            ln_affine(y, xhat, p, &o, nh, b, bt);
             let head_w = blocked::Lhs::row_major(&p[o.head_w..o.head_w + no * nh], nh);
             let head_b = blocked::Init::Bias(&p[o.head_b..o.head_b + no]);
             // SAFETY: `BLOCKED` passes run on AVX2 and FMA only.
@@ -637,12 +646,7 @@ fn backward_impl<const FMA: bool, const BLOCKED: bool>(
         if BLOCKED {
             use blocked::{Init, Lhs};
             let y = &mut tape.y;
-            for k in 0..nh {
-                let (w, bias) = (p[o.ln_w + k], p[o.ln_b + k]);
-                for (y, &x) in y[k * b..][..bt].iter_mut().zip(&xhat[k * b..][..bt]) {
-                    *y = x * w + bias;
-                }
-            }
+            ln_affine(y, xhat, p, &o, nh, b, bt);
             let head_w = &p[o.head_w..o.head_w + no * nh];
             // SAFETY: (the products and the transpose) `BLOCKED` passes run on AVX2 and FMA.
             unsafe {

@@ -12,20 +12,18 @@ use host_trainer::train::{
     train_with, Checkpoints, TrainOptions, CHECKPOINT, EXPLORE_POLICY, GOAL_POLICY,
 };
 
-/// A small run's settings: 4 environments, short updates, a test every 500 env steps.
+mod common;
+
+/// A small run's settings: `common::tiny` with 4 environments, updates of 8 episodes in 2
+/// epochs, hidden size 8, a test every 500 env steps.
 fn small(task: TaskName, agents: usize, steps: usize) -> TrainConfig {
-    let mut cfg = TrainConfig::preset(task);
-    cfg.agents = agents;
-    cfg.scope_transitions = 300;
-    cfg.scope_episodes_per_draw = 1;
+    let mut cfg = common::tiny(task, agents, steps);
     cfg.num_envs = 4;
     cfg.buffer_episodes = 8;
     cfg.episodes_per_update = 4;
     cfg.update_epochs = 2;
     cfg.hidden = 8;
     cfg.test_interval = 500;
-    cfg.test_episodes = 2;
-    cfg.total_steps = steps;
     cfg
 }
 

@@ -6,6 +6,8 @@ use std::process::{Command, Output, Stdio};
 
 use serde_json::Value;
 
+mod common;
+
 fn isa(args: &[&str], stdin: &str) -> Output {
     let mut child = Command::new(env!("CARGO_BIN_EXE_isa"))
         .args(args)
@@ -281,20 +283,13 @@ fn a_closed_pipe_is_not_a_panic() {
 /// `render` play it (it is stored as the exploration policy's file).
 #[test]
 fn an_ippo_run_is_evaluated_exported_and_drawn_by_default() {
-    use host_trainer::config::{Algo, TrainConfig};
+    use host_trainer::config::Algo;
     use host_trainer::task::TaskName;
     use host_trainer::train::{train, TrainOptions};
     let dir = scratch("ippo-run");
-    let mut config = TrainConfig::preset(TaskName::M3);
+    let mut config = common::tiny(TaskName::M3, 3, 600);
     config.algo = Algo::Ippo;
-    config.num_envs = 2;
-    config.buffer_episodes = 4;
-    config.episodes_per_update = 2;
-    config.update_epochs = 1;
-    config.hidden = 4;
     config.test_interval = 500;
-    config.test_episodes = 2;
-    config.total_steps = 600;
     train(&TrainOptions {
         task: TaskName::M3,
         seed: 0,
