@@ -20,6 +20,12 @@ pub type Curve = Vec<(f64, f64)>;
 
 /// Reads `metrics.csv` of one run directory.
 pub fn read_curve(run: &Path) -> Result<Curve> {
+    Ok(read_tests(run)?.into_iter().map(|t| (t.0, t.2)).collect())
+}
+
+/// Each test of `metrics.csv` as (env step, phase if the file has that column, success
+/// rate), in step order; an error names a missing column or a malformed row.
+fn read_tests(run: &Path) -> Result<Vec<(f64, Option<String>, f64)>> {
     let path = run.join("metrics.csv");
     let text = fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
     let mut lines = text.lines();
@@ -33,7 +39,8 @@ pub fn read_curve(run: &Path) -> Result<Curve> {
             .with_context(|| format!("{}: no column {name}", path.display()))
     };
     let (step, rate) = (col("env_step")?, col("test_success_rate")?);
-    let mut curve = Curve::new();
+    let phase = cols.iter().position(|c| *c == "phase");
+    let mut tests = Vec::new();
     for (k, line) in lines.enumerate() {
         let f: Vec<&str> = line.split(',').collect();
         let parse = |i: usize| -> Result<f64> {
@@ -41,13 +48,14 @@ pub fn read_curve(run: &Path) -> Result<Curve> {
                 .and_then(|v| v.parse::<f64>().ok())
                 .with_context(|| format!("{} line {}: a malformed row", path.display(), k + 2))
         };
-        curve.push((parse(step)?, parse(rate)?));
+        let phase = phase.and_then(|i| f.get(i)).map(|p| p.to_string());
+        tests.push((parse(step)?, phase, parse(rate)?));
     }
-    if curve.is_empty() {
+    if tests.is_empty() {
         bail!("{} holds no test", path.display());
     }
-    curve.sort_by(|a, b| a.0.total_cmp(&b.0));
-    Ok(curve)
+    tests.sort_by(|a, b| a.0.total_cmp(&b.0));
+    Ok(tests)
 }
 
 /// The runs of a group directory: itself, or its sub-directories that hold `metrics.csv`.
@@ -109,52 +117,28 @@ pub struct RunRow {
     pub finished: bool,
 }
 
-/// Each test's (env step, phase, success rate) from `metrics.csv` (`None` without a phase
-/// column), in file order.
-fn phased_tests(run: &Path) -> Result<Option<Vec<(f64, String, f64)>>> {
-    let path = run.join("metrics.csv");
-    let text = fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    let mut lines = text.lines();
-    let cols: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-    let at = |name: &str| cols.iter().position(|c| *c == name);
-    let (Some(step), Some(phase), Some(rate)) =
-        (at("env_step"), at("phase"), at("test_success_rate"))
-    else {
-        return Ok(None);
-    };
-    let mut out = Vec::new();
-    for (k, line) in lines.enumerate() {
-        let f: Vec<&str> = line.split(',').collect();
-        let num = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok());
-        let (Some(s), Some(p), Some(r)) = (num(step), f.get(phase), num(rate)) else {
-            bail!("{} line {}: a malformed row", path.display(), k + 2);
-        };
-        out.push((s, p.to_string(), r));
-    }
-    Ok(Some(out))
-}
-
 impl RunRow {
     /// Reads the run in `run`.
     pub fn read(run: &Path) -> Result<Self> {
-        let curve = read_curve(run)?;
-        let (last_step, final_rate) = *curve.last().context("a curve holds a test")?;
-        let first_at_0_9_goal = phased_tests(run)?.and_then(|tests| {
-            let first = tests.iter().find(|t| t.2 >= 0.9)?;
-            (first.1 == "explore").then(|| {
+        let tests = read_tests(run)?;
+        let (last_step, final_rate) = tests.last().map(|t| (t.0, t.2)).context("a test")?;
+        let first = tests.iter().find(|t| t.2 >= 0.9);
+        // A first 0.9 from the exploration policy's test: the goal phase's too.
+        let first_at_0_9_goal = first
+            .filter(|t| t.1.as_deref() == Some("explore"))
+            .map(|_| {
                 tests
                     .iter()
-                    .find(|t| t.1 == "goal" && t.2 >= 0.9)
+                    .find(|t| t.1.as_deref() == Some("goal") && t.2 >= 0.9)
                     .map(|t| t.0)
-            })
-        });
+            });
         Ok(RunRow {
             name: run
                 .file_name()
                 .map_or_else(|| run.display().to_string(), |n| n.to_string_lossy().into()),
             last_step,
             final_rate,
-            first_at_0_9: curve.iter().find(|p| p.1 >= 0.9).map(|p| p.0),
+            first_at_0_9: first.map(|t| t.0),
             first_at_0_9_goal,
             finished: run.join("summary.json").exists(),
         })
