@@ -329,14 +329,19 @@ fn run_train(args: TrainArgs) -> Result<()> {
     .context("installing the Ctrl-C handler")?;
     // A resumed run is what its checkpoint says it is, unless a flag says otherwise (and
     // then the checkpoint is refused, naming what differs).
-    let saved = match (&args.resume, &args.seeds) {
+    let seeds = args
+        .seeds
+        .as_deref()
+        .map(host_trainer::seeds::parse_seeds)
+        .transpose()?;
+    let saved = match (&args.resume, &seeds) {
         (Some(dir), None) => Some(train::checkpoint::RunOf::read(dir)?),
         // A sweep: any seed's readable checkpoint gives the task and the configuration (a
         // damaged one fails its own seed only, when that seed resumes).
         (Some(dir), Some(seeds)) => {
-            let found = host_trainer::seeds::parse_seeds(seeds)?
-                .into_iter()
-                .map(|s| host_trainer::seeds::seed_dir(dir, s))
+            let found = seeds
+                .iter()
+                .map(|&s| host_trainer::seeds::seed_dir(dir, s))
                 .filter(|d| d.join(train::CHECKPOINT).exists())
                 .find_map(|d| train::checkpoint::RunOf::read(&d).ok());
             if found.is_none() && args.task.is_none() {
@@ -381,11 +386,6 @@ fn run_train(args: TrainArgs) -> Result<()> {
     }
     config.validate()?;
     let method = config.method();
-    let seeds = args
-        .seeds
-        .as_deref()
-        .map(host_trainer::seeds::parse_seeds)
-        .transpose()?;
     let seed_name = match &args.seeds {
         Some(_) => "seeds".to_string(),
         None => seed.to_string(),
