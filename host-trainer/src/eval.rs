@@ -129,7 +129,7 @@ pub fn eval(run: &Path, which: Which, episodes: u64, seed: u64) -> Result<EvalRe
     for episode in 0..episodes {
         env.reset(episode);
         // Each agent's slots of this episode's goal.
-        let agent_goals: Vec<Vec<f32>> = if which == Which::Goal {
+        let agent_goals: Vec<Vec<f32>> = if which.with_goal() {
             scopes.agent_goals(&goals[rng.below(goals.len() as u32) as usize])
         } else {
             vec![Vec::new(); n]
@@ -139,7 +139,7 @@ pub fn eval(run: &Path, which: Which, episodes: u64, seed: u64) -> Result<EvalRe
         while !env.is_done() {
             let mut x = Vec::with_capacity(n * width);
             for i in 0..n {
-                let goal = (which == Which::Goal).then_some(&agent_goals[i][..]);
+                let goal = (which.with_goal()).then_some(&agent_goals[i][..]);
                 agent_input(&env, i, prev[i], goal, &mut x)?;
             }
             let xt = Tensor::from_vec(x, (n, width), learner.device())?;

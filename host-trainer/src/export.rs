@@ -17,15 +17,20 @@ use serde_json::Value;
 
 use crate::config::Algo;
 use crate::task::{make_task, TaskName};
-use crate::train::{EXPLORE_POLICY, GOAL_POLICY};
+use crate::train::{EXPLORE_BEST_POLICY, EXPLORE_POLICY, GOAL_BEST_POLICY, GOAL_POLICY};
 
-/// Which of a run's two policies.
+/// Which of a run's policies: the two at the end of their phases, or either at its best
+/// greedy test.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Which {
-    /// The goal-conditioned policy (phase C).
+    /// The goal-conditioned policy (phase C) at the end of the run.
     Goal,
-    /// The exploration policy (phase B).
+    /// The exploration policy (phase B) at the end of its phase; an IPPO run's only policy.
     Explore,
+    /// The goal-conditioned policy as it was at its best greedy test.
+    GoalBest,
+    /// The exploration (or IPPO) policy as it was at its best greedy test.
+    ExploreBest,
 }
 
 /// What a run's `scope.json` says of the scopes.
@@ -53,6 +58,23 @@ impl Which {
         match self {
             Which::Goal => GOAL_POLICY,
             Which::Explore => EXPLORE_POLICY,
+            Which::GoalBest => GOAL_BEST_POLICY,
+            Which::ExploreBest => EXPLORE_BEST_POLICY,
+        }
+    }
+
+    /// Whether this policy takes a goal (the goal-conditioned one, at the end or its best).
+    pub fn with_goal(self) -> bool {
+        matches!(self, Which::Goal | Which::GoalBest)
+    }
+
+    /// The name `--policy` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Which::Goal => "goal",
+            Which::Explore => "explore",
+            Which::GoalBest => "goal-best",
+            Which::ExploreBest => "explore-best",
         }
     }
 }
@@ -177,9 +199,10 @@ impl RunScopes {
     /// The goal length in `which`'s input: G for the goal-conditioned policy, 0 for the
     /// exploration policy.
     pub fn input_goal_len(&self, which: Which) -> usize {
-        match which {
-            Which::Goal => self.goal_len(),
-            Which::Explore => 0,
+        if which.with_goal() {
+            self.goal_len()
+        } else {
+            0
         }
     }
 
@@ -216,10 +239,10 @@ impl RunScopes {
 /// The networks file of run `run`'s `which` policy; an error naming why when it is missing.
 pub fn policy_path(run: &Path, which: Which) -> Result<PathBuf> {
     let path = run.join(which.file());
-    if !path.exists() && which == Which::Goal && run_algo(run) == Some(Algo::Ippo) {
+    if !path.exists() && which.with_goal() && run_algo(run) == Some(Algo::Ippo) {
         bail!(
             "{} is an IPPO baseline run: it has no goal-conditioned policy, only the one \
-             trained on the team reward (`--policy explore`)",
+             trained on the team reward (`--policy explore` or `--policy explore-best`)",
             run.display()
         );
     }
@@ -230,14 +253,15 @@ pub fn policy_path(run: &Path, which: Which) -> Result<PathBuf> {
             match which {
                 Which::Goal => "the run never reached phase C (or has not finished)",
                 Which::Explore => "the run has not written its exploration policy yet",
+                Which::GoalBest | Which::ExploreBest =>
+                    "the run has held no greedy test of this policy yet, or was trained by a \
+                     build that did not keep the best policy",
             }
         );
     }
     Ok(path)
 }
 
-/// The algorithm a run's `config.toml` names (ISA for runs written before the key existed),
-/// or `None` when the file cannot be read.
 /// The policy a command takes from `run` when none is named: the goal-conditioned one, or,
 /// for an IPPO baseline run, its only policy (trained on the team reward, stored as the
 /// exploration policy's file).
@@ -249,7 +273,8 @@ pub fn default_policy(run: &Path) -> Which {
     }
 }
 
-/// The algorithm of `run`, from its `config.toml` (`None` if it does not read).
+/// The algorithm a run's `config.toml` names (ISA for runs written before the key existed),
+/// or `None` when the file cannot be read.
 pub fn run_algo(run: &Path) -> Option<Algo> {
     let text = fs::read_to_string(run.join("config.toml")).ok()?;
     let table: toml::Table = toml::from_str(&text).ok()?;
@@ -262,7 +287,7 @@ pub fn run_algo(run: &Path) -> Option<Algo> {
 /// The run's goal buffer (`goals.json`) for `which`: empty for the exploration policy; for
 /// the goal-conditioned one, at least one state, each of `state_dim` values.
 pub fn read_goals(run: &Path, which: Which, state_dim: usize) -> Result<Vec<Vec<f32>>> {
-    if which == Which::Explore {
+    if !which.with_goal() {
         return Ok(Vec::new());
     }
     let gp = run.join("goals.json");
@@ -290,9 +315,10 @@ pub fn export(run: &Path, which: Which) -> Result<(PolicyHeader, Vec<u8>)> {
     let scopes = RunScopes::read(run)?;
     let n = scopes.d_special.len();
     let env = make_task(scopes.task, Some(n))?;
-    let kind = match which {
-        Which::Goal => PolicyKind::GoalConditioned,
-        Which::Explore => PolicyKind::Exploration,
+    let kind = if which.with_goal() {
+        PolicyKind::GoalConditioned
+    } else {
+        PolicyKind::Exploration
     };
     let goal_len = scopes.input_goal_len(which);
     let path = policy_path(run, which)?;
@@ -340,9 +366,10 @@ pub fn export(run: &Path, which: Which) -> Result<(PolicyHeader, Vec<u8>)> {
         }
         weights.extend(values);
     }
-    let indices = match which {
-        Which::Goal => scopes.goal_indices(),
-        Which::Explore => Vec::new(),
+    let indices = if which.with_goal() {
+        scopes.goal_indices()
+    } else {
+        Vec::new()
     };
     let flat: Vec<f32> = goals.into_iter().flatten().collect();
     let mut bytes = vec![0u8; header.file_len()];
@@ -351,10 +378,8 @@ pub fn export(run: &Path, which: Which) -> Result<(PolicyHeader, Vec<u8>)> {
     Ok((header, bytes))
 }
 
-/// The default output path: `DIR/policy-goal.isa` or `DIR/policy-explore.isa`.
+/// The default output path: `DIR/policy-goal.isa`, `DIR/policy-explore.isa`,
+/// `DIR/policy-goal-best.isa` or `DIR/policy-explore-best.isa`.
 pub fn default_out(run: &Path, which: Which) -> PathBuf {
-    run.join(match which {
-        Which::Goal => "policy-goal.isa",
-        Which::Explore => "policy-explore.isa",
-    })
+    run.join(format!("policy-{}.isa", which.name()))
 }

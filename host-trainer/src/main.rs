@@ -68,7 +68,8 @@ struct RenderArgs {
     /// A trained run whose saved policy plays (default: uniformly random available actions).
     #[arg(long)]
     run: Option<PathBuf>,
-    /// Which of the run's policies [default: goal; an IPPO run's only policy, explore].
+    /// Which of the run's policies [default: goal; an IPPO run's only policy, explore]; the
+    /// `-best` ones as they were at their best greedy test.
     #[arg(long, value_enum)]
     policy: Option<export::Which>,
     /// Seed of the episode (reset, goal draw, random actions).
@@ -122,7 +123,8 @@ struct EvalArgs {
     /// The run directory (`isa train --out`).
     #[arg(long)]
     run: PathBuf,
-    /// Which policy [default: goal; an IPPO run's only policy, explore].
+    /// Which policy [default: goal; an IPPO run's only policy, explore]; the `-best` ones as
+    /// they were at their best greedy test.
     #[arg(long, value_enum)]
     policy: Option<export::Which>,
     /// Episodes (at least 1).
@@ -141,11 +143,12 @@ struct ExportArgs {
     /// The run directory (`isa train --out`).
     #[arg(long)]
     run: PathBuf,
-    /// Which policy: the goal-conditioned one (phase C) or the exploration one (phase B)
-    /// [default: goal; an IPPO run's only policy, explore].
+    /// Which policy: the goal-conditioned one (phase C) or the exploration one (phase B),
+    /// at the end or (`-best`) at its best greedy test [default: goal; an IPPO run's only
+    /// policy, explore].
     #[arg(long, value_enum)]
     policy: Option<export::Which>,
-    /// Output file (default: RUN/policy-goal.isa or RUN/policy-explore.isa).
+    /// Output file (default: RUN/policy-NAME.isa, NAME the policy's, e.g. policy-goal.isa).
     #[arg(long)]
     out: Option<PathBuf>,
 }
@@ -474,6 +477,18 @@ fn print_summary(s: &train::Summary) -> Result<()> {
         at(s.first_step_at_0_5),
         at(s.first_step_at_0_9)
     );
+    for (name, best, file) in [
+        ("exploration", s.best_explore, train::EXPLORE_BEST_POLICY),
+        ("goal-conditioned", s.best_goal, train::GOAL_BEST_POLICY),
+    ] {
+        if let Some(b) = best {
+            say!(
+                "  best greedy test of the {name} policy: {:.2} at env step {} (kept as {file})",
+                b.success_rate,
+                b.env_step
+            );
+        }
+    }
     say!(
         "  wall time: influence scope {:.1}%, data collection {:.1}%, credit assignment {:.1}%, \
          training {:.1}%, evaluation {:.1}%",
@@ -635,10 +650,10 @@ fn run_eval(args: EvalArgs) -> Result<()> {
         say!("{}", serde_json::to_string_pretty(&r)?);
     } else {
         say!(
-            "{}: {:?} policy, {} greedy episodes (seed {}): success rate {:.3}, mean return \
+            "{}: {} policy, {} greedy episodes (seed {}): success rate {:.3}, mean return \
              {:.2}, mean length {:.1}",
             args.run.display(),
-            policy,
+            policy.name(),
             r.episodes,
             args.seed,
             r.success_rate(),

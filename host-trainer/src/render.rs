@@ -129,7 +129,7 @@ fn play(opts: &RenderOptions) -> Result<(Vec<Frame>, String)> {
                     opts.task.name()
                 );
             }
-            let goals = if opts.policy == Which::Goal {
+            let goals = if opts.policy.with_goal() {
                 let g = &loaded.goals[rng.below(loaded.goals.len() as u32) as usize];
                 Some(loaded.scopes.agent_goals(g))
             } else {

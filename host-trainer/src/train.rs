@@ -39,6 +39,11 @@ pub use checkpoint::{Checkpoints, CHECKPOINT, DEFAULT_CHECKPOINT_EVERY};
 pub const EXPLORE_POLICY: &str = "explore.safetensors";
 /// The goal-conditioned policy's networks, written at the end of the run.
 pub const GOAL_POLICY: &str = "goal.safetensors";
+/// The exploration (or IPPO) policy's networks as they were at its best greedy test,
+/// rewritten at each test that beats the best before it.
+pub const EXPLORE_BEST_POLICY: &str = "explore-best.safetensors";
+/// The goal-conditioned policy's networks as they were at its best greedy test.
+pub const GOAL_BEST_POLICY: &str = "goal-best.safetensors";
 
 /// Success states the goal buffer holds (the spec's 100).
 pub const GOAL_CAPACITY: usize = 100;
@@ -249,11 +254,61 @@ pub struct Summary {
     pub wall_seconds: f64,
     /// Where it went.
     pub time: TimeShares,
+    /// The exploration (or IPPO) policy's best greedy test (its networks then:
+    /// [`EXPLORE_BEST_POLICY`]).
+    pub best_explore: Option<BestTest>,
+    /// The goal-conditioned policy's best greedy test ([`GOAL_BEST_POLICY`]).
+    pub best_goal: Option<BestTest>,
     /// Why the run stopped early, if it did.
     pub error: Option<String>,
 }
 
+/// A policy's best greedy test: the first test of the highest success rate.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct BestTest {
+    /// Its success rate.
+    pub success_rate: f32,
+    /// The env step it ran at.
+    pub env_step: usize,
+}
+
+impl BestTest {
+    /// (success rate's bits, env step), as a checkpoint holds it.
+    fn to_parts(self) -> (u32, usize) {
+        (self.success_rate.to_bits(), self.env_step)
+    }
+
+    fn from_parts((bits, env_step): (u32, usize)) -> Self {
+        BestTest {
+            success_rate: f32::from_bits(bits),
+            env_step,
+        }
+    }
+}
+
 impl Summary {
+    /// Keeps the trainee's networks as its best policy when `row`'s test beats every earlier
+    /// test of the same policy (a tie keeps the earlier one).
+    fn keep_best(&mut self, row: &MetricsRow, trainee: &Trainee, out: &Path) -> Result<()> {
+        let (slot, file) = if trainee.with_goal {
+            (&mut self.best_goal, GOAL_BEST_POLICY)
+        } else {
+            (&mut self.best_explore, EXPLORE_BEST_POLICY)
+        };
+        if slot.is_some_and(|b| row.test_success_rate <= b.success_rate) {
+            return Ok(());
+        }
+        trainee
+            .learner
+            .save(&out.join(file))
+            .with_context(|| format!("saving the best policy to {file}"))?;
+        *slot = Some(BestTest {
+            success_rate: row.test_success_rate,
+            env_step: row.env_step,
+        });
+        Ok(())
+    }
+
     /// Folds one test into the final success rate and the first steps at 0.5 and 0.9.
     fn record(&mut self, row: &MetricsRow) {
         self.final_success_rate = row.test_success_rate;
@@ -1092,6 +1147,8 @@ pub fn train_with(opts: &TrainOptions, ck: &Checkpoints) -> Result<Summary> {
         env_steps: 0,
         wall_seconds: 0.0,
         time,
+        best_explore: None,
+        best_goal: None,
         error: None,
     };
     // Every piece of the run's state a checkpoint holds, borrowed for one call.
@@ -1139,6 +1196,7 @@ pub fn train_with(opts: &TrainOptions, ck: &Checkpoints) -> Result<Summary> {
                 files.write(&row)?;
                 last_test = Some(steps);
                 summary.record(&row);
+                summary.keep_best(&row, &trainee, &opts.out)?;
                 bar.set_message(format!(
                     "test success {:.2}, goals {}",
                     row.test_success_rate,
@@ -1192,6 +1250,7 @@ pub fn train_with(opts: &TrainOptions, ck: &Checkpoints) -> Result<Summary> {
             let row = MetricsRow::new(steps, phase, test, &train_success, &trainee, &isa, start);
             files.write(&row)?;
             summary.record(&row);
+            summary.keep_best(&row, &trainee, &opts.out)?;
         }
         Ok(())
     })();

@@ -9,7 +9,8 @@ use std::time::{Duration, Instant};
 use host_trainer::config::TrainConfig;
 use host_trainer::task::TaskName;
 use host_trainer::train::{
-    train_with, Checkpoints, TrainOptions, CHECKPOINT, EXPLORE_POLICY, GOAL_POLICY,
+    train_with, Checkpoints, TrainOptions, CHECKPOINT, EXPLORE_BEST_POLICY, EXPLORE_POLICY,
+    GOAL_BEST_POLICY, GOAL_POLICY,
 };
 
 mod common;
@@ -133,9 +134,18 @@ fn assert_same_run(a: &Path, b: &Path) {
         assert_eq!(na, nb);
         assert!(da == db, "the last checkpoints' `{na}` differ");
     }
-    for f in [GOAL_POLICY, EXPLORE_POLICY, "goals.json"] {
+    for f in [
+        GOAL_POLICY,
+        EXPLORE_POLICY,
+        GOAL_BEST_POLICY,
+        EXPLORE_BEST_POLICY,
+        "goals.json",
+    ] {
         let (x, y) = (std::fs::read(a.join(f)).ok(), std::fs::read(b.join(f)).ok());
-        assert!(x.is_some() || f == GOAL_POLICY, "{f} is written");
+        assert!(
+            x.is_some() || f == GOAL_POLICY || f == GOAL_BEST_POLICY,
+            "{f} is written"
+        );
         assert!(x == y, "{f} differs");
     }
     let summary = |d: &Path| {
@@ -189,6 +199,71 @@ fn a_stopped_and_resumed_run_ends_as_the_uninterrupted_one() {
     // Resuming the finished run from its last checkpoint redoes the last test only.
     train_with(&navigation(&cut, steps), &resume).unwrap();
     assert_same_run(&full, &cut);
+    for d in [full, cut] {
+        std::fs::remove_dir_all(d).ok();
+    }
+}
+
+/// The tensors of a safetensors file whose names start with `prefix`, sorted.
+fn tensors(path: &Path, prefix: &str) -> Vec<(String, Vec<u8>)> {
+    let bytes = std::fs::read(path).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let mut out: Vec<(String, Vec<u8>)> = st
+        .tensors()
+        .into_iter()
+        .filter(|(name, _)| name.starts_with(prefix))
+        .map(|(name, t)| (name, t.data().to_vec()))
+        .collect();
+    out.sort();
+    out
+}
+
+#[test]
+fn each_policy_is_kept_as_it_was_at_its_best_test() {
+    let steps = 4_000;
+    let full = dir("best-full");
+    train_with(&navigation(&full, steps), &every(0)).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(full.join("summary.json")).unwrap()).unwrap();
+    // The first test of the highest rate of each phase, from the metrics.
+    let (csv, _) = rows(&full);
+    let best_of = |phase: &str| {
+        let mut best: Option<(f64, u64)> = None;
+        for line in &csv[1..] {
+            let cells: Vec<&str> = line.split(',').collect();
+            let (step, rate) = (cells[0].parse().unwrap(), cells[2].parse().unwrap());
+            if cells[1] == phase && best.is_none_or(|(r, _)| rate > r) {
+                best = Some((rate, step));
+            }
+        }
+        best.unwrap()
+    };
+    for (key, phase) in [("best_explore", "explore"), ("best_goal", "goal")] {
+        let (rate, step) = best_of(phase);
+        assert_eq!(summary[key]["env_step"].as_u64(), Some(step), "{summary}");
+        assert_eq!(
+            summary[key]["success_rate"].as_f64(),
+            Some(rate),
+            "{summary}"
+        );
+    }
+
+    // The goal-conditioned policy's best file holds the networks of its best test: those of
+    // a checkpoint taken at that test's loop boundary by the same run stopped there.
+    let step = summary["best_goal"]["env_step"].as_u64().unwrap() as usize;
+    let cut = dir("best-cut");
+    let ck = Checkpoints {
+        stop_at: Some(step),
+        ..every(step)
+    };
+    train_with(&navigation(&cut, steps), &ck).unwrap_err();
+    let kept = tensors(&full.join(GOAL_BEST_POLICY), "actor.");
+    assert!(!kept.is_empty());
+    assert_eq!(kept, tensors(&cut.join(CHECKPOINT), "actor."));
+    assert_eq!(
+        tensors(&full.join(GOAL_BEST_POLICY), "critic."),
+        tensors(&cut.join(CHECKPOINT), "critic.")
+    );
     for d in [full, cut] {
         std::fs::remove_dir_all(d).ok();
     }

@@ -305,11 +305,23 @@ fn an_ippo_run_is_evaluated_exported_and_drawn_by_default() {
     for (args, needle) in [
         (
             vec!["eval", "--run", run, "--episodes", "2"],
-            "Explore policy, 2 greedy episodes",
+            "explore policy, 2 greedy episodes",
         ),
         (
             vec!["export", "--run", run, "--out", policy.to_str().unwrap()],
             "Exploration policy of 3m",
+        ),
+        (
+            vec![
+                "eval",
+                "--run",
+                run,
+                "--policy",
+                "explore-best",
+                "--episodes",
+                "2",
+            ],
+            "explore-best policy, 2 greedy episodes",
         ),
         (
             vec![

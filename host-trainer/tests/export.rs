@@ -11,7 +11,7 @@ use common::{run_dir, run_dir_hidden, trained_run};
 use host_trainer::export::{export, RunScopes, Which};
 use host_trainer::ppo::Learner;
 use host_trainer::task::{make_task, TaskName};
-use host_trainer::train::{agent_input, EXPLORE_POLICY, GOAL_POLICY};
+use host_trainer::train::{agent_input, GOAL_POLICY};
 use isa_core::env::MultiAgentEnv;
 use isa_core::policy::{param_count, AgentState, Policy, PolicyError, PolicyFile, PolicyKind};
 use isa_core::rng::Rng;
@@ -45,11 +45,7 @@ fn check_parity_of(dir: &std::path::Path, task: TaskName, n: usize, which: Which
         &mut Rng::new(99),
     )
     .unwrap();
-    let which_file = match which {
-        Which::Goal => GOAL_POLICY,
-        Which::Explore => EXPLORE_POLICY,
-    };
-    learner.actor_vars.load(dir.join(which_file)).unwrap();
+    learner.actor_vars.load(dir.join(which.file())).unwrap();
     let mut env = make_task(task, Some(n)).unwrap();
     let a_n = env.n_actions();
     let (mut steps, mut worst) = (0usize, 0.0f32);

@@ -8,8 +8,10 @@
 //! statistics, both random generators, the phase, the visit counters, the goal buffer, the
 //! buffer of finished episodes, every environment's episode in flight (its sequences, its
 //! previous actions, its goal, the recurrent states), the rolling train-success window and
-//! the metrics bookkeeping (rows written, next test step, last test, summary so far, time
-//! shares and wall time). The influence scopes are recorded too: phase A is recomputed from
+//! the metrics bookkeeping (rows written, next test step, last test, summary so far with the
+//! best tests, time shares and wall time). The best policies' networks are files of their own
+//! (`explore-best.safetensors`, `goal-best.safetensors`): a resumed run replays the tests
+//! after the checkpoint bit for bit, so it rewrites any it beat. The influence scopes are recorded too: phase A is recomputed from
 //! the seed on resume (milliseconds, deterministic) and must give the recorded sets.
 //!
 //! # File
@@ -69,7 +71,7 @@ use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use serde::{Deserialize, Serialize};
 
 use super::{
-    Collector, EpisodeGoal, Features, Isa, Phase, Rolling, RunFiles, Summary, TimeShares,
+    BestTest, Collector, EpisodeGoal, Features, Isa, Phase, Rolling, RunFiles, Summary, TimeShares,
     TrainOptions, Trainee,
 };
 use crate::config::TrainConfig;
@@ -218,6 +220,12 @@ struct State {
     final_success_rate: u32,
     first_step_at_0_5: Option<usize>,
     first_step_at_0_9: Option<usize>,
+    /// The best greedy tests so far (success rate's bits, env step) of the exploration and the
+    /// goal-conditioned policy (absent in checkpoints of builds before they were kept).
+    #[serde(default)]
+    best_explore: Option<(u32, usize)>,
+    #[serde(default)]
+    best_goal: Option<(u32, usize)>,
     /// Influence scope, data collection, credit assignment, training, evaluation (seconds).
     time: [f64; 5],
     wall_seconds: f64,
@@ -545,6 +553,8 @@ fn save(run: &mut Run<'_, '_>) -> Result<()> {
         final_success_rate: run.summary.final_success_rate.to_bits(),
         first_step_at_0_5: run.summary.first_step_at_0_5,
         first_step_at_0_9: run.summary.first_step_at_0_9,
+        best_explore: run.summary.best_explore.map(BestTest::to_parts),
+        best_goal: run.summary.best_goal.map(BestTest::to_parts),
         time: [
             time.influence_scope,
             time.data_collection,
@@ -752,6 +762,8 @@ impl Saved {
         run.summary.final_success_rate = f32::from_bits(st.final_success_rate);
         run.summary.first_step_at_0_5 = st.first_step_at_0_5;
         run.summary.first_step_at_0_9 = st.first_step_at_0_9;
+        run.summary.best_explore = st.best_explore.map(BestTest::from_parts);
+        run.summary.best_goal = st.best_goal.map(BestTest::from_parts);
         let [a, b, c, d, e] = st.time;
         *run.time = TimeShares {
             influence_scope: a,
