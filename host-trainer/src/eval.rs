@@ -1,7 +1,7 @@
 //! `isa eval`: greedy episodes of a finished run's saved policy, on candle.
 //!
 //! Goals are drawn as the decentralised executor draws them (`firmware-sim run`): one stored
-//! success state per episode, `Rng::new(seed).below(K)` in episode order from `goals.json`,
+//! success state per episode, `Rng::new(seed).below(K)` in episode order from `goals.json` (`goals-best.json`),
 //! decomposed into each agent's slots (D^c, then D^(i-c)). So with no faults, `firmware-sim`
 //! on the exported policy and `isa eval` on the run play the same episodes, as long as no
 //! greedy choice hangs on logits tied within the 1e-5 by which the two networks' arithmetic

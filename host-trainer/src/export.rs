@@ -1,9 +1,10 @@
 //! `isa export`: a trained run's policy as an `.isa` file ([`isa_core::policy`]), for the
 //! decentralised executor and the firmware.
 //!
-//! The file takes the actor of `goal.safetensors` (or `explore.safetensors`), the scopes of
-//! `scope.json` (each agent's goal slots: D^c then D^(i-c), ascending, padded) and the goal
-//! buffer of `goals.json`. It names the run's task by its [`isa_core::task::TaskId`] code,
+//! The file takes the actor of `goal.safetensors` (or `explore.safetensors`, or either's
+//! `-best` file: the policy at its best greedy test), the scopes of `scope.json` (each agent's
+//! goal slots: D^c then D^(i-c), ascending, padded) and the goal buffer of `goals.json`
+//! (`goals-best.json` for `goal-best`). It names the run's task by its [`isa_core::task::TaskId`] code,
 //! a grid task or a built-in skirmish scenario (format version 2).
 
 use std::fs;
@@ -17,7 +18,9 @@ use serde_json::Value;
 
 use crate::config::Algo;
 use crate::task::{make_task, TaskName};
-use crate::train::{EXPLORE_BEST_POLICY, EXPLORE_POLICY, GOAL_BEST_POLICY, GOAL_POLICY};
+use crate::train::{
+    EXPLORE_BEST_POLICY, EXPLORE_POLICY, GOALS, GOALS_BEST, GOAL_BEST_POLICY, GOAL_POLICY,
+};
 
 /// Which of a run's policies: the two at the end of their phases, or either at its best
 /// greedy test.
@@ -284,13 +287,30 @@ pub fn run_algo(run: &Path) -> Option<Algo> {
     }
 }
 
-/// The run's goal buffer (`goals.json`) for `which`: empty for the exploration policy; for
-/// the goal-conditioned one, at least one state, each of `state_dim` values.
+/// The run's goal buffer for `which`: empty for the exploration policy; for the
+/// goal-conditioned one, at least one state, each of `state_dim` values: the buffer at the
+/// end (`goals.json`), or at the best test for `goal-best` (`goals-best.json`).
 pub fn read_goals(run: &Path, which: Which, state_dim: usize) -> Result<Vec<Vec<f32>>> {
     if !which.with_goal() {
         return Ok(Vec::new());
     }
-    let gp = run.join("goals.json");
+    let gp = run.join(if which == Which::GoalBest {
+        GOALS_BEST
+    } else {
+        GOALS
+    });
+    if !gp.exists() {
+        bail!(
+            "{} does not exist: {}",
+            gp.display(),
+            if which == Which::GoalBest {
+                "the run has held no greedy test of its goal-conditioned policy yet, or was \
+                 trained by a build that did not keep the best policy"
+            } else {
+                "the goal buffer is written at the end of the run"
+            }
+        );
+    }
     let text = fs::read_to_string(&gp).with_context(|| format!("reading {}", gp.display()))?;
     let goals: Vec<Vec<f32>> =
         serde_json::from_str(&text).with_context(|| format!("parsing {}", gp.display()))?;

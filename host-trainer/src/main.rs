@@ -414,7 +414,7 @@ fn run_train(args: TrainArgs) -> Result<()> {
     let Some(seeds) = seeds else {
         let s = train::train_with(&opts, &checkpoints)?;
         say!("run {} ({method}):", out.display());
-        return print_summary(&s);
+        return print_summary(&s, opts.config.algo);
     };
     say!(
         "{method} on {} seeds ({}), {} at a time, into {}",
@@ -433,7 +433,7 @@ fn run_train(args: TrainArgs) -> Result<()> {
                     "seed {seed} ({}):",
                     host_trainer::seeds::seed_dir(&out, *seed).display()
                 );
-                print_summary(s)?;
+                print_summary(s, opts.config.algo)?;
                 finals.push(s.final_success_rate);
             }
             Err(e) => {
@@ -462,7 +462,7 @@ fn run_train(args: TrainArgs) -> Result<()> {
 }
 
 /// The end of one run, as `isa train` prints it.
-fn print_summary(s: &train::Summary) -> Result<()> {
+fn print_summary(s: &train::Summary, algo: Algo) -> Result<()> {
     let share = |x: f64| 100.0 * x / s.wall_seconds.max(1e-9);
     say!(
         "  final greedy test success rate {:.2} after {} env steps in {:.1} s ({:.0} steps/s)",
@@ -478,7 +478,15 @@ fn print_summary(s: &train::Summary) -> Result<()> {
         at(s.first_step_at_0_9)
     );
     for (name, best, file) in [
-        ("exploration", s.best_explore, train::EXPLORE_BEST_POLICY),
+        (
+            if algo == Algo::Ippo {
+                "team-reward"
+            } else {
+                "exploration"
+            },
+            s.best_explore,
+            train::EXPLORE_BEST_POLICY,
+        ),
         ("goal-conditioned", s.best_goal, train::GOAL_BEST_POLICY),
     ] {
         if let Some(b) = best {

@@ -140,7 +140,7 @@ impl RunRow {
             final_rate,
             first_at_0_9: first.map(|t| t.0),
             first_at_0_9_goal,
-            finished: run.join("summary.json").exists(),
+            finished: run.join(crate::train::SUMMARY).exists(),
         })
     }
 }

@@ -44,6 +44,13 @@ pub const GOAL_POLICY: &str = "goal.safetensors";
 pub const EXPLORE_BEST_POLICY: &str = "explore-best.safetensors";
 /// The goal-conditioned policy's networks as they were at its best greedy test.
 pub const GOAL_BEST_POLICY: &str = "goal-best.safetensors";
+/// The goal buffer at the end of the run.
+pub const GOALS: &str = "goals.json";
+/// The run's summary, written at its end.
+pub const SUMMARY: &str = "summary.json";
+/// The goal buffer as it was at the goal-conditioned policy's best greedy test (the goals
+/// `--policy goal-best` draws from).
+pub const GOALS_BEST: &str = "goals-best.json";
 
 /// Success states the goal buffer holds (the spec's 100).
 pub const GOAL_CAPACITY: usize = 100;
@@ -272,6 +279,18 @@ pub struct BestTest {
     pub env_step: usize,
 }
 
+/// Whether a test of success rate `rate` is a new best after `best` (a tie is not).
+fn beats(best: Option<BestTest>, rate: f32) -> bool {
+    best.is_none_or(|b| rate > b.success_rate)
+}
+
+/// Writes the goal buffer, oldest first, as JSON (one array of state values per goal).
+fn write_goals(isa: &Isa<'_>, path: &Path) -> Result<()> {
+    let goals: Vec<Vec<f32>> = isa.goals.iter().map(|g| g.to_vec()).collect();
+    fs::write(path, serde_json::to_string_pretty(&goals)?)
+        .with_context(|| format!("writing {}", path.display()))
+}
+
 impl BestTest {
     /// (success rate's bits, env step), as a checkpoint holds it.
     fn to_parts(self) -> (u32, usize) {
@@ -287,21 +306,31 @@ impl BestTest {
 }
 
 impl Summary {
-    /// Keeps the trainee's networks as its best policy when `row`'s test beats every earlier
-    /// test of the same policy (a tie keeps the earlier one).
-    fn keep_best(&mut self, row: &MetricsRow, trainee: &Trainee, out: &Path) -> Result<()> {
+    /// Keeps the trainee's networks (and, for the goal-conditioned policy, the goal buffer)
+    /// as its best policy when `row`'s test beats every earlier test of the same policy (a
+    /// tie keeps the earlier one).
+    fn keep_best(
+        &mut self,
+        row: &MetricsRow,
+        trainee: &Trainee,
+        isa: &Isa<'_>,
+        out: &Path,
+    ) -> Result<()> {
         let (slot, file) = if trainee.with_goal {
             (&mut self.best_goal, GOAL_BEST_POLICY)
         } else {
             (&mut self.best_explore, EXPLORE_BEST_POLICY)
         };
-        if slot.is_some_and(|b| row.test_success_rate <= b.success_rate) {
+        if !beats(*slot, row.test_success_rate) {
             return Ok(());
         }
         trainee
             .learner
             .save(&out.join(file))
             .with_context(|| format!("saving the best policy to {file}"))?;
+        if trainee.with_goal {
+            write_goals(isa, &out.join(GOALS_BEST))?;
+        }
         *slot = Some(BestTest {
             success_rate: row.test_success_rate,
             env_step: row.env_step,
@@ -1104,7 +1133,29 @@ pub fn train_with(opts: &TrainOptions, ck: &Checkpoints) -> Result<Summary> {
         .with_context(|| format!("writing {}", opts.out.join("config.toml").display()))?;
     let mut files = match &resumed {
         Some(saved) => RunFiles::reopen(&opts.out, saved.metrics_rows())?,
-        None => RunFiles::create(&opts.out)?,
+        None => {
+            // A fresh run in the directory of an earlier one: its policies, goals and summary
+            // would be taken for this run's.
+            for f in [
+                EXPLORE_POLICY,
+                GOAL_POLICY,
+                EXPLORE_BEST_POLICY,
+                GOAL_BEST_POLICY,
+                GOALS,
+                GOALS_BEST,
+                SUMMARY,
+            ] {
+                match fs::remove_file(opts.out.join(f)) {
+                    Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                        return Err(e).with_context(|| {
+                            format!("removing the earlier run's {}", opts.out.join(f).display())
+                        })
+                    }
+                    _ => {}
+                }
+            }
+            RunFiles::create(&opts.out)?
+        }
     };
     serde_json::to_writer_pretty(
         fs::File::create(opts.out.join("scope.json")).context("creating scope.json")?,
@@ -1196,7 +1247,7 @@ pub fn train_with(opts: &TrainOptions, ck: &Checkpoints) -> Result<Summary> {
                 files.write(&row)?;
                 last_test = Some(steps);
                 summary.record(&row);
-                summary.keep_best(&row, &trainee, &opts.out)?;
+                summary.keep_best(&row, &trainee, &isa, &opts.out)?;
                 bar.set_message(format!(
                     "test success {:.2}, goals {}",
                     row.test_success_rate,
@@ -1250,7 +1301,7 @@ pub fn train_with(opts: &TrainOptions, ck: &Checkpoints) -> Result<Summary> {
             let row = MetricsRow::new(steps, phase, test, &train_success, &trainee, &isa, start);
             files.write(&row)?;
             summary.record(&row);
-            summary.keep_best(&row, &trainee, &opts.out)?;
+            summary.keep_best(&row, &trainee, &isa, &opts.out)?;
         }
         Ok(())
     })();
@@ -1265,19 +1316,14 @@ pub fn train_with(opts: &TrainOptions, ck: &Checkpoints) -> Result<Summary> {
     };
     let saved = trainee.learner.save(&opts.out.join(last));
     // The goal buffer at the end.
-    let goals: Vec<Vec<f32>> = isa.goals.iter().map(|g| g.to_vec()).collect();
-    fs::write(
-        opts.out.join("goals.json"),
-        serde_json::to_string_pretty(&goals)?,
-    )
-    .context("writing goals.json")?;
+    write_goals(&isa, &opts.out.join(GOALS))?;
     summary.env_steps = steps;
     summary.wall_seconds = start.elapsed().as_secs_f64();
     summary.time = time;
     let outcome = outcome.and(saved.context("saving the final policy"));
     summary.error = outcome.as_ref().err().map(|e| format!("{e:#}"));
     fs::write(
-        opts.out.join("summary.json"),
+        opts.out.join(SUMMARY),
         serde_json::to_string_pretty(&summary)?,
     )
     .context("writing summary.json")?;
@@ -1624,5 +1670,24 @@ mod tests {
         assert_eq!(s.goal_len(), 3);
         assert_eq!(report.transitions, [0, 0]);
         assert!(report.dummy_agents.is_empty());
+    }
+    #[test]
+    fn the_best_test_is_the_first_of_the_highest_rate() {
+        let mut best = None;
+        let mut kept = Vec::new();
+        for (k, rate) in [0.0, 0.2, 0.5, 0.5, 0.3, 0.75, 0.0, 0.75]
+            .into_iter()
+            .enumerate()
+        {
+            if beats(best, rate) {
+                best = Some(BestTest {
+                    success_rate: rate,
+                    env_step: k,
+                });
+                kept.push(k);
+            }
+        }
+        assert_eq!(kept, [0, 1, 2, 5]);
+        assert_eq!(best.map(BestTest::to_parts).map(BestTest::from_parts), best);
     }
 }

@@ -10,7 +10,7 @@ use host_trainer::config::TrainConfig;
 use host_trainer::task::TaskName;
 use host_trainer::train::{
     train_with, Checkpoints, TrainOptions, CHECKPOINT, EXPLORE_BEST_POLICY, EXPLORE_POLICY,
-    GOAL_BEST_POLICY, GOAL_POLICY,
+    GOALS_BEST, GOAL_BEST_POLICY, GOAL_POLICY,
 };
 
 mod common;
@@ -249,7 +249,10 @@ fn each_policy_is_kept_as_it_was_at_its_best_test() {
     }
 
     // The goal-conditioned policy's best file holds the networks of its best test: those of
-    // a checkpoint taken at that test's loop boundary by the same run stopped there.
+    // a checkpoint taken at that test's loop boundary by the same run stopped there. (In so
+    // short a run every test reads 0, so each best is its phase's first test, not the last: a
+    // best file rewritten at every test, or never written, fails; which rate beats which is
+    // the unit test's.)
     let step = summary["best_goal"]["env_step"].as_u64().unwrap() as usize;
     let cut = dir("best-cut");
     let ck = Checkpoints {
@@ -257,13 +260,36 @@ fn each_policy_is_kept_as_it_was_at_its_best_test() {
         ..every(step)
     };
     train_with(&navigation(&cut, steps), &ck).unwrap_err();
-    let kept = tensors(&full.join(GOAL_BEST_POLICY), "actor.");
-    assert!(!kept.is_empty());
-    assert_eq!(kept, tensors(&cut.join(CHECKPOINT), "actor."));
-    assert_eq!(
-        tensors(&full.join(GOAL_BEST_POLICY), "critic."),
-        tensors(&cut.join(CHECKPOINT), "critic.")
+    for prefix in ["actor.", "critic."] {
+        let kept = tensors(&full.join(GOAL_BEST_POLICY), prefix);
+        assert!(!kept.is_empty());
+        assert!(kept == tensors(&cut.join(CHECKPOINT), prefix), "{prefix}");
+    }
+    // The exploration policy's best is its first test, at the run's first loop boundary
+    // (where no checkpoint falls): the untrained networks, not those phase B ended with.
+    assert_eq!(summary["best_explore"]["env_step"], 300);
+    assert!(
+        tensors(&full.join(EXPLORE_BEST_POLICY), "actor.")
+            != tensors(&full.join(EXPLORE_POLICY), "actor.")
     );
+    // Its goals are the buffer at that test (the metrics row's `goals` count).
+    let kept: Vec<Vec<f32>> =
+        serde_json::from_str(&std::fs::read_to_string(full.join(GOALS_BEST)).unwrap()).unwrap();
+    let row = csv
+        .iter()
+        .find(|l| l.starts_with(&format!("{step},")))
+        .unwrap();
+    assert_eq!(
+        row.rsplit(',').next(),
+        Some(kept.len().to_string().as_str())
+    );
+    // A fresh run in the same directory starts with none of the earlier run's files.
+    let mut short = navigation(&full, 1_000);
+    short.config.test_interval = 10_000;
+    train_with(&short, &every(0)).unwrap();
+    for f in [GOAL_POLICY, GOAL_BEST_POLICY, GOALS_BEST] {
+        assert!(!full.join(f).exists(), "{f} of the earlier run is left");
+    }
     for d in [full, cut] {
         std::fs::remove_dir_all(d).ok();
     }

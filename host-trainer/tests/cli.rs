@@ -325,6 +325,18 @@ fn an_ippo_run_is_evaluated_exported_and_drawn_by_default() {
         ),
         (
             vec![
+                "export",
+                "--run",
+                run,
+                "--policy",
+                "explore-best",
+                "--out",
+                policy.to_str().unwrap(),
+            ],
+            "Exploration policy of 3m",
+        ),
+        (
+            vec![
                 "render",
                 "--task",
                 "3m",
@@ -347,5 +359,12 @@ fn an_ippo_run_is_evaluated_exported_and_drawn_by_default() {
         );
         assert!(text.contains(needle), "{args:?}: {text}");
     }
+    let out = isa(&["eval", "--run", run, "--policy", "goal-best"], "");
+    let text = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        text.contains("is an IPPO baseline run: it has no goal-conditioned policy"),
+        "{text}"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }

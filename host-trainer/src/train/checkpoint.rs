@@ -9,10 +9,17 @@
 //! buffer of finished episodes, every environment's episode in flight (its sequences, its
 //! previous actions, its goal, the recurrent states), the rolling train-success window and
 //! the metrics bookkeeping (rows written, next test step, last test, summary so far with the
-//! best tests, time shares and wall time). The best policies' networks are files of their own
-//! (`explore-best.safetensors`, `goal-best.safetensors`): a resumed run replays the tests
-//! after the checkpoint bit for bit, so it rewrites any it beat. The influence scopes are recorded too: phase A is recomputed from
-//! the seed on resume (milliseconds, deterministic) and must give the recorded sets.
+//! best tests, time shares and wall time). The influence scopes are recorded too: phase A is
+//! recomputed from the seed on resume (milliseconds, deterministic) and must give the
+//! recorded sets.
+//!
+//! The best policies (`explore-best.safetensors`, `goal-best.safetensors`, `goals-best.json`)
+//! are files of their own, not in the checkpoint. A killed run may have written a best after
+//! its last checkpoint: the resumed run replays those tests bit for bit and writes the same
+//! files again at the same tests, so it ends with the uninterrupted run's files; until it
+//! gets there, the files can be newer than the best its checkpoint recorded. A checkpoint of
+//! a build before the best policies were kept records none: the resumed run's best counts
+//! from the resume on.
 //!
 //! # File
 //!
