@@ -1,11 +1,11 @@
 //! `isa eval`: greedy episodes of a finished run's saved policy, on candle.
 //!
 //! Goals are drawn as the decentralised executor draws them (`firmware-sim run`): one stored
-//! success state per episode, `Rng::new(seed).below(K)` in episode order from `goals.json` (`goals-best.json`),
-//! decomposed into each agent's slots (D^c, then D^(i-c)). So with no faults, `firmware-sim`
-//! on the exported policy and `isa eval` on the run play the same episodes, as long as no
-//! greedy choice hangs on logits tied within the 1e-5 by which the two networks' arithmetic
-//! may differ (none did in the tests).
+//! success state per episode, `Rng::new(seed).below(K)` in episode order from `goals.json`
+//! (`goals-best.json` for `goal-best`), decomposed into each agent's slots (D^c, then
+//! D^(i-c)). So with no faults, `firmware-sim` on the exported policy and `isa eval` on the
+//! run play the same episodes, as long as no greedy choice hangs on logits tied within the
+//! 1e-5 by which the two networks' arithmetic may differ (none did in the tests).
 
 use std::path::Path;
 
@@ -139,7 +139,7 @@ pub fn eval(run: &Path, which: Which, episodes: u64, seed: u64) -> Result<EvalRe
         while !env.is_done() {
             let mut x = Vec::with_capacity(n * width);
             for i in 0..n {
-                let goal = (which.with_goal()).then_some(&agent_goals[i][..]);
+                let goal = which.with_goal().then_some(&agent_goals[i][..]);
                 agent_input(&env, i, prev[i], goal, &mut x)?;
             }
             let xt = Tensor::from_vec(x, (n, width), learner.device())?;

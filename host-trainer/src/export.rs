@@ -4,8 +4,9 @@
 //! The file takes the actor of `goal.safetensors` (or `explore.safetensors`, or either's
 //! `-best` file: the policy at its best greedy test), the scopes of `scope.json` (each agent's
 //! goal slots: D^c then D^(i-c), ascending, padded) and the goal buffer of `goals.json`
-//! (`goals-best.json` for `goal-best`). It names the run's task by its [`isa_core::task::TaskId`] code,
-//! a grid task or a built-in skirmish scenario (format version 2).
+//! (`goals-best.json` for `goal-best`). It names the run's task by its
+//! [`isa_core::task::TaskId`] code, a grid task or a built-in skirmish scenario (format
+//! version 2).
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -239,6 +240,10 @@ impl RunScopes {
     }
 }
 
+/// Why a run has no `-best` policy file (or its goals).
+const NO_BEST_YET: &str = "the run has held no greedy test of this policy yet, or was trained by \
+                           a build that did not keep the best policy";
+
 /// The networks file of run `run`'s `which` policy; an error naming why when it is missing.
 pub fn policy_path(run: &Path, which: Which) -> Result<PathBuf> {
     let path = run.join(which.file());
@@ -256,9 +261,7 @@ pub fn policy_path(run: &Path, which: Which) -> Result<PathBuf> {
             match which {
                 Which::Goal => "the run never reached phase C (or has not finished)",
                 Which::Explore => "the run has not written its exploration policy yet",
-                Which::GoalBest | Which::ExploreBest =>
-                    "the run has held no greedy test of this policy yet, or was trained by a \
-                     build that did not keep the best policy",
+                Which::GoalBest | Which::ExploreBest => NO_BEST_YET,
             }
         );
     }
@@ -294,24 +297,18 @@ pub fn read_goals(run: &Path, which: Which, state_dim: usize) -> Result<Vec<Vec<
     if !which.with_goal() {
         return Ok(Vec::new());
     }
-    let gp = run.join(if which == Which::GoalBest {
-        GOALS_BEST
+    let (file, missing) = if which == Which::GoalBest {
+        (GOALS_BEST, NO_BEST_YET)
     } else {
-        GOALS
-    });
-    if !gp.exists() {
-        bail!(
-            "{} does not exist: {}",
-            gp.display(),
-            if which == Which::GoalBest {
-                "the run has held no greedy test of its goal-conditioned policy yet, or was \
-                 trained by a build that did not keep the best policy"
-            } else {
-                "the goal buffer is written at the end of the run"
-            }
-        );
-    }
-    let text = fs::read_to_string(&gp).with_context(|| format!("reading {}", gp.display()))?;
+        (GOALS, "the goal buffer is written at the end of the run")
+    };
+    let gp = run.join(file);
+    let text = match fs::read_to_string(&gp) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            bail!("{} does not exist: {missing}", gp.display())
+        }
+        read => read.with_context(|| format!("reading {}", gp.display()))?,
+    };
     let goals: Vec<Vec<f32>> =
         serde_json::from_str(&text).with_context(|| format!("parsing {}", gp.display()))?;
     if goals.is_empty() {

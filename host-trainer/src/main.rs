@@ -477,16 +477,14 @@ fn print_summary(s: &train::Summary, algo: Algo) -> Result<()> {
         at(s.first_step_at_0_5),
         at(s.first_step_at_0_9)
     );
+    // IPPO's one policy is stored as the exploration policy's.
+    let explore = if algo == Algo::Ippo {
+        "team-reward"
+    } else {
+        "exploration"
+    };
     for (name, best, file) in [
-        (
-            if algo == Algo::Ippo {
-                "team-reward"
-            } else {
-                "exploration"
-            },
-            s.best_explore,
-            train::EXPLORE_BEST_POLICY,
-        ),
+        (explore, s.best_explore, train::EXPLORE_BEST_POLICY),
         ("goal-conditioned", s.best_goal, train::GOAL_BEST_POLICY),
     ] {
         if let Some(b) = best {

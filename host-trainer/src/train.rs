@@ -1226,6 +1226,20 @@ pub fn train_with(opts: &TrainOptions, ck: &Checkpoints) -> Result<Summary> {
             }
         };
     }
+    // A greedy test of the current policy (not counted in the budget): its metrics row
+    // written, folded into the summary, the policy kept if it is the best so far; the row.
+    macro_rules! greedy_test {
+        () => {{
+            let t = Instant::now();
+            let test = evaluate(&trainee, &isa, &features, opts.task, cfg, &mut test_rng)?;
+            time.evaluation += t.elapsed().as_secs_f64();
+            let row = MetricsRow::new(steps, phase, test, &train_success, &trainee, &isa, start);
+            files.write(&row)?;
+            summary.record(&row);
+            summary.keep_best(&row, &trainee, &isa, &opts.out)?;
+            row
+        }};
+    }
     if let Some(saved) = &resumed {
         saved.restore(&mut run_state!())?;
         bar.set_prefix(phase.name());
@@ -1239,15 +1253,8 @@ pub fn train_with(opts: &TrainOptions, ck: &Checkpoints) -> Result<Summary> {
         loop {
             // Greedy test (not counted in the budget).
             if steps >= next_test {
-                let t = Instant::now();
-                let test = evaluate(&trainee, &isa, &features, opts.task, cfg, &mut test_rng)?;
-                time.evaluation += t.elapsed().as_secs_f64();
-                let row =
-                    MetricsRow::new(steps, phase, test, &train_success, &trainee, &isa, start);
-                files.write(&row)?;
+                let row = greedy_test!();
                 last_test = Some(steps);
-                summary.record(&row);
-                summary.keep_best(&row, &trainee, &isa, &opts.out)?;
                 bar.set_message(format!(
                     "test success {:.2}, goals {}",
                     row.test_success_rate,
@@ -1295,13 +1302,7 @@ pub fn train_with(opts: &TrainOptions, ck: &Checkpoints) -> Result<Summary> {
         }
         // A last greedy test at the end of the budget, if the grid did not just hold one.
         if last_test != Some(steps) {
-            let t = Instant::now();
-            let test = evaluate(&trainee, &isa, &features, opts.task, cfg, &mut test_rng)?;
-            time.evaluation += t.elapsed().as_secs_f64();
-            let row = MetricsRow::new(steps, phase, test, &train_success, &trainee, &isa, start);
-            files.write(&row)?;
-            summary.record(&row);
-            summary.keep_best(&row, &trainee, &isa, &opts.out)?;
+            greedy_test!();
         }
         Ok(())
     })();

@@ -352,15 +352,16 @@ fn a_killed_binary_resumes_to_the_uninterrupted_run() {
     child.wait().unwrap();
     assert!(!run.join("summary.json").exists(), "killed before its end");
     // The checkpoint says which run it is: no flag repeated.
+    resumes_to_the_uninterrupted_run(&full, &run, &config, "1000");
+}
+
+/// `isa train --resume RUN` with nothing else but `--checkpoint-every EVERY` succeeds and ends
+/// as the uninterrupted run `full`; then the case's files are removed.
+fn resumes_to_the_uninterrupted_run(full: &Path, run: &Path, config: &Path, every: &str) {
     let out = Command::new(env!("CARGO_BIN_EXE_isa"))
-        .args([
-            "train",
-            "--no-progress",
-            "--checkpoint-every",
-            "1000",
-            "--resume",
-        ])
-        .arg(&run)
+        .args(["train", "--no-progress", "--checkpoint-every", every])
+        .arg("--resume")
+        .arg(run)
         .output()
         .unwrap();
     assert!(
@@ -368,9 +369,9 @@ fn a_killed_binary_resumes_to_the_uninterrupted_run() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    assert_same_run(&full, &run);
+    assert_same_run(full, run);
     std::fs::remove_dir_all(full).ok();
-    std::fs::remove_dir_all(&run).ok();
+    std::fs::remove_dir_all(run).ok();
     std::fs::remove_file(config).ok();
 }
 
@@ -643,19 +644,5 @@ fn an_interrupted_binary_checkpoints_where_it_stops_and_resumes() {
     let at = state["steps"].as_u64().unwrap() as usize;
     assert!(at < steps, "stopped at {at}, before the end");
 
-    let resumed = Command::new(env!("CARGO_BIN_EXE_isa"))
-        .args(["train", "--no-progress", "--checkpoint-every", "1000000000"])
-        .arg("--resume")
-        .arg(&run)
-        .output()
-        .unwrap();
-    assert!(
-        resumed.status.success(),
-        "{}",
-        String::from_utf8_lossy(&resumed.stderr)
-    );
-    assert_same_run(&full, &run);
-    std::fs::remove_dir_all(full).ok();
-    std::fs::remove_dir_all(&run).ok();
-    std::fs::remove_file(config).ok();
+    resumes_to_the_uninterrupted_run(&full, &run, &config, "1000000000");
 }
