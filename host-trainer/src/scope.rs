@@ -12,7 +12,7 @@ use std::sync::Mutex;
 
 use crate::error::{bail, Context, Result};
 use isa_core::env::MultiAgentEnv;
-use isa_core::mi::{self, ActionScore, JointHistogram, Rollout, ScoreConfig, NO_ACTION};
+use isa_core::mi::{self, ActionScore, JointHistogram, Rollout, ScoreConfig, ScoreKind, NO_ACTION};
 use isa_core::rng::Rng;
 use isa_core::scope::{DimSet, Scopes};
 use serde::Serialize;
@@ -56,29 +56,27 @@ pub enum Scoring {
 }
 
 impl Scoring {
-    /// This scoring's value out of the three scores of a cell.
-    pub fn pick(self, s: &ActionScore) -> f32 {
+    /// The core's name of this score.
+    pub fn kind(self) -> ScoreKind {
         match self {
-            Scoring::Conditioned => s.conditioned,
-            Scoring::Pooled => s.pooled,
-            Scoring::Mi => s.conditional_mi,
+            Scoring::Conditioned => ScoreKind::Conditioned,
+            Scoring::Pooled => ScoreKind::Pooled,
+            Scoring::Mi => ScoreKind::ConditionalMi,
         }
     }
 
-    /// The default threshold for this score.
+    /// This scoring's value out of the three scores of a cell.
+    pub fn pick(self, s: &ActionScore) -> f32 {
+        s.get(self.kind())
+    }
+
+    /// The default threshold for this score (isa-core's [`ScoreKind::default_delta`]).
     pub fn default_delta(self) -> f32 {
-        match self {
-            Scoring::Conditioned | Scoring::Pooled => 0.3,
-            Scoring::Mi => DEFAULT_MI_DELTA,
-        }
+        self.kind().default_delta()
     }
 }
 
-/// Default threshold of the raw conditional MI, in nats. On navigation and unlock (seed 0,
-/// 2,000 transitions) the included scores are >= 0.37 nats and the excluded <= 0.17; on
-/// shooting no threshold separates them (0.11 inside, 0.13 outside), because raw MI scales
-/// with the entropy of a rare action's indicator: use a normalised score there.
-pub const DEFAULT_MI_DELTA: f32 = 0.25;
+pub use isa_core::mi::DEFAULT_MI_DELTA;
 
 /// Settings of one influence-scope estimate.
 #[derive(Clone, Debug, Serialize)]

@@ -519,6 +519,79 @@ pub struct ActionScore {
     pub conditional_mi: f32,
 }
 
+/// Which of an [`ActionScore`]'s three scores is thresholded into the influence scopes.
+///
+/// ```
+/// use isa_core::mi::{ActionScore, ScoreKind};
+/// let s = ActionScore { conditioned: 0.5, pooled: 0.25, conditional_mi: 0.1 };
+/// assert_eq!(s.get(ScoreKind::Pooled), 0.25);
+/// assert_eq!(ScoreKind::from_name("mi"), Some(ScoreKind::ConditionalMi));
+/// assert_eq!(ScoreKind::ConditionalMi.default_delta(), 0.25);
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum ScoreKind {
+    /// [`ActionScore::conditioned`], ISA's Equation (1) (name `"conditioned"`).
+    Conditioned,
+    /// [`ActionScore::pooled`], the reference code's score (name `"pooled"`).
+    Pooled,
+    /// [`ActionScore::conditional_mi`], in nats (name `"mi"`).
+    ConditionalMi,
+}
+
+/// Default threshold of the raw conditional MI, in nats. On navigation and unlock (seed 0,
+/// 2,000 transitions) the included scores are >= 0.37 nats and the excluded <= 0.17; on
+/// shooting no threshold separates them (0.11 inside, 0.13 outside), because raw MI scales
+/// with the entropy of a rare action's indicator: use a normalised score there.
+pub const DEFAULT_MI_DELTA: f32 = 0.25;
+
+/// Default threshold of the normalised scores: the paper's delta.
+pub const DEFAULT_NMI_DELTA: f32 = 0.3;
+
+impl ScoreKind {
+    /// Every kind.
+    pub const ALL: [ScoreKind; 3] = [
+        ScoreKind::Conditioned,
+        ScoreKind::Pooled,
+        ScoreKind::ConditionalMi,
+    ];
+
+    /// The name: `"conditioned"`, `"pooled"` or `"mi"` (as `isa scope --scoring` spells it).
+    pub const fn name(self) -> &'static str {
+        match self {
+            ScoreKind::Conditioned => "conditioned",
+            ScoreKind::Pooled => "pooled",
+            ScoreKind::ConditionalMi => "mi",
+        }
+    }
+
+    /// The kind called `name` (exactly as [`name`](Self::name) spells it).
+    pub fn from_name(name: &str) -> Option<ScoreKind> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
+    }
+
+    /// The default threshold: [`DEFAULT_NMI_DELTA`] for the normalised scores,
+    /// [`DEFAULT_MI_DELTA`] for the raw MI.
+    pub const fn default_delta(self) -> f32 {
+        match self {
+            ScoreKind::Conditioned | ScoreKind::Pooled => DEFAULT_NMI_DELTA,
+            ScoreKind::ConditionalMi => DEFAULT_MI_DELTA,
+        }
+    }
+}
+
+impl ActionScore {
+    /// The score of kind `kind`.
+    #[inline]
+    pub const fn get(&self, kind: ScoreKind) -> f32 {
+        match kind {
+            ScoreKind::Conditioned => self.conditioned,
+            ScoreKind::Pooled => self.pooled,
+            ScoreKind::ConditionalMi => self.conditional_mi,
+        }
+    }
+}
+
 /// Joint counts of (context, bin, action) samples, with up to `C` contexts, `B` distinct bin
 /// values and `A` actions.
 ///
