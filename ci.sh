@@ -20,6 +20,7 @@ rustc --version
 step "format"
 cargo fmt --all -- --check
 (cd tests/firmware && cargo fmt -- --check)
+(cd isa-python && cargo fmt -- --check)
 
 step "clippy"
 cargo clippy --workspace --all-targets -- -D warnings
@@ -71,6 +72,30 @@ cargo run --release -q -p host-trainer --bin isa -- export --run target/smoke-tr
     --policy explore --out target/smoke-train/explore.isa
 cargo run --release -q -p firmware-sim -- run --policy target/smoke-train/explore.isa \
     --task shooting --episodes 4 --drop 0.1
+
+step "Python package (isa-python): clippy, wheel, pytest (PettingZoo's API tests, isa replay, isa scope)"
+# A venv of its own, everything from PyPI; the tests drive the release isa and firmware-sim
+# binaries built above and the smoke run's exported policy.
+if ! python3 -c 'import venv, ensurepip' 2>/dev/null; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+        apt-get update -qq && apt-get install -y -qq --no-install-recommends python3 python3-venv
+    else
+        echo "error: python3 with venv is missing (Debian: apt-get install -y python3-venv)" >&2
+        exit 1
+    fi
+fi
+venv="$PWD/target/py-venv"
+rm -rf "$venv"
+python3 -m venv "$venv"
+"$venv/bin/pip" install -q --disable-pip-version-check numpy gymnasium pettingzoo mpe2 pytest
+export CARGO_TARGET_DIR="$PWD/target/isa-python" PYO3_PYTHON="$venv/bin/python"
+(cd isa-python && cargo clippy --release --all-targets -- -D warnings)
+# As the README says: pip builds the wheel with maturin (its build backend) and installs it.
+"$venv/bin/pip" install -q --disable-pip-version-check ./isa-python
+unset CARGO_TARGET_DIR PYO3_PYTHON
+ISA_BIN="$PWD/target/release/isa" FIRMWARE_SIM_BIN="$PWD/target/release/firmware-sim" \
+    ISA_POLICY="$PWD/target/smoke-train/explore.isa" ISA_POLICY_TASK=shooting \
+    timeout 600 "$venv/bin/python" -m pytest -q isa-python/tests
 
 echo
 echo "ci.sh: all checks passed"

@@ -1,0 +1,269 @@
+//! `isa.Policy`: an exported `.isa` policy file deciding in Python, one recurrent state per
+//! agent, through isa-core's forward pass (the same decisions as `firmware-sim`'s nodes).
+
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+
+use isa_core::env::ActionMask;
+use isa_core::policy::{AgentState, PolicyFile, PolicyHeader, PolicyKind, PolicyRef};
+use isa_core::rng::Rng;
+
+use crate::{isa_err, matrix};
+
+/// The largest hidden size a loaded policy may have.
+pub const MAX_HIDDEN: usize = 512;
+
+/// A validated policy file and each agent's recurrent state.
+#[pyclass(module = "isa._isa")]
+pub struct Policy {
+    bytes: Vec<u8>,
+    header: PolicyHeader,
+    weights: Vec<f32>,
+    states: Vec<AgentState<MAX_HIDDEN>>,
+    input: Vec<f32>,
+    logits: Vec<f32>,
+    rng: Rng,
+}
+
+impl Policy {
+    fn from_vec(bytes: Vec<u8>, seed: u64) -> PyResult<Self> {
+        let file = PolicyFile::parse(&bytes).map_err(isa_err)?;
+        let header = *file.header();
+        if header.hidden > MAX_HIDDEN {
+            return Err(isa_err(format!(
+                "policy hidden size {} is above this build's {MAX_HIDDEN}",
+                header.hidden
+            )));
+        }
+        let weights: Vec<f32> = file.weights().collect();
+        Ok(Policy {
+            header,
+            weights,
+            states: vec![AgentState::default(); header.n_agents],
+            input: vec![0.0; header.input],
+            logits: vec![0.0; header.n_actions],
+            rng: Rng::new(seed),
+            bytes,
+        })
+    }
+
+    fn file(&self) -> PyResult<PolicyFile<'_>> {
+        PolicyFile::parse(&self.bytes).map_err(isa_err)
+    }
+}
+
+#[pymethods]
+impl Policy {
+    /// Reads and validates a `.isa` file (`isa export`'s output); `seed` seeds the sampling
+    /// of `act(..., greedy=False)`.
+    #[staticmethod]
+    #[pyo3(signature = (path, seed=0))]
+    fn load(path: std::path::PathBuf, seed: u64) -> PyResult<Self> {
+        let bytes = std::fs::read(&path)
+            .map_err(|e| isa_err(format!("reading {}: {e}", path.display())))?;
+        Self::from_vec(bytes, seed).map_err(|e| isa_err(format!("{}: {e}", path.display())))
+    }
+
+    /// A policy from the bytes of a `.isa` file.
+    #[staticmethod]
+    #[pyo3(signature = (data, seed=0))]
+    fn from_bytes(data: Vec<u8>, seed: u64) -> PyResult<Self> {
+        Self::from_vec(data, seed)
+    }
+
+    /// Back to the start of an episode: every agent's hidden state zero, no previous action.
+    fn reset(&mut self) {
+        for s in &mut self.states {
+            s.reset();
+        }
+    }
+
+    /// One decision of every agent: `obs` `(n_agents, obs_dim)` float32, `goal`
+    /// `(n_agents, goal_len)` float32 (each agent's individual goal; `None` for the
+    /// exploration policy), `mask` `(n_agents, n_actions)` int8 (nonzero = available;
+    /// `None` = all available). Returns the actions, `(n_agents,)` int64: greedy, or
+    /// sampled from the softmax with `greedy=False`. Each agent's recurrent state advances.
+    #[pyo3(signature = (obs, goal=None, mask=None, greedy=true))]
+    fn act<'py>(
+        &mut self,
+        py: Python<'py>,
+        obs: PyReadonlyArray2<'py, f32>,
+        goal: Option<PyReadonlyArray2<'py, f32>>,
+        mask: Option<PyReadonlyArray2<'py, i8>>,
+        greedy: bool,
+    ) -> PyResult<Bound<'py, PyArray1<i64>>> {
+        let h = self.header;
+        let (n, o) = (h.n_agents, h.obs_dim);
+        let (rows, cols, obs) = matrix("obs", &obs)?;
+        if (rows, cols) != (n, o) {
+            return Err(isa_err(format!(
+                "obs has shape ({rows}, {cols}), expected ({n}, {o})"
+            )));
+        }
+        let g = match h.kind {
+            PolicyKind::Exploration => 0,
+            PolicyKind::GoalConditioned => h.goal_len,
+        };
+        let goal = match (&goal, h.kind) {
+            (Some(goal), _) => {
+                let (rows, cols, data) = matrix("goal", goal)?;
+                if (rows, cols) != (n, g) {
+                    return Err(isa_err(format!(
+                        "goal has shape ({rows}, {cols}), expected ({n}, {g})"
+                    )));
+                }
+                data
+            }
+            (None, PolicyKind::Exploration) => &[][..],
+            (None, PolicyKind::GoalConditioned) => {
+                return Err(isa_err(format!(
+                    "this goal-conditioned policy needs goal of shape ({n}, {g}) \
+                     (individual_goals(state) of a goal state)"
+                )))
+            }
+        };
+        let masks: Vec<ActionMask> = match &mask {
+            None => vec![ActionMask::all(h.n_actions); n],
+            Some(m) => {
+                let shape = m.shape();
+                if shape != [n, h.n_actions] {
+                    return Err(isa_err(format!(
+                        "mask has shape {shape:?}, expected ({n}, {})",
+                        h.n_actions
+                    )));
+                }
+                let data = m
+                    .as_slice()
+                    .map_err(|_| isa_err("mask must be C-contiguous"))?;
+                data.chunks_exact(h.n_actions.max(1))
+                    .map(|row| {
+                        ActionMask(
+                            row.iter()
+                                .enumerate()
+                                .fold(0, |acc, (a, &v)| acc | (u32::from(v != 0) << a)),
+                        )
+                    })
+                    .collect()
+            }
+        };
+        let policy: PolicyRef<'_, MAX_HIDDEN> =
+            PolicyRef::new(h, &self.weights).map_err(isa_err)?;
+        let mut actions = Vec::with_capacity(n);
+        for i in 0..n {
+            if masks[i].is_empty() {
+                return Err(isa_err(format!("agent {i} has no available action")));
+            }
+            let goal_i = &goal[i * g..(i + 1) * g];
+            policy
+                .write_input(
+                    i,
+                    &self.states[i],
+                    &obs[i * o..(i + 1) * o],
+                    goal_i,
+                    &mut self.input,
+                )
+                .map_err(isa_err)?;
+            let rng = if greedy { None } else { Some(&mut self.rng) };
+            let a = policy
+                .act(&mut self.states[i], &self.input, masks[i], rng)
+                .map_err(isa_err)?;
+            actions.push(i64::from(a));
+        }
+        Ok(PyArray1::from_vec(py, actions))
+    }
+
+    /// The action logits of agent `agent` for `obs` and `goal`, without advancing its state.
+    #[pyo3(signature = (agent, obs, goal=None))]
+    fn logits<'py>(
+        &mut self,
+        py: Python<'py>,
+        agent: usize,
+        obs: Vec<f32>,
+        goal: Option<Vec<f32>>,
+    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let policy: PolicyRef<'_, MAX_HIDDEN> =
+            PolicyRef::new(self.header, &self.weights).map_err(isa_err)?;
+        let state = self
+            .states
+            .get(agent)
+            .ok_or_else(|| isa_err(format!("agent {agent} is not in the policy file")))?;
+        let goal = goal.unwrap_or_default();
+        policy
+            .write_input(agent, state, &obs, &goal, &mut self.input)
+            .map_err(isa_err)?;
+        let mut scratch = *state;
+        policy
+            .forward(&mut scratch, &self.input, &mut self.logits)
+            .map_err(isa_err)?;
+        Ok(PyArray1::from_slice(py, &self.logits))
+    }
+
+    /// Stored success state `k` (a goal to draw), `(state_dim,)` float32.
+    fn goal<'py>(&self, py: Python<'py>, k: usize) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let mut out = vec![0.0; self.header.state_dim];
+        self.file()?.goal(k, &mut out).map_err(isa_err)?;
+        Ok(PyArray1::from_vec(py, out))
+    }
+
+    /// Every agent's individual goal g_i of the state `state`, `(n_agents, goal_len)`.
+    fn individual_goals<'py>(
+        &self,
+        py: Python<'py>,
+        state: Vec<f32>,
+    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let h = self.header;
+        let file = self.file()?;
+        let arr = PyArray2::<f32>::zeros(py, [h.n_agents, h.goal_len], false);
+        {
+            let mut rw = arr.readwrite();
+            let buf = rw.as_slice_mut().map_err(isa_err)?;
+            for i in 0..h.n_agents {
+                file.individual_goal(i, &state, &mut buf[i * h.goal_len..(i + 1) * h.goal_len])
+                    .map_err(isa_err)?;
+            }
+        }
+        Ok(arr)
+    }
+
+    /// The task the policy was trained on.
+    #[getter]
+    fn task(&self) -> &'static str {
+        self.header.task.name()
+    }
+    /// `"exploration"` or `"goal"`.
+    #[getter]
+    fn kind(&self) -> &'static str {
+        match self.header.kind {
+            PolicyKind::Exploration => "exploration",
+            PolicyKind::GoalConditioned => "goal",
+        }
+    }
+    #[getter]
+    fn n_agents(&self) -> usize {
+        self.header.n_agents
+    }
+    #[getter]
+    fn n_actions(&self) -> usize {
+        self.header.n_actions
+    }
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.header.obs_dim
+    }
+    #[getter]
+    fn goal_len(&self) -> usize {
+        self.header.goal_len
+    }
+    #[getter]
+    fn state_dim(&self) -> usize {
+        self.header.state_dim
+    }
+    #[getter]
+    fn n_goals(&self) -> usize {
+        self.header.n_goals
+    }
+    #[getter]
+    fn hidden(&self) -> usize {
+        self.header.hidden
+    }
+}
