@@ -8,7 +8,8 @@
 //! 2. [`env`](mod@env): the multi-agent task interface ([`env::MultiAgentEnv`]), action masks and step
 //!    outcomes; [`grid`] implements the paper's three grid tasks on it, [`skirmish`] a light
 //!    StarCraft-style combat simulator for its SMAC tasks (scenarios as data), and [`task`]
-//!    holds either behind one type.
+//!    holds either behind one type; [`scripted`] has fixed team policies (random, stand,
+//!    attack-nearest, focus-fire, greedy) that play them from each agent's own observation.
 //! 3. [`mi`]: equal-width binning of state changes, plug-in entropies, mutual information and
 //!    the normalised scores of ISA's Equation (1), over a fixed-capacity joint histogram.
 //! 4. [`scope`]: dimension bitmasks ([`scope::DimSet`]) and the influence scopes D(a), D_i,
@@ -42,6 +43,7 @@ pub mod mi;
 pub mod policy;
 pub mod rng;
 pub mod scope;
+pub mod scripted;
 pub mod skirmish;
 pub mod task;
 

@@ -471,6 +471,128 @@ fn crawler_regenerates_but_never_beyond_its_maximum() {
 }
 
 // ---------------------------------------------------------------------------------------
+// auto_acquire: an ally on stop fires at an enemy in its reach (StarCraft's idle units)
+// ---------------------------------------------------------------------------------------
+
+/// A scenario of `units` with `auto_acquire` set as given.
+fn env_acquiring(attack_point: &str, units: &str, on: bool) -> Skirmish {
+    let s = scenario(attack_point, units).with_auto_acquire(on);
+    assert_eq!(s.auto_acquire(), on);
+    Skirmish::new(&s, SkirmishOptions::default())
+}
+
+#[test]
+fn a_stopped_ally_fires_only_with_auto_acquire() {
+    // 4 apart, inside both marines' reach (5.75) and the enemy's scan range (5.375): in one
+    // step (8 ticks) each side fires at tick 0 and would next fire at tick 10.
+    let units = "ally = 1 marine at 10 16\nenemy = 1 marine at 14 16";
+    let mut off = env_acquiring("14 16", units, false);
+    off.step(&[STOP]).unwrap();
+    assert_eq!((off.enemies()[0].hp(), off.allies()[0].hp()), (45.0, 39.0));
+    assert_eq!(off.allies()[0].target(), None);
+    let mut on = env_acquiring("14 16", units, true);
+    on.step(&[STOP]).unwrap();
+    assert_eq!((on.enemies()[0].hp(), on.allies()[0].hp()), (39.0, 39.0));
+    assert_eq!(on.allies()[0].target(), Some(0));
+    // It stands: no walking toward the target.
+    assert_eq!(on.allies()[0].position(), (10.0, 16.0));
+    // A second step: fired at ticks 10 (and not 20, beyond the step's 16): one more hit.
+    on.step(&[STOP]).unwrap();
+    assert_eq!(on.enemies()[0].hp(), 33.0);
+}
+
+#[test]
+fn auto_acquire_takes_the_closest_enemy_in_reach_and_never_one_beyond() {
+    // Enemy 0 is 5 away, enemy 1 3.5 away: enemy 1 is hit.
+    let mut env = env_acquiring(
+        "15 16",
+        "ally = 1 marine at 10 16\nenemy = 1 marine at 15 16\nenemy = 1 marine at 13.5 16",
+        true,
+    );
+    env.step(&[STOP]).unwrap();
+    assert_eq!(env.allies()[0].target(), Some(1));
+    assert_eq!((env.enemies()[0].hp(), env.enemies()[1].hp()), (45.0, 39.0));
+    // 5.8 away, beyond the reach of 5.75: no shot (and the enemy, beyond its scan range of
+    // 5.375 and not attacked, walks to its attack point away from the ally).
+    let mut far = env_acquiring(
+        "26 16",
+        "ally = 1 marine at 10 16\nenemy = 1 marine at 15.8 16",
+        true,
+    );
+    far.step(&[STOP]).unwrap();
+    assert_eq!(
+        (far.enemies()[0].hp(), far.allies()[0].target()),
+        (45.0, None)
+    );
+}
+
+#[test]
+fn a_moving_ally_never_auto_fires() {
+    let mut env = env_acquiring(
+        "14 16",
+        "ally = 1 marine at 10 16\nenemy = 1 marine at 14 16",
+        true,
+    );
+    env.step(&[NORTH]).unwrap();
+    assert_eq!(env.enemies()[0].hp(), 45.0);
+    assert_eq!(env.allies()[0].target(), None);
+}
+
+#[test]
+fn a_standing_team_shoots_back_only_with_auto_acquire() {
+    // 3m, every ally on stop until the end: off, the enemies are never hurt and win; on,
+    // the allies fire back as the enemies come into reach.
+    for on in [false, true] {
+        let s = Scenario::builtin("3m").unwrap().with_auto_acquire(on);
+        let mut env = Skirmish::new(&s, SkirmishOptions::default());
+        env.reset(3);
+        while !env.is_done() {
+            env.step(&[STOP; 3]).unwrap();
+        }
+        let hurt = env.enemies().iter().filter(|e| e.hp() < 45.0).count();
+        if on {
+            assert!(hurt > 0, "auto_acquire on: no enemy hurt");
+        } else {
+            assert_eq!((hurt, env.info().allies_alive), (0, 0));
+        }
+    }
+}
+
+#[test]
+fn every_builtin_scenario_keeps_auto_acquire_off() {
+    // The presets play as before the option existed: off by default, and an explicit
+    // `auto_acquire = off` is the same scenario. (Their trajectories are pinned by
+    // `snapshot_of_a_seeded_3m_episode` and the isa-tests snapshot.)
+    for (name, text) in BUILTIN {
+        let s = Scenario::builtin(name).unwrap();
+        assert!(!s.auto_acquire(), "{name}");
+        let explicit = Scenario::parse(&format!("{text}\nauto_acquire = off\n")).unwrap();
+        assert_eq!(explicit, s, "{name}");
+        let on = Scenario::parse(&format!("{text}\nauto_acquire = on\n")).unwrap();
+        assert_eq!(on, s.with_auto_acquire(true), "{name}");
+    }
+}
+
+#[test]
+fn auto_acquire_parse_errors() {
+    let units = "ally = 1 marine at 3 3\nenemy = 1 marine at 9 9\n";
+    let (line, kind, msg) = parse_err(&format!("{HEAD}{units}auto_acquire = yes\n"));
+    assert_eq!(line, Some(6));
+    assert!(matches!(kind, ScenarioErrorKind::Syntax { .. }));
+    assert_eq!(
+        msg,
+        "line 6: expected `auto_acquire = on` or `auto_acquire = off`"
+    );
+    let (line, kind, _) = parse_err(&format!(
+        "{HEAD}auto_acquire = on\n{units}auto_acquire = off\n"
+    ));
+    assert_eq!(
+        (line, kind),
+        (Some(7), ScenarioErrorKind::DuplicateKey("auto_acquire"))
+    );
+}
+
+// ---------------------------------------------------------------------------------------
 // The enemy AI
 // ---------------------------------------------------------------------------------------
 
@@ -912,7 +1034,7 @@ fn parse_errors_name_the_problem_and_the_line() {
     );
     assert_eq!(
         msg,
-        "line 2: unknown key `size` (known: name, limit, attack, ally, enemy)"
+        "line 2: unknown key `size` (known: name, limit, attack, ally, enemy, auto_acquire)"
     );
 
     let (line, kind, _) = parse_err("name = a\n\nname = b\n");

@@ -67,6 +67,7 @@ impl Skirmish {
     /// Ally `i` carries out its order.
     fn act_ally(&mut self, i: usize) {
         match self.units[i].order {
+            Order::Stop if self.scenario.auto_acquire() => self.auto_acquire(i),
             Order::Stop | Order::AttackMove { .. } => {}
             Order::Move { x, y } => self.walk(i, x, y),
             Order::Attack(j) => {
@@ -77,6 +78,36 @@ impl Skirmish {
                     self.units[i].order = Order::Stop;
                 }
             }
+        }
+    }
+
+    /// Ally `i`, on stop in a scenario with `auto_acquire = on`, keeps its target while it
+    /// lives and stays in reach, else takes the closest living enemy in reach (the lowest
+    /// index on ties), and fires at it when its cooldown is 0. It never walks.
+    fn auto_acquire(&mut self, i: usize) {
+        let na = self.n_allies as usize;
+        let mut t = self.units[i].target;
+        if t != NO_TARGET {
+            let g = na + t as usize;
+            if !(self.units[g].is_alive() && self.in_reach(i, g)) {
+                t = NO_TARGET;
+            }
+        }
+        if t == NO_TARGET {
+            let mut best_d2 = f32::INFINITY;
+            let me = &self.units[i];
+            for (j, e) in self.units[na..self.n_units()].iter().enumerate() {
+                let (dx, dy) = (e.x - me.x, e.y - me.y);
+                let d2 = dx * dx + dy * dy;
+                if e.is_alive() && d2 < best_d2 && self.in_reach(i, na + j) {
+                    t = j as u8;
+                    best_d2 = d2;
+                }
+            }
+        }
+        self.units[i].target = t;
+        if t != NO_TARGET && self.units[i].cooldown <= 0.0 {
+            self.fire(i, na + t as usize);
         }
     }
 
@@ -165,10 +196,15 @@ impl Skirmish {
                 self.enemies_alive -= 1;
                 // Attack orders on the dead enemy become stop at once (so a renderer never
                 // sees an ally aiming at a corpse).
-                let dead = Order::Attack((t - na) as u8);
+                let j = (t - na) as u8;
+                let dead = Order::Attack(j);
                 for a in &mut self.units[..na] {
                     if a.order == dead {
                         a.order = Order::Stop;
+                    }
+                    // An auto-acquired target (`auto_acquire = on`) is dropped too.
+                    if a.target == j {
+                        a.target = NO_TARGET;
                     }
                 }
             }

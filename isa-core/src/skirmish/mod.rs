@@ -73,7 +73,14 @@
 //!    range but cooling down: stand still. Out of range: walk straight toward the target's
 //!    current centre, `speed / 16` per tick, never past it. No pathing, no turning.
 //! 3. **Stop** (action 1): the unit stands still and does not attack, not even an enemy in
-//!    range (SMAClite's stop command); it does not auto-acquire targets.
+//!    range (SMAClite's stop command): the default, and every built-in scenario's. With the
+//!    scenario key `auto_acquire = on` ([`Scenario::auto_acquire`]) it behaves as an idle
+//!    StarCraft unit instead: it keeps firing, standing, at the closest living enemy within
+//!    its reach (taken on its first tick in range, kept while alive and in reach), so does an
+//!    ally whose attack target died (its order becomes stop). StarCraft's units do
+//!    auto-acquire, so `on` is the closer match; `off` stays the default so that the recorded
+//!    results and trained runs of the built-in scenarios keep their meaning (the scripted
+//!    yardstick in the crate README measures both).
 //! 4. **Move** (actions 2..5): the destination is the unit's centre at the step's start +-2
 //!    along the axis, not clamped; the unit walks to it and stands there (a marine covers
 //!    1.575 per step, a stalker 2.065, so a stalker arrives within the step). At the map's
@@ -720,6 +727,10 @@ impl MultiAgentEnv for Skirmish {
                 },
                 _ => Order::Attack(a - N_BASE_ACTIONS as u8),
             };
+            // An ally's auto-acquired target lasts only while it stays on stop.
+            if u.order != Order::Stop {
+                u.target = unit::NO_TARGET;
+            }
         }
 
         let dense = self.options.reward == RewardMode::Dense;

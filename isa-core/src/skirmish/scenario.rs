@@ -13,6 +13,7 @@
 //! | `attack` | `<x> <y>`: the point the enemies attack-move to, on the map | once |
 //! | `ally` | `<count> <kind> at <x> <y>`: a group of `count` units of `kind` | at least once |
 //! | `enemy` | the same, for the enemy side | at least once |
+//! | `auto_acquire` | `on` or `off` (the default): whether an ally on stop fires by itself at an enemy in its reach (see below) | at most once |
 //!
 //! Kinds are `marine`, `stalker`, `spine_crawler` ([`UnitKind::name`]). Numbers are decimal
 //! (`16`, `11.12`, `-0.5`); counts and limits are integers.
@@ -24,6 +25,13 @@
 //! symmetrically about the map centre are point-symmetric unit by unit). Units are numbered
 //! on each side in the order of the lines, then of the grid. Every unit must lie wholly on
 //! the 32 x 32 map: its centre within `[radius, 32 - radius]` on both axes.
+//!
+//! `auto_acquire = on` gives the allies StarCraft's idle behaviour: an ally whose order is stop
+//! (action 1, or its attack target just died) picks the closest living enemy within its attack
+//! reach (range + both radii; the lowest index on ties), keeps it while it lives and stays in
+//! reach, and fires at it whenever its cooldown is 0, without walking (a move order never
+//! fires). `off`, the default and every built-in scenario's setting, is SMAClite's stop: the
+//! ally stands and never fires.
 //!
 //! Limits: at most [`MAX_ALLIES`] allies and [`MAX_ENEMIES`] enemies, and a state of at most
 //! [`MAX_STATE_DIM`] dimensions (the trainer's scope bitmask).
@@ -121,6 +129,7 @@ pub struct Scenario {
     n_allies: u8,
     enemies: [Spawn; MAX_ENEMIES],
     n_enemies: u8,
+    auto_acquire: bool,
 }
 
 impl fmt::Debug for Scenario {
@@ -131,6 +140,7 @@ impl fmt::Debug for Scenario {
             .field("attack", &self.attack)
             .field("allies", &self.allies())
             .field("enemies", &self.enemies())
+            .field("auto_acquire", &self.auto_acquire)
             .finish()
     }
 }
@@ -159,8 +169,10 @@ impl Scenario {
             n_allies: 0,
             enemies: [NO_SPAWN; MAX_ENEMIES],
             n_enemies: 0,
+            auto_acquire: false,
         };
         let (mut has_name, mut has_limit, mut has_attack) = (false, false, false);
+        let mut has_auto_acquire = false;
         for (i, raw) in text.lines().enumerate() {
             let line = i + 1;
             let err = |kind| ScenarioError {
@@ -216,6 +228,18 @@ impl Scenario {
                         return Err(err(ScenarioErrorKind::OffMap { x, y }));
                     }
                     s.attack = (x, y);
+                }
+                "auto_acquire" => {
+                    once(&mut has_auto_acquire, "auto_acquire").map_err(err)?;
+                    s.auto_acquire = match value {
+                        "on" => true,
+                        "off" => false,
+                        _ => {
+                            return Err(err(ScenarioErrorKind::Syntax {
+                                expected: "`auto_acquire = on` or `auto_acquire = off`",
+                            }))
+                        }
+                    };
                 }
                 "ally" => s.add_group(Side::Ally, value).map_err(err)?,
                 "enemy" => s.add_group(Side::Enemy, value).map_err(err)?,
@@ -315,6 +339,19 @@ impl Scenario {
     /// The episode limit, in agent steps.
     pub const fn episode_limit(&self) -> usize {
         self.limit as usize
+    }
+
+    /// Whether an ally on stop fires by itself at an enemy in its reach (the `auto_acquire`
+    /// key; off unless the text turns it on; see the module docs).
+    pub const fn auto_acquire(&self) -> bool {
+        self.auto_acquire
+    }
+
+    /// The same scenario with `auto_acquire` set to `on` (a scenario stays valid whatever
+    /// the setting).
+    pub const fn with_auto_acquire(mut self, on: bool) -> Scenario {
+        self.auto_acquire = on;
+        self
     }
 
     /// The point the enemies attack-move to.
@@ -468,7 +505,7 @@ pub enum ScenarioErrorKind {
     },
     /// A key the format does not have.
     UnknownKey(Token),
-    /// A once-only key (`name`, `limit`, `attack`) given again.
+    /// A once-only key (`name`, `limit`, `attack`, `auto_acquire`) given again.
     DuplicateKey(&'static str),
     /// A required key never given (`name`, `limit`, `attack`, `ally`, `enemy`).
     MissingKey(&'static str),
@@ -510,7 +547,7 @@ impl fmt::Display for ScenarioErrorKind {
             Syntax { expected } => write!(f, "expected {expected}"),
             UnknownKey(k) => write!(
                 f,
-                "unknown key `{k}` (known: name, limit, attack, ally, enemy)"
+                "unknown key `{k}` (known: name, limit, attack, ally, enemy, auto_acquire)"
             ),
             DuplicateKey(k) => write!(f, "`{k}` given twice"),
             MissingKey(k) => write!(f, "missing key `{k}`"),

@@ -251,7 +251,8 @@ pub struct Unit {
     /// Ticks until shields regenerate again.
     pub(crate) shield_delay: u16,
     pub(crate) order: Order,
-    /// The enemy AI's current target (an ally index), or `NO_TARGET`.
+    /// The enemy AI's current target (an ally index), an ally's auto-acquired one on stop (an
+    /// enemy index, `auto_acquire = on`), or `NO_TARGET`.
     pub(crate) target: u8,
 }
 
@@ -308,10 +309,12 @@ impl Unit {
     }
 
     /// The index of the unit it is attacking on the other side, if any: for an ally, the
-    /// enemy of its attack order; for an enemy, the ally the AI has locked on.
+    /// enemy of its attack order, or on stop the enemy it auto-acquired (`auto_acquire =
+    /// on`); for an enemy, the ally the AI has locked on.
     pub const fn target(&self) -> Option<usize> {
         match self.order {
             Order::Attack(j) => Some(j as usize),
+            Order::Stop if self.target != NO_TARGET => Some(self.target as usize),
             Order::AttackMove { .. } if self.target != NO_TARGET => Some(self.target as usize),
             _ => None,
         }
