@@ -6,8 +6,9 @@ use std::process::ExitCode;
 use clap::builder::{PossibleValuesParser, TypedValueParser};
 use clap::{Parser, Subcommand};
 use firmware_sim::link::Faults;
-use firmware_sim::world::{centralised, run, Report, RunConfig};
+use firmware_sim::world::{centralised, run, run_scripted, Report, RunConfig};
 use isa_core::policy::PolicyFile;
+use isa_core::scripted::{play_episode, Layout, ScriptedAgent, ScriptedPolicy};
 use isa_core::task::TaskId;
 
 #[derive(Parser, Debug)]
@@ -25,6 +26,27 @@ enum Command {
     Sweep(SweepArgs),
     /// Record one agent's decisions in centralised episodes (for the target's parity check).
     Trace(TraceArgs),
+    /// Play a built-in scripted team policy (isa-core's) with one node per agent.
+    Scripted(ScriptedArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct ScriptedArgs {
+    /// The task: a grid task or a built-in skirmish scenario.
+    #[arg(long, value_parser = task_parser(), default_value = "navigation")]
+    task: TaskId,
+    /// The policy: random, stand, attack-nearest, focus-fire (skirmish), greedy (grid).
+    #[arg(long, value_parser = PossibleValuesParser::new(ScriptedPolicy::ALL.map(ScriptedPolicy::name))
+        .map(|name| ScriptedPolicy::from_name(&name).unwrap_or(ScriptedPolicy::Random)))]
+    policy: ScriptedPolicy,
+    /// Episodes (at least 1).
+    #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
+    episodes: u64,
+    /// Seed of episode 0 (episode k: seed + k, as `isa scripted`) and of the faults.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[command(flatten)]
+    faults: FaultArgs,
 }
 
 #[derive(clap::Args, Debug)]
@@ -78,6 +100,18 @@ struct FaultArgs {
     /// Chance per node and step of a restart (recurrent state lost).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     restart: f32,
+}
+
+impl FaultArgs {
+    fn faults(&self) -> Faults {
+        Faults {
+            drop: self.drop,
+            delay: self.delay,
+            max_delay: self.max_delay,
+            duplicate: self.duplicate,
+            restart: self.restart,
+        }
+    }
 }
 
 #[derive(clap::Args, Debug)]
@@ -157,17 +191,52 @@ fn print_report(out: &mut String, r: &Report) {
 
 fn main_inner(out: &mut String) -> Result<(), String> {
     match Cli::parse().command {
+        Command::Scripted(a) => {
+            let faults = a.faults.faults();
+            let cfg = RunConfig {
+                episodes: a.episodes,
+                seed: a.seed,
+                faults,
+            };
+            let r = run_scripted(a.task, a.policy, &cfg).map_err(|e| e.to_string())?;
+            say!(
+                out,
+                "scripted {} team on {}, {} nodes, faults: {}:",
+                a.policy,
+                a.task,
+                r.nodes.len(),
+                faults
+            );
+            print_report(out, &r);
+            // The same episodes with every decision made directly.
+            let mut env = a.task.build(r.nodes.len()).map_err(|e| e.to_string())?;
+            let layout = Layout::of_task(&env);
+            let mut team = (0..r.nodes.len())
+                .map(|i| ScriptedAgent::new(a.policy, layout, i))
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(|e| e.to_string())?;
+            let (mut wins, mut ret, mut len) = (0u64, 0.0f64, 0u64);
+            for k in 0..a.episodes {
+                let o = play_episode(&mut env, &mut team, a.seed.wrapping_add(k))
+                    .map_err(|e| e.to_string())?;
+                wins += o.won as u64;
+                ret += o.team_return as f64;
+                len += o.steps as u64;
+            }
+            let k = a.episodes as f64;
+            say!(
+                out,
+                "  centralised reference: success rate {:.3}, mean return {:.2}, mean length {:.1}",
+                wins as f64 / k,
+                ret / k,
+                len as f64 / k
+            );
+        }
         Command::Run(a) => {
             let bytes = read(&a.common.policy)?;
             let file = PolicyFile::parse(&bytes)
                 .map_err(|e| format!("{}: {e}", a.common.policy.display()))?;
-            let faults = Faults {
-                drop: a.faults.drop,
-                delay: a.faults.delay,
-                max_delay: a.faults.max_delay,
-                duplicate: a.faults.duplicate,
-                restart: a.faults.restart,
-            };
+            let faults = a.faults.faults();
             let cfg = RunConfig {
                 episodes: a.common.episodes,
                 seed: a.common.seed,

@@ -1,10 +1,16 @@
 //! One agent's node: its own copy of the policy, its own recurrent state and goal, and
 //! nothing else. It sees the world only through the messages it is sent.
+//!
+//! The policy is an exported network ([`Node::new`]) or one of the core's scripted team
+//! policies ([`Node::scripted`], `isa_core::scripted`): a scripted node takes the same
+//! messages, an empty goal starting each episode (it then restarts its rule's random stream
+//! and memory with the run's seed + the episode).
 
 use std::time::Instant;
 
 use isa_core::env::ActionMask;
 use isa_core::policy::{param_count, AgentState, Policy, PolicyError, PolicyFile};
+use isa_core::scripted::ScriptedAgent;
 
 /// Hidden-size capacity: the skirmish presets' 64 (the grid tasks' is 12).
 pub const MAX_HIDDEN: usize = 64;
@@ -72,11 +78,20 @@ pub struct NodeState {
     pub last: Option<(u64, u64)>,
 }
 
+/// What decides in a node.
+#[derive(Debug)]
+enum Brain {
+    /// An exported policy.
+    Network(Box<NodePolicy>),
+    /// A scripted rule, and the run's seed (episode `k` restarts it with seed + k).
+    Scripted(Box<ScriptedAgent>, u64),
+}
+
 /// One agent's node.
 #[derive(Debug)]
 pub struct Node {
     agent: usize,
-    policy: Box<NodePolicy>,
+    brain: Brain,
     state: NodeState,
     input: Vec<f32>,
     /// Nanoseconds per decision, one entry per decision made.
@@ -107,7 +122,7 @@ impl Node {
         Ok(Node {
             agent,
             input: vec![0.0; h.input],
-            policy,
+            brain: Brain::Network(policy),
             state: NodeState {
                 agent: AgentState::default(),
                 goal: None,
@@ -120,16 +135,45 @@ impl Node {
         })
     }
 
-    /// Bytes of mutable state the node holds (its [`NodeState`]).
+    /// A node that plays the scripted agent `agent` (its index is the node's), whose
+    /// episode `k` is seeded `seed + k` (as `isa scripted --seed` seeds it).
+    pub fn scripted(agent: ScriptedAgent, seed: u64) -> Node {
+        Node {
+            agent: agent.agent(),
+            brain: Brain::Scripted(Box::new(agent), seed),
+            state: NodeState {
+                agent: AgentState::default(),
+                goal: None,
+                last: None,
+            },
+            input: Vec::new(),
+            decision_ns: Vec::new(),
+            stale: 0,
+            no_goal: 0,
+            restarts: 0,
+        }
+    }
+
+    /// Bytes of mutable state the node holds (its [`NodeState`]; a scripted node's rule
+    /// instead, its random stream and memory).
     pub fn state_bytes(&self) -> usize {
-        std::mem::size_of::<NodeState>()
+        match &self.brain {
+            Brain::Network(_) => std::mem::size_of::<NodeState>(),
+            Brain::Scripted(..) => std::mem::size_of::<ScriptedAgent>(),
+        }
     }
 
     /// Bytes of mutable state a node sized exactly for its policy needs: the hidden vector,
-    /// the previous action, the goal and the (episode, step) stamp.
+    /// the previous action, the goal and the (episode, step) stamp (a scripted node: its
+    /// rule and the stamp).
     pub fn needed_state_bytes(&self) -> usize {
-        let h = self.policy.header();
-        4 * h.hidden + 1 + 4 * h.goal_len + 16
+        match &self.brain {
+            Brain::Network(p) => {
+                let h = p.header();
+                4 * h.hidden + 1 + 4 * h.goal_len + 16
+            }
+            Brain::Scripted(..) => std::mem::size_of::<ScriptedAgent>() + 16,
+        }
     }
 
     /// A restart: the recurrent state (hidden vector, previous action) is lost; the goal,
@@ -141,18 +185,24 @@ impl Node {
 
     /// Handles one message; returns the action to send back, if any.
     pub fn handle(&mut self, msg: Down) -> Result<Option<Up>, PolicyError> {
-        let h = *self.policy.header();
+        let goal_len = match &self.brain {
+            Brain::Network(p) => p.header().goal_len,
+            Brain::Scripted(..) => 0,
+        };
         match msg {
             Down::Goal { episode, goal } => {
                 if self.state.goal.is_some_and(|(e, _)| e >= episode) {
                     return Ok(None); // a duplicate
                 }
-                if goal.len() != h.goal_len {
+                if goal.len() != goal_len {
                     return Err(PolicyError::Len {
                         what: "goal message",
-                        expected: h.goal_len,
+                        expected: goal_len,
                         got: goal.len(),
                     });
+                }
+                if let Brain::Scripted(a, seed) = &mut self.brain {
+                    a.reset(seed.wrapping_add(episode));
                 }
                 let mut g = [0.0f32; MAX_GOAL];
                 g[..goal.len()].copy_from_slice(&goal);
@@ -171,7 +221,7 @@ impl Node {
                     return Ok(None);
                 }
                 let goal = match self.state.goal {
-                    Some((e, ref g)) if e == episode => &g[..h.goal_len],
+                    Some((e, ref g)) if e == episode => &g[..goal_len],
                     _ => {
                         self.no_goal += 1;
                         return Ok(None);
@@ -182,16 +232,20 @@ impl Node {
                     self.state.agent.reset();
                 }
                 let started = Instant::now();
-                self.policy.write_input(
-                    self.agent,
-                    &self.state.agent,
-                    &obs,
-                    goal,
-                    &mut self.input,
-                )?;
-                let action =
-                    self.policy
-                        .act(&mut self.state.agent, &self.input, ActionMask(avail), None)?;
+                let action = match &mut self.brain {
+                    Brain::Network(p) => {
+                        p.write_input(self.agent, &self.state.agent, &obs, goal, &mut self.input)?;
+                        p.act(&mut self.state.agent, &self.input, ActionMask(avail), None)?
+                    }
+                    Brain::Scripted(a, _) => {
+                        a.act(&obs, ActionMask(avail))
+                            .map_err(|l| PolicyError::Len {
+                                what: l.what,
+                                expected: l.expected,
+                                got: l.got,
+                            })?
+                    }
+                };
                 self.decision_ns.push(started.elapsed().as_nanos() as u64);
                 self.state.last = Some((episode, step));
                 Ok(Some(Up {

@@ -23,6 +23,7 @@ use std::thread;
 use isa_core::env::MultiAgentEnv;
 use isa_core::policy::{PolicyError, PolicyFile, PolicyKind};
 use isa_core::rng::Rng;
+use isa_core::scripted::{Layout, ScriptedAgent, ScriptedPolicy};
 use isa_core::task::{Task, TaskId};
 
 use crate::link::{Faults, Link, LinkStats};
@@ -224,20 +225,87 @@ enum ToNode {
 
 /// A decentralised run: see the module docs.
 pub fn run(file: &PolicyFile<'_>, task: TaskId, cfg: &RunConfig) -> Result<Report, RunError> {
+    check(cfg)?;
+    let env = make_env(file, task)?;
+    let nodes = (0..env.n_agents())
+        .map(|i| Node::new(i, file))
+        .collect::<Result<Vec<_>, _>>()?;
+    drive(
+        env,
+        nodes,
+        cfg,
+        |episode| episode,
+        |rng| draw_goals(file, rng),
+    )
+}
+
+/// A decentralised run of the core's scripted team policy `policy` on the built-in `task`
+/// (its default agents and options), one scripted node per agent: episode `k` resets the
+/// task, and every node's rule, with `cfg.seed + k`, as `isa scripted --seed` does, so a
+/// fault-free run plays `isa scripted`'s episodes. Each episode starts with an empty goal
+/// message (reliable, as a goal); the faults apply as in [`run`].
+pub fn run_scripted(
+    task: TaskId,
+    policy: ScriptedPolicy,
+    cfg: &RunConfig,
+) -> Result<Report, RunError> {
+    check(cfg)?;
+    let n = match task.grid_kind() {
+        Some(kind) => kind.default_agents(),
+        None => match task.scenario() {
+            Some(Ok(s)) => s.n_agents(),
+            _ => {
+                return Err(RunError::Task(format!(
+                    "the scenario {task} does not parse"
+                )))
+            }
+        },
+    };
+    let env = task.build(n).map_err(|e| RunError::Task(e.to_string()))?;
+    let layout = Layout::of_task(&env);
+    let nodes = (0..n)
+        .map(|i| {
+            ScriptedAgent::new(policy, layout, i)
+                .map(|a| Node::scripted(a, cfg.seed))
+                .map_err(|e| RunError::Config(e.to_string()))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let seed = cfg.seed;
+    drive(
+        env,
+        nodes,
+        cfg,
+        |episode| seed.wrapping_add(episode),
+        |_| Ok(vec![Vec::new(); n]),
+    )
+}
+
+/// Refuses bad faults and a run of no episode.
+fn check(cfg: &RunConfig) -> Result<(), RunError> {
     cfg.faults.validate().map_err(RunError::Config)?;
     if cfg.episodes == 0 {
         return Err(RunError::Config("a run needs at least one episode".into()));
     }
-    let mut env = make_env(file, task)?;
+    Ok(())
+}
+
+/// Plays `cfg.episodes` episodes of `env` with `nodes` (node `i` is agent `i`), each in its
+/// own thread: episode `k` resets the task with `reset_seed(k)` and sends the goals that
+/// `goals` draws.
+fn drive(
+    mut env: Task,
+    nodes: Vec<Node>,
+    cfg: &RunConfig,
+    reset_seed: impl Fn(u64) -> u64,
+    mut goals: impl FnMut(&mut Rng) -> Result<Vec<Vec<f32>>, RunError>,
+) -> Result<Report, RunError> {
     let n = env.n_agents();
-    let h = *file.header();
     // The nodes, each in its own thread with only its own policy copy and state.
     type Reply = (usize, Result<Result<Option<Up>, PolicyError>, usize>);
     let (reply_tx, reply_rx) = mpsc::channel::<Reply>();
     let mut to_nodes = Vec::with_capacity(n);
     let mut handles = Vec::with_capacity(n);
-    for i in 0..n {
-        let mut node = Node::new(i, file)?;
+    for (i, mut node) in nodes.into_iter().enumerate() {
         let (tx, rx) = mpsc::channel::<ToNode>();
         let reply = reply_tx.clone();
         handles.push(thread::spawn(move || {
@@ -288,11 +356,11 @@ pub fn run(file: &PolicyFile<'_>, task: TaskId, cfg: &RunConfig) -> Result<Repor
     };
     let (mut total_return, mut total_steps) = (0.0f64, 0u64);
     let mut now: u64 = 0;
-    let mut obs = vec![0.0; h.obs_dim];
+    let mut obs = vec![0.0; env.obs_dim()];
     for episode in 0..cfg.episodes {
-        env.reset(episode);
+        env.reset(reset_seed(episode));
         // The goals, reliably, before the first step.
-        for (i, g) in draw_goals(file, &mut goal_rng)?.into_iter().enumerate() {
+        for (i, g) in goals(&mut goal_rng)?.into_iter().enumerate() {
             send(i, ToNode::Msg(Down::Goal { episode, goal: g }))?;
         }
         for _ in 0..n {

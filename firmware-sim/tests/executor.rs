@@ -1,14 +1,16 @@
 //! The decentralised executor: a fault-free run equals the centralised reference, faults are
 //! reproducible and cost success, the link and the node follow their documented rules, and
-//! bad policy files are refused by name.
+//! bad policy files are refused by name; scripted nodes play the core's scripted teams.
 //!
 //! The fixture `navigation-goal.isa` is the goal-conditioned policy of a full 2.1M-step
 //! navigation run (`isa train --task navigation --seed 0`, then `isa export`).
 
 use firmware_sim::link::{Faults, Link};
 use firmware_sim::node::{Down, Node};
-use firmware_sim::world::{centralised, run, RunConfig, RunError};
+use firmware_sim::world::{centralised, run, run_scripted, RunConfig, RunError};
+use isa_core::env::MultiAgentEnv;
 use isa_core::policy::{PolicyError, PolicyFile};
+use isa_core::scripted::{play_episode, Layout, ScriptedAgent, ScriptedPolicy};
 use isa_core::task::TaskId;
 
 const NAV: &[u8] = include_bytes!("fixtures/navigation-goal.isa");
@@ -359,4 +361,87 @@ fn the_binary_refuses_bad_settings_and_prints_its_faults() {
     let out = fw(&["run", "--episodes", "1"]);
     assert!(String::from_utf8_lossy(&out.stdout).contains("faults: none:"));
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `(wins, mean return, mean length)` of the core's scripted team played centrally, episode
+/// k of seed `seed + k` (what `isa scripted` plays).
+fn scripted_reference(
+    task: TaskId,
+    policy: ScriptedPolicy,
+    episodes: u64,
+    seed: u64,
+) -> (u64, f64, f64) {
+    let n = match task.grid_kind() {
+        Some(kind) => kind.default_agents(),
+        None => task.scenario().unwrap().unwrap().n_agents(),
+    };
+    let mut env = task.build(n).unwrap();
+    let layout = Layout::of_task(&env);
+    let mut team: Vec<_> = (0..n)
+        .map(|i| ScriptedAgent::new(policy, layout, i).unwrap())
+        .collect();
+    let (mut wins, mut ret, mut len) = (0, 0.0, 0);
+    for k in 0..episodes {
+        let o = play_episode(&mut env, &mut team, seed + k).unwrap();
+        wins += o.won as u64;
+        ret += o.team_return as f64;
+        len += o.steps as u64;
+    }
+    (wins, ret / episodes as f64, len as f64 / episodes as f64)
+}
+
+#[test]
+fn scripted_nodes_play_the_core_scripted_team_exactly() {
+    for (task, policy) in [
+        (TaskId::Navigation, ScriptedPolicy::Greedy),
+        (TaskId::Shooting, ScriptedPolicy::Random),
+        (TaskId::M3, ScriptedPolicy::AttackNearest),
+        (TaskId::M3, ScriptedPolicy::Random),
+        (TaskId::M8, ScriptedPolicy::FocusFire),
+        (TaskId::S2Vs1Sc, ScriptedPolicy::Stand),
+    ] {
+        let r = run_scripted(task, policy, &cfg(6, 9, Faults::NONE)).unwrap();
+        let (wins, ret, len) = scripted_reference(task, policy, 6, 9);
+        assert_eq!(
+            (r.successes, r.mean_return, r.mean_steps, r.stays),
+            (wins, ret, len, 0),
+            "{task} {policy}"
+        );
+        assert_eq!(r.nodes.len(), task.build(r.nodes.len()).unwrap().n_agents());
+    }
+}
+
+#[test]
+fn scripted_nodes_under_faults_are_reproducible_and_refuse_a_wrong_task() {
+    let faults = Faults {
+        drop: 0.2,
+        delay: 0.1,
+        max_delay: 2,
+        duplicate: 0.1,
+        restart: 0.0,
+    };
+    let a = run_scripted(TaskId::M3, ScriptedPolicy::FocusFire, &cfg(8, 4, faults)).unwrap();
+    let b = run_scripted(TaskId::M3, ScriptedPolicy::FocusFire, &cfg(8, 4, faults)).unwrap();
+    let figures = |r: &firmware_sim::world::Report| {
+        (
+            r.successes,
+            r.mean_return,
+            r.mean_steps,
+            r.stays,
+            r.down,
+            r.up,
+        )
+    };
+    assert_eq!(figures(&a), figures(&b));
+    assert!(a.stays > 0);
+    let err = run_scripted(
+        TaskId::Unlock,
+        ScriptedPolicy::FocusFire,
+        &cfg(1, 0, Faults::NONE),
+    )
+    .unwrap_err();
+    assert!(
+        err.to_string().contains("does not play a grid task"),
+        "{err}"
+    );
 }

@@ -337,7 +337,7 @@ impl From<StepError> for ScriptedError {
 /// random stream and (on the grid) the targets it has learnt are taken.
 ///
 /// Made by [`new`](Self::new), which checks the policy plays the task; after that
-/// [`act`](Self::act) fails only on an observation of the wrong length. About 50 bytes.
+/// [`act`](Self::act) fails only on an observation of the wrong length. 48 bytes.
 #[derive(Debug, Clone, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct ScriptedAgent {
@@ -411,7 +411,7 @@ impl ScriptedAgent {
     /// The agent's action for observation `obs` (length [`Layout::obs_dim`]) with the
     /// actions `avail` available. Always an available action when any is (0 when none is).
     /// *O*(obs_dim).
-    pub fn act(&mut self, obs: &[f32], avail: ActionMask) -> Result<u8, ScriptedError> {
+    pub fn act(&mut self, obs: &[f32], avail: ActionMask) -> Result<u8, LenMismatch> {
         crate::error::check_len("observation", self.layout.obs_dim(), obs.len())?;
         let a = match (self.policy, self.layout) {
             (ScriptedPolicy::Random, _) => avail.sample(&mut self.rng),

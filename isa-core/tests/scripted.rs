@@ -204,7 +204,7 @@ fn a_policy_refuses_a_task_it_does_not_play_and_a_wrong_observation() {
     let e = agent(AttackNearest, DUEL, 0)
         .act(&[0.0; 14], alive_mask(&[]))
         .unwrap_err();
-    assert!(matches!(e, ScriptedError::Len(_)), "{e:?}");
+    assert_eq!((e.what, e.expected, e.got), ("observation", 15, 14));
 }
 
 // ---------------------------------------------------------------------------------------
