@@ -174,6 +174,7 @@ from_core!(
     isa_core::scope::DimOutOfRange,
     isa_core::scope::ProjectError,
     isa_core::scope::ScopeError,
+    isa_core::scripted::ScriptedError,
     isa_core::skirmish::ScenarioError,
     isa_core::task::BuildError,
 );

@@ -12,6 +12,8 @@
 //! - [`explain`]: one episode's credit log and its goal's decomposition;
 //! - [`seeds`]: one configuration over several seeds into one folder;
 //! - [`render`]: a skirmish episode drawn as a GIF or a PNG strip;
+//! - [`scripted`]: the core's scripted team policies played and reported (`isa scripted`);
+//! - [`scenario_file`]: `--scenario FILE`, a skirmish scenario read from a file;
 //! - [`error`]: the library's [`Error`] and [`Result`].
 
 pub mod adam;
@@ -28,7 +30,9 @@ pub mod plot;
 pub mod ppo;
 pub mod render;
 pub mod replay;
+pub mod scenario_file;
 pub mod scope;
+pub mod scripted;
 pub mod seeds;
 pub mod task;
 pub mod train;

@@ -58,6 +58,8 @@ enum Command {
     Explain(ExplainArgs),
     /// Draw one skirmish episode (random or a trained run's policy) as a GIF or a PNG strip.
     Render(RenderArgs),
+    /// Built-in scripted team policies: win rate (95% Wilson interval), length, time-outs.
+    Scripted(host_trainer::scripted::ScriptedArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -261,6 +263,10 @@ struct ReplayArgs {
     /// Number of agents (default: the paper's).
     #[arg(long)]
     agents: Option<usize>,
+    /// Seed of episode 0; episode k is reset with seed + k (as `isa eval` draws episode k
+    /// with k), printed in its first output line.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
 }
 
 fn run_scope(args: ScopeArgs) -> Result<()> {
@@ -313,7 +319,12 @@ fn run_replay(args: ReplayArgs) -> Result<()> {
     let mut env = make_task(args.task, args.agents)?;
     let stdin = io::stdin();
     let stdout = io::stdout();
-    Ok(replay::run(&mut env, stdin.lock(), stdout.lock())?)
+    Ok(replay::run(
+        &mut env,
+        args.seed,
+        stdin.lock(),
+        stdout.lock(),
+    )?)
 }
 
 fn run_train(args: TrainArgs) -> Result<()> {
@@ -725,6 +736,9 @@ fn main() -> ExitCode {
         Command::Plot(args) => run_plot(args),
         Command::Explain(args) => run_explain(args),
         Command::Render(args) => run_render(args),
+        Command::Scripted(args) => {
+            host_trainer::scripted::run_cli(&args, &mut io::stdout().lock()).map_err(Into::into)
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -12,6 +12,10 @@ use serde::Serialize;
 pub struct StepRecord {
     /// Episode index, from 0.
     pub episode: usize,
+    /// The seed the episode was reset with (`--seed` + episode): on each episode's first
+    /// line only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
     /// Steps taken in this episode, after this one.
     pub step: usize,
     /// The global state.
@@ -29,11 +33,14 @@ pub struct StepRecord {
 }
 
 /// Reads one JSON array of actions (one per agent) per line from `input`, steps `env`, and
-/// writes a [`StepRecord`] per step to `output`. After an episode ends, the next line starts a
-/// new one from the initial state. Blank lines are skipped. A malformed line or an action out
-/// of range stops with an error naming the line (records already written stay written).
+/// writes a [`StepRecord`] per step to `output`. Episode `k` (from 0) is reset with seed
+/// `seed + k`, as `isa eval` resets its episode `k` with `k` (so seed 0 replays its
+/// episodes), and its first record carries that seed. After an episode ends, the next line
+/// starts the next episode. Blank lines are skipped. A malformed line or an action out of
+/// range stops with an error naming the line (records already written stay written).
 pub fn run<E: MultiAgentEnv>(
     env: &mut E,
+    seed: u64,
     input: impl BufRead,
     mut output: impl Write,
 ) -> Result<()> {
@@ -41,7 +48,7 @@ pub fn run<E: MultiAgentEnv>(
     let n_actions = env.n_actions();
     let mut actions = vec![0u8; n];
     let mut episode = 0;
-    env.reset(0);
+    env.reset(seed);
     for (index, line) in input.lines().enumerate() {
         let number = index + 1;
         let line = line.with_context(|| format!("reading line {number}"))?;
@@ -65,13 +72,15 @@ pub fn run<E: MultiAgentEnv>(
             *slot = a as u8;
         }
         if env.is_done() {
-            env.reset(0);
             episode += 1;
+            env.reset(seed.wrapping_add(episode as u64));
         }
+        let first = env.steps() == 0;
         let out = env
             .step(&actions)
             .with_context(|| format!("line {number}: stepping the task"))?;
-        let record = record(env, episode, out.reward, out.done, out.success)?;
+        let mut record = record(env, episode, out.reward, out.done, out.success)?;
+        record.seed = first.then_some(seed.wrapping_add(episode as u64));
         serde_json::to_writer(&mut output, &record)?;
         output.write_all(b"\n")?;
         output.flush()?;
@@ -104,6 +113,7 @@ fn record<E: MultiAgentEnv>(
         .collect();
     Ok(StepRecord {
         episode,
+        seed: None,
         step: env.steps(),
         state,
         obs,

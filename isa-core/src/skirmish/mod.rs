@@ -56,7 +56,9 @@
 //! - Reward ([`RewardMode`]): super sparse by default, +1 on the step all enemies are dead,
 //!   -1 on the step all allies are dead, 0 otherwise; a time-out gives 0, or -1 with
 //!   [`TimeoutReward::MinusOne`] (the paper's text). Or SMAC's dense reward, as a sanity
-//!   check.
+//!   check. With a time-out worth 0, allies that wander off and outlive the episode limit
+//!   score better than a lost fight: uniformly random actions do so in 11% to 18% of the
+//!   marine maps' episodes (the crate README's scripted table).
 //!
 //! # Choices where the spec is open
 //!
