@@ -2,8 +2,7 @@
 //! directly, its `--scenario FILE`, `--auto-acquire`, `--all` and its refusals), the Wilson
 //! interval against statsmodels, and `isa replay --seed` against the task stepped by hand.
 
-use std::io::Write;
-use std::process::{Command, Output, Stdio};
+use std::process::Output;
 
 use host_trainer::scripted::{wilson_interval, Z_95};
 use isa_core::env::MultiAgentEnv;
@@ -12,21 +11,13 @@ use isa_core::skirmish::{Scenario, Skirmish, SkirmishOptions};
 use isa_core::task::{Task, TaskId};
 use serde_json::Value;
 
-fn isa(args: &[&str], stdin: &str) -> Output {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_isa"))
-        .args(args)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("the isa binary starts");
-    child
-        .stdin
-        .take()
-        .expect("piped stdin")
-        .write_all(stdin.as_bytes())
-        .expect("stdin accepts the input");
-    child.wait_with_output().expect("isa exits")
+mod common;
+use common::isa;
+
+/// [`common::lines`], after checking the run succeeded.
+fn lines(out: &Output) -> Vec<Value> {
+    ok(out);
+    common::lines(out)
 }
 
 fn ok(out: &Output) -> String {
@@ -387,13 +378,6 @@ fn scripted_all_prints_every_task_and_policy() {
 // ---------------------------------------------------------------------------------------
 // isa replay --seed
 // ---------------------------------------------------------------------------------------
-
-fn lines(out: &Output) -> Vec<Value> {
-    ok(out)
-        .lines()
-        .map(|l| serde_json::from_str(l).expect("each output line is JSON"))
-        .collect()
-}
 
 #[test]
 fn replay_seeds_episode_k_with_seed_plus_k_and_says_so_on_its_first_line() {

@@ -122,3 +122,33 @@ pub fn trained_run(task: TaskName, hidden: usize, steps: usize, tag: &str) -> Pa
     train(&opts).unwrap();
     dir
 }
+
+/// Runs the `isa` binary with `args`, `stdin` as its standard input.
+#[allow(dead_code)]
+pub fn isa(args: &[&str], stdin: &str) -> std::process::Output {
+    use std::io::Write;
+    use std::process::{Command, Stdio};
+    let mut child = Command::new(env!("CARGO_BIN_EXE_isa"))
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the isa binary starts");
+    child
+        .stdin
+        .take()
+        .expect("piped stdin")
+        .write_all(stdin.as_bytes())
+        .expect("stdin accepts the input");
+    child.wait_with_output().expect("isa exits")
+}
+
+/// Each line of the standard output, parsed as JSON.
+#[allow(dead_code)]
+pub fn lines(out: &std::process::Output) -> Vec<serde_json::Value> {
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("each output line is JSON"))
+        .collect()
+}
