@@ -62,10 +62,12 @@ def test_steps_equal_isa_replay(task, isa_bin):
     # Mostly available actions (so skirmish units fight), some arbitrary ones.
     env = isa.parallel_env(task)
     obs, infos = env.reset(seed=0)
-    lines, mine = [], []
+    lines, mine, episode = [], [], 0
     for _ in range(steps):
         if not env.agents:
-            obs, infos = env.reset(seed=0)
+            # `isa replay` resets its episode k with seed k (its default --seed 0).
+            episode += 1
+            obs, infos = env.reset(seed=episode)
         joint = []
         for a in env.agents:
             mask = infos[a]["action_mask"]
