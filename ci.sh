@@ -61,7 +61,7 @@ tests/firmware/count-instructions.sh
 step "docs"
 RUSTDOCFLAGS="-D warnings --cfg docsrs" cargo doc --workspace --no-deps
 
-step "smoke: isa scope, a short isa train, isa bench, isa export, firmware-sim run"
+step "smoke: isa scope, a short isa train, isa bench, isa export, firmware-sim run and scripted"
 cargo run --release -q -p host-trainer --bin isa -- scope --task navigation >/dev/null
 rm -rf target/smoke-train
 RAYON_NUM_THREADS=1 cargo run --release -q -p host-trainer --bin isa -- \
@@ -72,6 +72,13 @@ cargo run --release -q -p host-trainer --bin isa -- export --run target/smoke-tr
     --policy explore --out target/smoke-train/explore.isa
 cargo run --release -q -p firmware-sim -- run --policy target/smoke-train/explore.isa \
     --task shooting --episodes 4 --drop 0.1
+cargo run --release -q -p firmware-sim -- scripted --task 3m --policy focus-fire --episodes 4 \
+    --drop 0.1 >/dev/null
+
+step "isa scripted --all: isa-core's README table is what the code measures (about 3 s)"
+cargo run --release -q -p host-trainer --bin isa -- scripted --all > target/scripted-table.md
+awk '/^\| task \| policy \| auto_acquire/{on=1} on&&/^$/{exit} on' isa-core/README.md \
+    | diff - target/scripted-table.md
 
 step "Python package (isa-python): clippy, wheel, pytest (PettingZoo's API tests, isa replay, isa scope)"
 # A venv of its own, everything from PyPI; the tests drive the release isa and firmware-sim

@@ -337,7 +337,7 @@ impl From<StepError> for ScriptedError {
 /// random stream and (on the grid) the targets it has learnt are taken.
 ///
 /// Made by [`new`](Self::new), which checks the policy plays the task; after that
-/// [`act`](Self::act) fails only on an observation of the wrong length. 48 bytes.
+/// [`act`](Self::act) fails only on an observation of the wrong length. 32 bytes.
 #[derive(Debug, Clone, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct ScriptedAgent {
