@@ -9,7 +9,9 @@ use isa_core::mi::{mutual_info, normalized_mutual_info, JointHistogram};
 use isa_core::policy::{AgentState, Policy, PolicyFile};
 use isa_core::rng::Rng;
 use isa_core::scope::{DimSet, Scopes};
+use isa_core::scripted::{play_episode, Layout, ScriptedAgent, ScriptedPolicy};
 use isa_core::skirmish::{Scenario, Skirmish, SkirmishOptions};
+use isa_core::task::{Task, TaskId};
 
 use crate::trace::Decision;
 use crate::{check, check_close, Case, CaseResult};
@@ -40,6 +42,10 @@ pub const ALL: &[Case] = &[
     (
         "policy_numbers_match_the_host",
         policy_numbers_match_the_host,
+    ),
+    (
+        "scripted_teams_play_as_on_the_host",
+        scripted_teams_play_as_on_the_host,
     ),
 ];
 
@@ -385,5 +391,57 @@ pub fn policy_numbers_match_the_host() -> CaseResult {
     check(
         fnv == POLICY_NUMBERS_FNV,
         "the forward pass's numbers differ from the host's",
+    )
+}
+
+/// `(wins, total steps, total allies alive)` of `episodes` episodes of `policy` on `env`
+/// (episode k of seed k), with a team of `N` agents in fixed storage.
+fn scripted_totals<const N: usize>(
+    env: &mut Task,
+    policy: ScriptedPolicy,
+    episodes: u64,
+) -> Result<(u32, usize, usize), &'static str> {
+    let layout = Layout::of_task(env);
+    let first = ScriptedAgent::new(policy, layout, 0).map_err(|_| "the policy does not play it")?;
+    let mut team: [ScriptedAgent; N] = core::array::from_fn(|_| first.clone());
+    for (i, a) in team.iter_mut().enumerate() {
+        *a = ScriptedAgent::new(policy, layout, i).map_err(|_| "no such agent")?;
+    }
+    let (mut wins, mut steps, mut alive) = (0, 0, 0);
+    for k in 0..episodes {
+        let o = play_episode(env, &mut team, k).map_err(|_| "the episode does not play")?;
+        wins += o.won as u32;
+        steps += o.steps;
+        alive += o.allies_alive.unwrap_or(0);
+    }
+    Ok((wins, steps, alive))
+}
+
+/// The core's scripted teams (`isa_core::scripted`) play as on the host: the greedy grid
+/// rule's episodes, whose lengths follow from the grid spec (unlock: the farthest of 7 locks
+/// is 26 steps away; shooting: the convoy of `isa-core/tests/scripted.rs`, 27 steps), and the
+/// navigation convoy's 40 steps and eight seeded 3m focus-fire episodes as the host measures
+/// them (`isa scripted --task 3m --policy focus-fire --episodes 8`: 3 wins, 131 steps, 3
+/// allies alive in all).
+pub fn scripted_teams_play_as_on_the_host() -> CaseResult {
+    let greedy = ScriptedPolicy::Greedy;
+    let grid = |kind, n| {
+        GridTask::new(kind, n)
+            .map(Task::Grid)
+            .map_err(|_| "grid task")
+    };
+    let got = [
+        scripted_totals::<7>(&mut grid(GridTaskKind::Unlock, 7)?, greedy, 1)?,
+        scripted_totals::<3>(&mut grid(GridTaskKind::Shooting, 3)?, greedy, 1)?,
+        scripted_totals::<7>(&mut grid(GridTaskKind::Navigation, 7)?, greedy, 1)?,
+    ];
+    check(
+        got == [(1, 26, 0), (1, 27, 0), (1, 40, 0)],
+        "a greedy grid episode differs from the host's",
+    )?;
+    let mut env = TaskId::M3.build(3).map_err(|_| "3m")?;
+    check(
+        scripted_totals::<3>(&mut env, ScriptedPolicy::FocusFire, 8)? == (3, 131, 3),
+        "3m focus-fire episodes differ from the host's",
     )
 }

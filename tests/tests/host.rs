@@ -33,4 +33,5 @@ host_cases!(
     policy_decisions_match_the_host,
     skirmish_3m_snapshot,
     policy_numbers_match_the_host,
+    scripted_teams_play_as_on_the_host,
 );
