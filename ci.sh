@@ -104,5 +104,12 @@ ISA_BIN="$PWD/target/release/isa" FIRMWARE_SIM_BIN="$PWD/target/release/firmware
     ISA_POLICY="$PWD/target/smoke-train/explore.isa" ISA_POLICY_TASK=shooting \
     timeout 600 "$venv/bin/python" -m pytest -q isa-python/tests
 
+step "isa sweep --slurm on a real one-node Slurm cluster (installs slurm-wlm and munge as root)"
+cargo build --release -q -p host-trainer --bin isa
+.ci/slurm-test.sh target/release/isa
+
+step "isa report's TensorBoard event files, read back by the tensorboard package (pip, in a venv)"
+.ci/tensorboard-test.sh target/release/isa
+
 echo
 echo "ci.sh: all checks passed"

@@ -14,6 +14,10 @@
 //! - [`render`]: a skirmish episode drawn as a GIF or a PNG strip;
 //! - [`scripted`]: the core's scripted team policies played and reported (`isa scripted`);
 //! - [`scenario_file`]: `--scenario FILE`, a skirmish scenario read from a file;
+//! - [`sweep`]: tasks x methods x seeds from a TOML file, here or as a Slurm job array;
+//! - [`report`]: a sweep's tables, curves, aggregate metrics and marl-eval JSON;
+//! - [`rliable`]: rliable's aggregate metrics and stratified-bootstrap intervals;
+//! - [`tensorboard`]: a run's metrics as a TensorBoard event file;
 //! - [`error`]: the library's [`Error`] and [`Result`].
 
 pub mod adam;
@@ -30,11 +34,15 @@ pub mod plot;
 pub mod ppo;
 pub mod render;
 pub mod replay;
+pub mod report;
+pub mod rliable;
 pub mod scenario_file;
 pub mod scope;
 pub mod scripted;
 pub mod seeds;
+pub mod sweep;
 pub mod task;
+pub mod tensorboard;
 pub mod train;
 
 pub use error::{Error, Result};

@@ -60,7 +60,14 @@ enum Command {
     Render(RenderArgs),
     /// Built-in scripted team policies: win rate (95% Wilson interval), length, time-outs.
     Scripted(host_trainer::scripted::ScriptedArgs),
+    /// A sweep of tasks x methods x seeds from a TOML file, here or on Slurm; its status.
+    Sweep(sweep_cli::SweepArgs),
+    /// A sweep's report: tables, curves, rliable's aggregate metrics, marl-eval JSON,
+    /// TensorBoard event files.
+    Report(sweep_cli::ReportArgs),
 }
+
+mod sweep_cli;
 
 #[derive(clap::Args, Debug)]
 struct RenderArgs {
@@ -327,9 +334,9 @@ fn run_replay(args: ReplayArgs) -> Result<()> {
     )?)
 }
 
-fn run_train(args: TrainArgs) -> Result<()> {
-    // Ctrl-C (or SIGTERM, SIGHUP): every run checkpoints at its next loop boundary and stops,
-    // losing no work; a second one quits at once.
+/// Ctrl-C (or SIGTERM, SIGHUP): every run checkpoints at its next loop boundary and stops,
+/// losing no work; a second one quits at once.
+fn on_interrupt_checkpoint() -> Result<()> {
     ctrlc::set_handler(|| {
         if train::checkpoint::interrupted() {
             std::process::exit(130);
@@ -340,7 +347,11 @@ fn run_train(args: TrainArgs) -> Result<()> {
              (interrupt again to quit at once)"
         );
     })
-    .context("installing the Ctrl-C handler")?;
+    .context("installing the Ctrl-C handler")
+}
+
+fn run_train(args: TrainArgs) -> Result<()> {
+    on_interrupt_checkpoint()?;
     // A resumed run is what its checkpoint says it is, unless a flag says otherwise (and
     // then the checkpoint is refused, naming what differs).
     let seeds = args
@@ -739,6 +750,8 @@ fn main() -> ExitCode {
         Command::Scripted(args) => {
             host_trainer::scripted::run_cli(&args, &mut io::stdout().lock()).map_err(Into::into)
         }
+        Command::Sweep(args) => sweep_cli::run_sweep(args),
+        Command::Report(args) => sweep_cli::run_report(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

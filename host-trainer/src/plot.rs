@@ -78,6 +78,20 @@ pub fn group_runs(dir: &Path) -> Result<Vec<PathBuf>> {
 /// Mean, minimum and maximum of `curves` on the union of their steps (each curve holding its
 /// last value after its last test, and its first before its first).
 pub fn band(curves: &[Curve]) -> Vec<(f64, f64, f64, f64)> {
+    on_common_steps(curves)
+        .into_iter()
+        .map(|(s, vs)| {
+            let mean = vs.iter().sum::<f64>() / vs.len() as f64;
+            let lo = vs.iter().cloned().fold(f64::INFINITY, f64::min);
+            let hi = vs.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            (s, mean, lo, hi)
+        })
+        .collect()
+}
+
+/// Every curve's value at each step of the union of their steps, in step order (a curve
+/// holds its last value after its last test, and its first before its first).
+pub fn on_common_steps(curves: &[Curve]) -> Vec<(f64, Vec<f64>)> {
     let mut steps: Vec<f64> = curves.iter().flatten().map(|p| p.0).collect();
     steps.sort_by(f64::total_cmp);
     steps.dedup();
@@ -89,13 +103,7 @@ pub fn band(curves: &[Curve]) -> Vec<(f64, f64, f64, f64)> {
     };
     steps
         .into_iter()
-        .map(|s| {
-            let vs: Vec<f64> = curves.iter().map(|c| value_at(c, s)).collect();
-            let mean = vs.iter().sum::<f64>() / vs.len() as f64;
-            let lo = vs.iter().cloned().fold(f64::INFINITY, f64::min);
-            let hi = vs.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-            (s, mean, lo, hi)
-        })
+        .map(|s| (s, curves.iter().map(|c| value_at(c, s)).collect()))
         .collect()
 }
 
@@ -246,7 +254,6 @@ pub fn draw(
     window: usize,
     out: &Path,
 ) -> Result<Vec<(String, usize)>> {
-    register_fonts();
     let mut series = Vec::new();
     for g in groups {
         let runs = group_runs(g)?;
@@ -256,6 +263,18 @@ pub fn draw(
             .collect::<Result<Vec<_>>>()?;
         series.push((group_label(g), runs.len(), band(&curves)));
     }
+    draw_bands(&series, title, out)?;
+    Ok(series.into_iter().map(|(l, n, _)| (l, n)).collect())
+}
+
+/// One curve of a chart: its label, its number of runs, and (env step, mean, low, high)
+/// points.
+pub type Band = (String, usize, Vec<(f64, f64, f64, f64)>);
+
+/// Draws `series` into one chart, the PNG `out`, titled `title`: per series a line (the
+/// mean) and a shaded band from low to high, one colour each.
+pub fn draw_bands(series: &[Band], title: &str, out: &Path) -> Result<()> {
+    register_fonts();
     let x_max = series
         .iter()
         .flat_map(|s| s.2.iter().map(|p| p.0))
@@ -313,5 +332,5 @@ pub fn draw(
         .draw()?;
     root.present()
         .with_context(|| format!("writing {}", out.display()))?;
-    Ok(series.into_iter().map(|(l, n, _)| (l, n)).collect())
+    Ok(())
 }

@@ -72,47 +72,90 @@ pub fn run(
     seeds: &[u64],
     jobs: usize,
 ) -> Vec<(u64, Result<Summary>)> {
-    let jobs = jobs.clamp(1, seeds.len().max(1));
+    let runs: Vec<Job> = seeds
+        .iter()
+        .map(|&seed| {
+            let opts = TrainOptions {
+                seed,
+                out: seed_dir(dir, seed),
+                ..base.clone()
+            };
+            let ck = Checkpoints {
+                resume: ck.resume && opts.out.join(CHECKPOINT).exists(),
+                ..ck.clone()
+            };
+            Job {
+                label: format!("seed {seed}"),
+                opts,
+                ck,
+            }
+        })
+        .collect();
+    let hint = format!(
+        "`isa train --resume {} --seeds ...` starts it",
+        dir.display()
+    );
+    seeds
+        .iter()
+        .copied()
+        .zip(run_jobs(&runs, jobs, &hint, train::train_with))
+        .collect()
+}
+
+/// One run of a pool ([`run_jobs`]): its label in messages and bars, and how it runs.
+#[derive(Debug, Clone)]
+pub struct Job {
+    /// Names the run in its bar and its messages (`seed 3`, `navigation/isa/seed-3`).
+    pub label: String,
+    /// The run (its `shared_bars` is set by the pool).
+    pub opts: TrainOptions,
+    /// Its checkpoints.
+    pub ck: Checkpoints,
+}
+
+/// Runs `runs` with `train` (`train::train_with`, or a wrapper of it), `jobs` at a time on
+/// as many threads, each with a bar of its own; returns each run's outcome in the order of
+/// `runs`. After Ctrl-C no further run starts: its outcome is an error ending with
+/// `resume_hint` (the command that starts it).
+pub fn run_jobs<F>(runs: &[Job], jobs: usize, resume_hint: &str, train: F) -> Vec<Result<Summary>>
+where
+    F: Fn(&TrainOptions, &Checkpoints) -> Result<Summary> + Sync,
+{
+    let jobs = jobs.clamp(1, runs.len().max(1));
     let multi = MultiProgress::new();
     let next = AtomicUsize::new(0);
+    let width = runs.iter().map(|r| r.label.len()).max().unwrap_or(0);
     let results: Mutex<Vec<Option<Result<Summary>>>> =
-        Mutex::new((0..seeds.len()).map(|_| None).collect());
+        Mutex::new((0..runs.len()).map(|_| None).collect());
+    let train = &train;
     std::thread::scope(|scope| {
         for _ in 0..jobs {
             scope.spawn(|| loop {
                 let k = next.fetch_add(1, Ordering::Relaxed);
-                let Some(&seed) = seeds.get(k) else {
+                let Some(job) = runs.get(k) else {
                     break;
                 };
-                // After Ctrl-C no seed starts (the running ones checkpoint and stop).
+                let label = &job.label;
+                // After Ctrl-C no run starts (the running ones checkpoint and stop).
                 if crate::train::checkpoint::interrupted() {
-                    results.lock().unwrap_or_else(|p| p.into_inner())[k] = Some(Err(err!(
-                        "seed {seed} not started: interrupted; `isa train --resume {} --seeds \
-                         ...` starts it",
-                        dir.display()
-                    )));
+                    results.lock().unwrap_or_else(|p| p.into_inner())[k] =
+                        Some(Err(err!("{label} not started: interrupted; {resume_hint}")));
                     continue;
                 }
                 let opts = TrainOptions {
-                    seed,
-                    out: seed_dir(dir, seed),
-                    shared_bars: Some((multi.clone(), format!("seed {seed:<3} "))),
-                    ..base.clone()
+                    shared_bars: Some((multi.clone(), format!("{label:<width$} "))),
+                    ..job.opts.clone()
                 };
-                let ck = Checkpoints {
-                    resume: ck.resume && opts.out.join(CHECKPOINT).exists(),
-                    ..ck.clone()
-                };
-                let outcome = train::train_with(&opts, &ck)
-                    .with_context(|| format!("seed {seed} ({})", opts.out.display()));
+                let outcome = train(&opts, &job.ck)
+                    .with_context(|| format!("{label} ({})", opts.out.display()));
                 if let Ok(s) = &outcome {
-                    // Printed above the bars, so that a finished seed stays on screen.
+                    // Printed above the bars, so that a finished run stays on screen.
                     let at = s
                         .first_step_at_0_9
                         .map_or("never".into(), |v| v.to_string());
                     multi
                         .println(format!(
-                            "seed {seed}: final success {:.2}, 0.9 first at {at}, {:.0} s",
+                            "{label}: final success {:.2}, 0.9 first at {at}, {:.0} s",
                             s.final_success_rate, s.wall_seconds
                         ))
                         .ok();
@@ -122,13 +165,9 @@ pub fn run(
         }
     });
     let results = results.into_inner().unwrap_or_else(|p| p.into_inner());
-    seeds
-        .iter()
+    runs.iter()
         .zip(results)
-        .map(|(&seed, r)| {
-            let r = r.unwrap_or_else(|| Err(err!("seed {seed} did not run")));
-            (seed, r)
-        })
+        .map(|(job, r)| r.unwrap_or_else(|| Err(err!("{} did not run", job.label))))
         .collect()
 }
 
