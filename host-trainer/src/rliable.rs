@@ -210,12 +210,7 @@ pub const AGGREGATES: [(&str, Statistic); 4] = [
 ///
 /// Cost: `reps` resamples of `runs x tasks` draws, each statistic computed on each (IQM
 /// sorts the resample: *O*(reps n log n) for n scores).
-pub fn bootstrap(
-    s: &Scores,
-    stats: &[Statistic],
-    reps: usize,
-    seed: u32,
-) -> Result<Vec<Estimate>> {
+pub fn bootstrap(s: &Scores, stats: &[Statistic], reps: usize, seed: u32) -> Result<Vec<Estimate>> {
     if reps < 2 {
         bail!("a bootstrap needs at least 2 resamples, got {reps}");
     }
