@@ -370,3 +370,36 @@ fn play_episode_refuses_a_team_of_the_wrong_size_or_order() {
         Err(ScriptedError::Agent { .. })
     ));
 }
+
+// ---------------------------------------------------------------------------------------
+// Property: the layout's observation length is the task's, and whatever the observation
+// the action is an available one
+// ---------------------------------------------------------------------------------------
+
+proptest::proptest! {
+    #[test]
+    fn every_rule_returns_an_available_action(
+        task in 0usize..8,
+        policy in 0usize..5,
+        agent in 0usize..16,
+        mask in 1u32..,
+        values in proptest::collection::vec(-2.0f32..20.0, 256),
+    ) {
+        let env = TaskId::ALL[task]
+            .build(match TaskId::ALL[task].grid_kind() {
+                Some(kind) => kind.default_agents(),
+                None => TaskId::ALL[task].scenario().unwrap().unwrap().n_agents(),
+            })
+            .unwrap();
+        let layout = Layout::of_task(&env);
+        proptest::prop_assert_eq!(layout.obs_dim(), env.obs_dim());
+        let policy = ScriptedPolicy::ALL[policy];
+        let Ok(mut a) = ScriptedAgent::new(policy, layout, agent % env.n_agents()) else {
+            return Ok(()); // a policy that does not play this task
+        };
+        let mask = ActionMask(mask & ActionMask::all(env.n_actions()).0);
+        proptest::prop_assume!(!mask.is_empty());
+        let got = a.act(&values[..layout.obs_dim()], mask).unwrap();
+        proptest::prop_assert!(mask.contains(got), "{policy} gave {got} outside {mask:?}");
+    }
+}
