@@ -13,5 +13,6 @@
 
 pub mod link;
 pub mod node;
+pub mod quantize;
 pub mod trace;
 pub mod world;

@@ -6,6 +6,8 @@ use std::process::ExitCode;
 use clap::builder::{PossibleValuesParser, TypedValueParser};
 use clap::{Parser, Subcommand};
 use firmware_sim::link::Faults;
+use firmware_sim::node::AnyFile;
+use firmware_sim::quantize::{agreement, quantize, HELD_OUT};
 use firmware_sim::world::{centralised, run, run_scripted, Report, RunConfig};
 use isa_core::policy::PolicyFile;
 use isa_core::scripted::{play_episode, Layout, ScriptedAgent, ScriptedPolicy};
@@ -28,6 +30,12 @@ enum Command {
     Trace(TraceArgs),
     /// Play a built-in scripted team policy (isa-core's) with one node per agent.
     Scripted(ScriptedArgs),
+    /// Quantise an f32 policy file to int8 (format version 3), calibrated on its own
+    /// greedy episodes.
+    Quantize(QuantizeArgs),
+    /// How often two files of the same policy (f32 and int8) choose the same greedy action,
+    /// along the first one's episodes.
+    Agree(AgreeArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -47,6 +55,47 @@ struct ScriptedArgs {
     seed: u64,
     #[command(flatten)]
     faults: FaultArgs,
+}
+
+#[derive(clap::Args, Debug)]
+struct QuantizeArgs {
+    /// The f32 policy file (`isa export`).
+    #[arg(long)]
+    policy: PathBuf,
+    /// The task (must be the policy's).
+    #[arg(long, value_parser = task_parser(), default_value = "navigation")]
+    task: TaskId,
+    /// Calibration episodes (seeds 0, 1, ...).
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    calibration: u64,
+    /// Seed of the calibration's goal draws.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output file.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[derive(clap::Args, Debug)]
+struct AgreeArgs {
+    /// The reference policy file (f32), whose greedy actions the episodes follow.
+    #[arg(long)]
+    policy: PathBuf,
+    /// The other file of the same policy (int8).
+    #[arg(long)]
+    quantized: PathBuf,
+    /// The task (must be the policies').
+    #[arg(long, value_parser = task_parser(), default_value = "navigation")]
+    task: TaskId,
+    /// Episodes (at least 1).
+    #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
+    episodes: u64,
+    /// Seed of the first episode (the default is far from the calibration's).
+    #[arg(long, default_value_t = HELD_OUT)]
+    first: u64,
+    /// Seed of the goal draws.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
 }
 
 #[derive(clap::Args, Debug)]
@@ -234,7 +283,7 @@ fn main_inner(out: &mut String) -> Result<(), String> {
         }
         Command::Run(a) => {
             let bytes = read(&a.common.policy)?;
-            let file = PolicyFile::parse(&bytes)
+            let file = AnyFile::parse(&bytes)
                 .map_err(|e| format!("{}: {e}", a.common.policy.display()))?;
             let faults = a.faults.faults();
             let cfg = RunConfig {
@@ -242,7 +291,7 @@ fn main_inner(out: &mut String) -> Result<(), String> {
                 seed: a.common.seed,
                 faults,
             };
-            let r = run(&file, a.common.task, &cfg).map_err(|e| e.to_string())?;
+            let r = run(file, a.common.task, &cfg).map_err(|e| e.to_string())?;
             let h = file.header();
             say!(
                 out,
@@ -253,7 +302,7 @@ fn main_inner(out: &mut String) -> Result<(), String> {
                 faults
             );
             print_report(out, &r);
-            let (s, ret, len) = centralised(&file, a.common.task, cfg.episodes, cfg.seed)
+            let (s, ret, len) = centralised(file, a.common.task, cfg.episodes, cfg.seed)
                 .map_err(|e| e.to_string())?;
             say!(out,
                 "  centralised reference: success rate {:.3}, mean return {ret:.2}, mean length {len:.1}",
@@ -262,10 +311,10 @@ fn main_inner(out: &mut String) -> Result<(), String> {
         }
         Command::Trace(a) => {
             let bytes = read(&a.common.policy)?;
-            let file = PolicyFile::parse(&bytes)
+            let file = AnyFile::parse(&bytes)
                 .map_err(|e| format!("{}: {e}", a.common.policy.display()))?;
             let trace = firmware_sim::trace::record(
-                &file,
+                file,
                 a.common.task,
                 a.agent,
                 a.common.episodes,
@@ -278,7 +327,7 @@ fn main_inner(out: &mut String) -> Result<(), String> {
         }
         Command::Sweep(a) => {
             let bytes = read(&a.common.policy)?;
-            let file = PolicyFile::parse(&bytes)
+            let file = AnyFile::parse(&bytes)
                 .map_err(|e| format!("{}: {e}", a.common.policy.display()))?;
             // Every rate is checked before the table starts.
             for &drop in &a.drops {
@@ -302,7 +351,7 @@ fn main_inner(out: &mut String) -> Result<(), String> {
                         ..Faults::NONE
                     },
                 };
-                let r = run(&file, a.common.task, &cfg).map_err(|e| e.to_string())?;
+                let r = run(file, a.common.task, &cfg).map_err(|e| e.to_string())?;
                 say!(
                     out,
                     "| {drop:.2} | {:.3} | {:.2} | {:.1} | {:.1}% |",
@@ -312,6 +361,37 @@ fn main_inner(out: &mut String) -> Result<(), String> {
                     100.0 * r.stays as f64 / r.agent_steps.max(1) as f64
                 );
             }
+        }
+        Command::Quantize(a) => {
+            let bytes = read(&a.policy)?;
+            let file =
+                PolicyFile::parse(&bytes).map_err(|e| format!("{}: {e}", a.policy.display()))?;
+            let q = quantize(&file, a.task, a.calibration, a.seed).map_err(|e| e.to_string())?;
+            std::fs::write(&a.out, &q).map_err(|e| format!("writing {}: {e}", a.out.display()))?;
+            say!(
+                out,
+                "{}: int8 policy (format version 3), {} bytes (the f32 file: {}), calibrated on {} episodes",
+                a.out.display(),
+                q.len(),
+                bytes.len(),
+                a.calibration
+            );
+        }
+        Command::Agree(a) => {
+            let (pb, qb) = (read(&a.policy)?, read(&a.quantized)?);
+            let p = AnyFile::parse(&pb).map_err(|e| format!("{}: {e}", a.policy.display()))?;
+            let q = AnyFile::parse(&qb).map_err(|e| format!("{}: {e}", a.quantized.display()))?;
+            let r =
+                agreement(p, q, a.task, a.first, a.episodes, a.seed).map_err(|e| e.to_string())?;
+            say!(
+                out,
+                "greedy actions agree on {} of {} decisions ({:.2}%), {} episodes from seed {}",
+                r.agreed,
+                r.decisions,
+                100.0 * r.rate(),
+                r.episodes,
+                a.first
+            );
         }
     }
     Ok(())

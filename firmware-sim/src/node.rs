@@ -9,7 +9,10 @@
 use std::time::Instant;
 
 use isa_core::env::ActionMask;
-use isa_core::policy::{param_count, AgentState, Policy, PolicyError, PolicyFile};
+use isa_core::policy::quant::{
+    quantize_value, row_count, weight_count, QAgentState, QuantFile, QuantPolicy,
+};
+use isa_core::policy::{param_count, AgentState, Policy, PolicyError, PolicyFile, PolicyHeader};
 use isa_core::scripted::ScriptedAgent;
 
 /// Hidden-size capacity: the skirmish presets' 64 (the grid tasks' is 12).
@@ -30,6 +33,205 @@ pub const MAX_PARAMS: usize = param_count(MAX_INPUT, MAX_HIDDEN, MAX_ACTIONS);
 
 /// The policy as a node stores it.
 pub type NodePolicy = Policy<MAX_PARAMS, MAX_HIDDEN, MAX_INPUT>;
+
+/// An int8 quantised policy as a node stores it (the same capacities as [`NodePolicy`]).
+pub type QNodePolicy = QuantPolicy<
+    { weight_count(MAX_INPUT, MAX_HIDDEN, MAX_ACTIONS) },
+    { row_count(MAX_HIDDEN, MAX_ACTIONS) },
+    MAX_HIDDEN,
+    MAX_INPUT,
+>;
+
+/// A validated policy file of either number format: f32 (versions 1 and 2) or int8
+/// (version 3).
+#[derive(Debug, Clone, Copy)]
+pub enum AnyFile<'a> {
+    /// An f32 file.
+    F32(PolicyFile<'a>),
+    /// An int8 quantised file.
+    Int8(QuantFile<'a>),
+}
+
+impl<'a> AnyFile<'a> {
+    /// Parses `bytes` as whichever format its version names.
+    pub fn parse(bytes: &'a [u8]) -> Result<Self, PolicyError> {
+        match PolicyFile::parse(bytes) {
+            Err(PolicyError::Quantized) => QuantFile::parse(bytes).map(AnyFile::Int8),
+            r => r.map(AnyFile::F32),
+        }
+    }
+
+    /// The header.
+    pub fn header(&self) -> &PolicyHeader {
+        match self {
+            AnyFile::F32(f) => f.header(),
+            AnyFile::Int8(f) => f.header(),
+        }
+    }
+
+    /// Stored success state `k` into `out`.
+    pub fn goal(&self, k: usize, out: &mut [f32]) -> Result<(), PolicyError> {
+        match self {
+            AnyFile::F32(f) => f.goal(k, out),
+            AnyFile::Int8(f) => f.goal(k, out),
+        }
+    }
+
+    /// Agent `agent`'s individual goal of the success state `state`, into `out`.
+    pub fn individual_goal(
+        &self,
+        agent: usize,
+        state: &[f32],
+        out: &mut [f32],
+    ) -> Result<(), PolicyError> {
+        match self {
+            AnyFile::F32(f) => f.individual_goal(agent, state, out),
+            AnyFile::Int8(f) => f.individual_goal(agent, state, out),
+        }
+    }
+}
+
+impl<'a> From<&PolicyFile<'a>> for AnyFile<'a> {
+    fn from(f: &PolicyFile<'a>) -> Self {
+        AnyFile::F32(*f)
+    }
+}
+
+impl<'a> From<&QuantFile<'a>> for AnyFile<'a> {
+    fn from(f: &QuantFile<'a>) -> Self {
+        AnyFile::Int8(*f)
+    }
+}
+
+impl<'a> From<&AnyFile<'a>> for AnyFile<'a> {
+    fn from(f: &AnyFile<'a>) -> Self {
+        *f
+    }
+}
+
+/// One agent's decision maker: its own copy of the policy, its recurrent state and its input
+/// buffers. The int8 one quantises the observation and goal it is given by the file's input
+/// scales, then decides in integers.
+#[derive(Debug, Clone)]
+pub enum Net {
+    /// An f32 policy.
+    F32 {
+        /// The policy.
+        policy: Box<NodePolicy>,
+        /// Hidden state and previous action.
+        state: AgentState<MAX_HIDDEN>,
+        /// The network input.
+        input: Vec<f32>,
+    },
+    /// An int8 quantised policy.
+    Int8 {
+        /// The policy.
+        policy: Box<QNodePolicy>,
+        /// The input columns' scales.
+        scales: Vec<f32>,
+        /// Hidden state (Q15) and previous action.
+        state: QAgentState<MAX_HIDDEN>,
+        /// The quantised observation, goal and network input.
+        buffers: (Vec<i8>, Vec<i8>, Vec<i8>),
+    },
+}
+
+impl Net {
+    /// A copy of `file`'s policy, at the start of an episode.
+    pub fn load<'a>(file: impl Into<AnyFile<'a>>) -> Result<Self, PolicyError> {
+        Ok(match file.into() {
+            AnyFile::F32(f) => {
+                let policy = Box::new(NodePolicy::load(&f)?);
+                let input = vec![0.0; policy.header().input];
+                Net::F32 {
+                    policy,
+                    state: AgentState::default(),
+                    input,
+                }
+            }
+            AnyFile::Int8(f) => {
+                let policy = Box::new(QNodePolicy::load(&f)?);
+                let h = *policy.header();
+                Net::Int8 {
+                    policy,
+                    scales: (0..h.input).map(|j| f.input_scale(j)).collect(),
+                    state: QAgentState::default(),
+                    buffers: (vec![0; h.obs_dim], vec![0; h.goal_len], vec![0; h.input]),
+                }
+            }
+        })
+    }
+
+    /// The policy's header.
+    pub fn header(&self) -> &PolicyHeader {
+        match self {
+            Net::F32 { policy, .. } => policy.header(),
+            Net::Int8 { policy, .. } => policy.header(),
+        }
+    }
+
+    /// Back to the start of an episode (hidden state and previous action lost).
+    pub fn reset(&mut self) {
+        match self {
+            Net::F32 { state, .. } => state.reset(),
+            Net::Int8 { state, .. } => state.reset(),
+        }
+    }
+
+    /// Sets the previous action (as if it had chosen `action`).
+    pub fn set_prev_action(&mut self, action: u8) {
+        match self {
+            Net::F32 { state, .. } => state.prev_action = Some(action),
+            Net::Int8 { state, .. } => state.prev_action = Some(action),
+        }
+    }
+
+    /// One greedy decision of agent `agent` on its observation and goal.
+    pub fn decide(
+        &mut self,
+        agent: usize,
+        obs: &[f32],
+        goal: &[f32],
+        avail: ActionMask,
+    ) -> Result<u8, PolicyError> {
+        match self {
+            Net::F32 {
+                policy,
+                state,
+                input,
+            } => {
+                policy.write_input(agent, state, obs, goal, input)?;
+                policy.act(state, input, avail, None)
+            }
+            Net::Int8 {
+                policy,
+                scales,
+                state,
+                buffers: (oq, gq, input),
+            } => {
+                let h = *policy.header();
+                if obs.len() != oq.len() || goal.len() > gq.len() {
+                    return Err(PolicyError::Len {
+                        what: "observation",
+                        expected: oq.len(),
+                        got: obs.len(),
+                    });
+                }
+                let goal_at = h.obs_dim + h.n_actions + h.n_agents;
+                for (j, (o, &v)) in oq.iter_mut().zip(obs).enumerate() {
+                    *o = quantize_value(v, scales[j]);
+                }
+                let gq = &mut gq[..goal.len()];
+                for (j, (o, &v)) in gq.iter_mut().zip(goal).enumerate() {
+                    *o = quantize_value(v, scales.get(goal_at + j).copied().unwrap_or(0.0));
+                }
+                let p = QNodePolicy::as_ref(policy);
+                p.write_input(agent, state, oq, gq, input)?;
+                p.act(state, input, avail)
+            }
+        }
+    }
+}
 
 /// World to node.
 #[derive(Debug, Clone, PartialEq)]
@@ -70,8 +272,6 @@ pub struct Up {
 /// The part of a node that changes while it runs (what a microcontroller would hold in RAM).
 #[derive(Debug, Clone, PartialEq)]
 pub struct NodeState {
-    /// Hidden state and previous action.
-    pub agent: AgentState<MAX_HIDDEN>,
     /// The goal of the current episode, if it has arrived.
     pub goal: Option<(u64, [f32; MAX_GOAL])>,
     /// The newest (episode, step) acted on.
@@ -81,10 +281,20 @@ pub struct NodeState {
 /// What decides in a node.
 #[derive(Debug)]
 enum Brain {
-    /// An exported policy.
-    Network(Box<NodePolicy>),
+    /// An exported policy, f32 or int8.
+    Network(Box<Net>),
     /// A scripted rule, and the run's seed (episode `k` restarts it with seed + k).
     Scripted(Box<ScriptedAgent>, u64),
+}
+
+impl Brain {
+    /// Back to the start of an episode: a network's recurrent state is lost (a scripted
+    /// rule restarts when its episode's goal arrives).
+    fn reset(&mut self) {
+        if let Brain::Network(n) = self {
+            n.reset();
+        }
+    }
 }
 
 /// One agent's node.
@@ -93,7 +303,6 @@ pub struct Node {
     agent: usize,
     brain: Brain,
     state: NodeState,
-    input: Vec<f32>,
     /// Nanoseconds per decision, one entry per decision made.
     pub decision_ns: Vec<u64>,
     /// Observations ignored as duplicates or older than one already acted on.
@@ -106,9 +315,9 @@ pub struct Node {
 
 impl Node {
     /// Agent `agent`'s node, with its own copy of the policy in `file`.
-    pub fn new(agent: usize, file: &PolicyFile<'_>) -> Result<Self, PolicyError> {
-        let policy = Box::new(NodePolicy::load(file)?);
-        let h = *policy.header();
+    pub fn new<'a>(agent: usize, file: impl Into<AnyFile<'a>>) -> Result<Self, PolicyError> {
+        let net = Net::load(file)?;
+        let h = *net.header();
         if h.goal_len > MAX_GOAL {
             return Err(PolicyError::Capacity {
                 what: "goal length",
@@ -121,10 +330,8 @@ impl Node {
         }
         Ok(Node {
             agent,
-            input: vec![0.0; h.input],
-            brain: Brain::Network(policy),
+            brain: Brain::Network(Box::new(net)),
             state: NodeState {
-                agent: AgentState::default(),
                 goal: None,
                 last: None,
             },
@@ -142,11 +349,9 @@ impl Node {
             agent: agent.agent(),
             brain: Brain::Scripted(Box::new(agent), seed),
             state: NodeState {
-                agent: AgentState::default(),
                 goal: None,
                 last: None,
             },
-            input: Vec::new(),
             decision_ns: Vec::new(),
             stale: 0,
             no_goal: 0,
@@ -154,23 +359,33 @@ impl Node {
         }
     }
 
-    /// Bytes of mutable state the node holds (its [`NodeState`]; a scripted node's rule
-    /// instead, its random stream and memory).
+    /// Bytes of mutable state the node holds (its [`NodeState`] and its recurrent state; a
+    /// scripted node's rule instead, its random stream and memory).
     pub fn state_bytes(&self) -> usize {
         match &self.brain {
-            Brain::Network(_) => std::mem::size_of::<NodeState>(),
+            Brain::Network(n) => {
+                std::mem::size_of::<NodeState>()
+                    + match **n {
+                        Net::F32 { .. } => std::mem::size_of::<AgentState<MAX_HIDDEN>>(),
+                        Net::Int8 { .. } => std::mem::size_of::<QAgentState<MAX_HIDDEN>>(),
+                    }
+            }
             Brain::Scripted(..) => std::mem::size_of::<ScriptedAgent>(),
         }
     }
 
-    /// Bytes of mutable state a node sized exactly for its policy needs: the hidden vector,
-    /// the previous action, the goal and the (episode, step) stamp (a scripted node: its
-    /// rule and the stamp).
+    /// Bytes of mutable state a node sized exactly for its policy needs: the hidden vector
+    /// (4 bytes a unit in f32, 2 in int8), the previous action, the goal and the
+    /// (episode, step) stamp (a scripted node: its rule and the stamp).
     pub fn needed_state_bytes(&self) -> usize {
         match &self.brain {
-            Brain::Network(p) => {
-                let h = p.header();
-                4 * h.hidden + 1 + 4 * h.goal_len + 16
+            Brain::Network(n) => {
+                let h = n.header();
+                let unit = match **n {
+                    Net::F32 { .. } => 4,
+                    Net::Int8 { .. } => 2,
+                };
+                unit * h.hidden + 1 + 4 * h.goal_len + 16
             }
             Brain::Scripted(..) => std::mem::size_of::<ScriptedAgent>() + 16,
         }
@@ -179,14 +394,14 @@ impl Node {
     /// A restart: the recurrent state (hidden vector, previous action) is lost; the goal,
     /// written to non-volatile memory when it arrived, survives.
     pub fn restart(&mut self) {
-        self.state.agent.reset();
+        self.brain.reset();
         self.restarts += 1;
     }
 
     /// Handles one message; returns the action to send back, if any.
     pub fn handle(&mut self, msg: Down) -> Result<Option<Up>, PolicyError> {
         let goal_len = match &self.brain {
-            Brain::Network(p) => p.header().goal_len,
+            Brain::Network(n) => n.header().goal_len,
             Brain::Scripted(..) => 0,
         };
         match msg {
@@ -207,7 +422,7 @@ impl Node {
                 let mut g = [0.0f32; MAX_GOAL];
                 g[..goal.len()].copy_from_slice(&goal);
                 self.state.goal = Some((episode, g));
-                self.state.agent.reset();
+                self.brain.reset();
                 Ok(None)
             }
             Down::Obs {
@@ -229,14 +444,11 @@ impl Node {
                 };
                 if self.state.last.is_some_and(|(e, _)| e != episode) {
                     // A new episode whose goal came: its first observation.
-                    self.state.agent.reset();
+                    self.brain.reset();
                 }
                 let started = Instant::now();
                 let action = match &mut self.brain {
-                    Brain::Network(p) => {
-                        p.write_input(self.agent, &self.state.agent, &obs, goal, &mut self.input)?;
-                        p.act(&mut self.state.agent, &self.input, ActionMask(avail), None)?
-                    }
+                    Brain::Network(n) => n.decide(self.agent, &obs, goal, ActionMask(avail))?,
                     Brain::Scripted(a, _) => {
                         a.act(&obs, ActionMask(avail))
                             .map_err(|l| PolicyError::Len {

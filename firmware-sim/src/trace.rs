@@ -8,11 +8,10 @@
 //! available actions (u32) and the action the host chose (u8).
 
 use isa_core::env::MultiAgentEnv;
-use isa_core::policy::{AgentState, PolicyFile};
 use isa_core::rng::Rng;
 use isa_core::task::TaskId;
 
-use crate::node::NodePolicy;
+use crate::node::{AnyFile, Net};
 use crate::world::{draw_goals, make_env, RunError};
 
 /// The trace's first bytes.
@@ -20,27 +19,28 @@ pub const MAGIC: [u8; 8] = *b"ISATRACE";
 
 /// Plays `episodes` centralised greedy episodes (goals drawn as [`crate::world::run`] draws
 /// them with `seed`) and records agent `agent`'s decisions.
-pub fn record(
-    file: &PolicyFile<'_>,
+pub fn record<'a>(
+    file: impl Into<AnyFile<'a>>,
     task: TaskId,
     agent: usize,
     episodes: u64,
     seed: u64,
 ) -> Result<Vec<u8>, RunError> {
+    let file = &file.into();
     let mut env = make_env(file, task)?;
     let h = *file.header();
     let n = h.n_agents;
     if agent >= n {
         return Err(RunError::Config(format!("agent {agent} of {n}")));
     }
-    let policy = Box::new(NodePolicy::load(file)?);
+    let mut brains: Vec<Net> = (0..n).map(|_| Net::load(file)).collect::<Result<_, _>>()?;
     let mut rng = Rng::new(seed);
     let (mut body, mut records) = (Vec::new(), 0u32);
-    let (mut obs, mut x) = (vec![0.0; h.obs_dim], vec![0.0; h.input]);
+    let mut obs = vec![0.0; h.obs_dim];
     for episode in 0..episodes {
         env.reset(episode);
         let goals = draw_goals(file, &mut rng)?;
-        let mut states = vec![AgentState::default(); n];
+        brains.iter_mut().for_each(Net::reset);
         let mut first = true;
         while !env.is_done() {
             let mut acts = Vec::with_capacity(n);
@@ -48,8 +48,7 @@ pub fn record(
                 env.write_obs(i, &mut obs)
                     .map_err(|e| RunError::Task(e.to_string()))?;
                 let avail = env.avail_actions(i);
-                policy.write_input(i, &states[i], &obs, &goals[i], &mut x)?;
-                let a = policy.act(&mut states[i], &x, avail, None)?;
+                let a = brains[i].decide(i, &obs, &goals[i], avail)?;
                 if i == agent {
                     body.push(first as u8);
                     for v in goals[i].iter().chain(&obs) {

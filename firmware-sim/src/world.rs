@@ -21,13 +21,13 @@ use std::sync::mpsc;
 use std::thread;
 
 use isa_core::env::MultiAgentEnv;
-use isa_core::policy::{PolicyError, PolicyFile, PolicyKind};
+use isa_core::policy::{PolicyError, PolicyKind};
 use isa_core::rng::Rng;
 use isa_core::scripted::{Layout, ScriptedAgent, ScriptedPolicy};
 use isa_core::task::{Task, TaskId};
 
 use crate::link::{Faults, Link, LinkStats};
-use crate::node::{Down, Node, NodePolicy, Up};
+use crate::node::{AnyFile, Down, Net, Node, Up};
 
 /// A run's settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -127,7 +127,7 @@ impl From<PolicyError> for RunError {
 }
 
 /// The task of `file`, with its agents, checked against `task`.
-pub(crate) fn make_env(file: &PolicyFile<'_>, task: TaskId) -> Result<Task, RunError> {
+pub(crate) fn make_env(file: &AnyFile<'_>, task: TaskId) -> Result<Task, RunError> {
     let h = file.header();
     if h.task != task {
         return Err(PolicyError::WrongTask {
@@ -150,7 +150,7 @@ pub(crate) fn make_env(file: &PolicyFile<'_>, task: TaskId) -> Result<Task, RunE
 
 /// Episode `episode`'s goal for every agent: a stored success state drawn with `rng`,
 /// decomposed into the agents' individual goals (empty for the exploration policy).
-pub(crate) fn draw_goals(file: &PolicyFile<'_>, rng: &mut Rng) -> Result<Vec<Vec<f32>>, RunError> {
+pub(crate) fn draw_goals(file: &AnyFile<'_>, rng: &mut Rng) -> Result<Vec<Vec<f32>>, RunError> {
     let h = file.header();
     let n = h.n_agents;
     if h.kind == PolicyKind::Exploration {
@@ -174,36 +174,33 @@ pub(crate) fn draw_goals(file: &PolicyFile<'_>, rng: &mut Rng) -> Result<Vec<Vec
 
 /// The same episodes played centrally, every agent's decision made directly (no link, no
 /// thread): the reference a fault-free decentralised run must equal.
-pub fn centralised(
-    file: &PolicyFile<'_>,
+pub fn centralised<'a>(
+    file: impl Into<AnyFile<'a>>,
     task: TaskId,
     episodes: u64,
     seed: u64,
 ) -> Result<(u64, f64, f64), RunError> {
+    let file = &file.into();
     if episodes == 0 {
         return Err(RunError::Config("a run needs at least one episode".into()));
     }
     let mut env = make_env(file, task)?;
     let n = env.n_agents();
-    let mut policies: Vec<Box<NodePolicy>> = (0..n)
-        .map(|_| NodePolicy::load(file).map(Box::new))
-        .collect::<Result<_, _>>()?;
+    let mut brains: Vec<Net> = (0..n).map(|_| Net::load(file)).collect::<Result<_, _>>()?;
     let h = *file.header();
     let mut rng = Rng::new(seed);
     let (mut successes, mut ret, mut steps) = (0u64, 0.0f64, 0u64);
     let mut obs = vec![0.0; h.obs_dim];
-    let mut x = vec![0.0; h.input];
     for episode in 0..episodes {
         env.reset(episode);
         let goals = draw_goals(file, &mut rng)?;
-        let mut states = vec![isa_core::policy::AgentState::default(); n];
+        brains.iter_mut().for_each(Net::reset);
         while !env.is_done() {
             let mut acts = Vec::with_capacity(n);
-            for (i, p) in policies.iter_mut().enumerate() {
+            for (i, b) in brains.iter_mut().enumerate() {
                 env.write_obs(i, &mut obs)
                     .map_err(|e| RunError::Task(e.to_string()))?;
-                p.write_input(i, &states[i], &obs, &goals[i], &mut x)?;
-                acts.push(p.act(&mut states[i], &x, env.avail_actions(i), None)?);
+                acts.push(b.decide(i, &obs, &goals[i], env.avail_actions(i))?);
             }
             let out = env.step(&acts).map_err(|e| RunError::Task(e.to_string()))?;
             ret += out.reward as f64;
@@ -224,7 +221,12 @@ enum ToNode {
 }
 
 /// A decentralised run: see the module docs.
-pub fn run(file: &PolicyFile<'_>, task: TaskId, cfg: &RunConfig) -> Result<Report, RunError> {
+pub fn run<'a>(
+    file: impl Into<AnyFile<'a>>,
+    task: TaskId,
+    cfg: &RunConfig,
+) -> Result<Report, RunError> {
+    let file = &file.into();
     check(cfg)?;
     let env = make_env(file, task)?;
     let nodes = (0..env.n_agents())

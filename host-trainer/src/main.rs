@@ -157,9 +157,24 @@ struct ExportArgs {
     /// policy, explore].
     #[arg(long, value_enum)]
     policy: Option<export::Which>,
-    /// Output file (default: RUN/policy-NAME.isa, NAME the policy's, e.g. policy-goal.isa).
+    /// Output file (default: RUN/policy-NAME.isa, NAME the policy's, e.g. policy-goal.isa;
+    /// with --quantize, RUN/policy-NAME-int8.isa).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Quantise: `int8` writes format version 3 (int8 weights, integer forward pass),
+    /// calibrated on the policy's own greedy episodes.
+    #[arg(long, value_enum)]
+    quantize: Option<Quantize>,
+    /// With --quantize: calibration episodes (seeds 0, 1, ...).
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    calibration_episodes: u64,
+}
+
+/// `isa export --quantize`'s number formats.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Quantize {
+    /// int8 weights per output row, int16 activations, int32 accumulators.
+    Int8,
 }
 
 #[derive(clap::Args, Debug)]
@@ -692,14 +707,49 @@ fn run_eval(args: EvalArgs) -> Result<()> {
     Ok(())
 }
 
+/// The int8 file of the f32 policy file `bytes` (calibrated on `episodes` of its episodes),
+/// and its agreement with the f32 policy on 256 held-out episodes.
+fn quantize_int8(
+    bytes: &[u8],
+    h: &isa_core::policy::PolicyHeader,
+    episodes: u64,
+) -> Result<(Vec<u8>, firmware_sim::quantize::Agreement)> {
+    use firmware_sim::quantize::{agreement, quantize, HELD_OUT};
+    let file = isa_core::policy::PolicyFile::parse(bytes)
+        .map_err(|e| anyhow::anyhow!("the exported file: {e}"))?;
+    let q = quantize(&file, h.task, episodes, 0).map_err(|e| anyhow::anyhow!("quantising: {e}"))?;
+    let qf = isa_core::policy::quant::QuantFile::parse(&q)
+        .map_err(|e| anyhow::anyhow!("the quantised file: {e}"))?;
+    let a = agreement(&file, &qf, h.task, HELD_OUT, 256, 0)
+        .map_err(|e| anyhow::anyhow!("the agreement check: {e}"))?;
+    Ok((q, a))
+}
+
 fn run_export(args: ExportArgs) -> Result<()> {
     let policy = args
         .policy
         .unwrap_or_else(|| export::default_policy(&args.run));
-    let (h, bytes) = export::export(&args.run, policy)?;
-    let out = args
+    let (h, mut bytes) = export::export(&args.run, policy)?;
+    let default_out = args.out.is_none();
+    let mut out = args
         .out
         .unwrap_or_else(|| export::default_out(&args.run, policy));
+    if let Some(Quantize::Int8) = args.quantize {
+        let (q, agree) = quantize_int8(&bytes, &h, args.calibration_episodes)?;
+        say!(
+            "int8: calibrated on {} episodes; greedy actions agree with f32 on {} of {} \
+             decisions ({:.2}%) of {} held-out episodes (`firmware-sim agree`)",
+            args.calibration_episodes,
+            agree.agreed,
+            agree.decisions,
+            100.0 * agree.rate(),
+            agree.episodes
+        );
+        bytes = q;
+        if default_out {
+            out = args.run.join(format!("policy-{}-int8.isa", policy.name()));
+        }
+    }
     std::fs::write(&out, &bytes).with_context(|| format!("writing {}", out.display()))?;
     say!(
         "{}: {:?} policy of {}, {} agents, input {}, hidden {}, {} actions, goal {}, \

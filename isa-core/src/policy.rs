@@ -33,6 +33,10 @@
 //! Version 2 changed nothing else, so a version-1 file and the version-2 file of the same
 //! policy differ only in bytes 8..10 and the checksum.
 //!
+//! **Version 3** is the int8 quantised form of a policy, with the same header, goal indices
+//! and goals and integer rows in place of the f32 parameters: see [`quant`]. This module's
+//! [`PolicyFile::parse`] refuses it ([`PolicyError::Quantized`]).
+//!
 //! The network is `Linear(I, H) + ReLU -> GRUCell(H, H) -> LayerNorm(H) -> Linear(H, A)`; the
 //! carried hidden state is the GRU's output. An agent's input is
 //! `[obs_i, onehot(previous action, A; all zero before the first), onehot(i, N), g_i]`.
@@ -56,6 +60,7 @@ use crate::rng::Rng;
 use crate::task::TaskId;
 
 mod kernel;
+pub mod quant;
 
 /// The file's first bytes.
 pub const MAGIC: [u8; 8] = *b"ISAPOLCY";
@@ -246,6 +251,12 @@ pub enum PolicyError {
     },
     /// An agent index beyond the file's agents.
     Agent(usize),
+    /// An int8 quantised file (format version 3) given to the f32 agent.
+    Quantized,
+    /// An f32 file (format version 1 or 2) given to an integer-only agent.
+    NotQuantized(u16),
+    /// A policy the quantiser cannot express in integers.
+    Quantize(&'static str),
 }
 
 impl fmt::Display for PolicyError {
@@ -287,6 +298,17 @@ impl fmt::Display for PolicyError {
                 got,
             } => write!(f, "{what} has length {got}, expected {expected}"),
             PolicyError::Agent(i) => write!(f, "agent {i} is not in the policy file"),
+            PolicyError::Quantized => write!(
+                f,
+                "policy file version 3 holds an int8 quantised network: load it with \
+                 `policy::quant::QuantFile` (the integer agent), not as an f32 policy"
+            ),
+            PolicyError::Quantize(what) => write!(f, "cannot quantise the policy: {what}"),
+            PolicyError::NotQuantized(v) => write!(
+                f,
+                "policy file version {v} holds an f32 network, and this agent runs only int8 \
+                 quantised policies (version 3: `isa export --quantize int8`)"
+            ),
         }
     }
 }
@@ -322,6 +344,29 @@ fn task_of(version: u16, code: u8) -> Result<TaskId, PolicyError> {
     }
 }
 
+/// The header fields of `bytes` (at least [`HEADER_LEN`] long) in a file of format `version`.
+fn read_header(bytes: &[u8], version: u16) -> Result<PolicyHeader, PolicyError> {
+    let task = task_of(version, bytes[10])?;
+    let kind = match bytes[11] {
+        0 => PolicyKind::Exploration,
+        1 => PolicyKind::GoalConditioned,
+        k => return Err(PolicyError::UnknownKind(k)),
+    };
+    let field = |at: usize| u16_at(bytes, at) as usize;
+    Ok(PolicyHeader {
+        task,
+        kind,
+        n_agents: field(12),
+        n_actions: field(14),
+        obs_dim: field(16),
+        input: field(18),
+        hidden: field(20),
+        goal_len: field(22),
+        state_dim: field(24),
+        n_goals: field(26),
+    })
+}
+
 /// A validated policy file, borrowed.
 #[derive(Debug, Clone, Copy)]
 pub struct PolicyFile<'a> {
@@ -343,28 +388,13 @@ impl<'a> PolicyFile<'a> {
             return Err(PolicyError::BadMagic);
         }
         let version = u16_at(bytes, 8);
+        if version == quant::QUANT_VERSION {
+            return Err(PolicyError::Quantized);
+        }
         if !(MIN_VERSION..=VERSION).contains(&version) {
             return Err(PolicyError::UnsupportedVersion(version));
         }
-        let task = task_of(version, bytes[10])?;
-        let kind = match bytes[11] {
-            0 => PolicyKind::Exploration,
-            1 => PolicyKind::GoalConditioned,
-            k => return Err(PolicyError::UnknownKind(k)),
-        };
-        let field = |at: usize| u16_at(bytes, at) as usize;
-        let header = PolicyHeader {
-            task,
-            kind,
-            n_agents: field(12),
-            n_actions: field(14),
-            obs_dim: field(16),
-            input: field(18),
-            hidden: field(20),
-            goal_len: field(22),
-            state_dim: field(24),
-            n_goals: field(26),
-        };
+        let header = read_header(bytes, version)?;
         // In 64 bits: once it is known not to exceed the slice, the `usize` offsets below
         // cannot overflow either.
         let needed = header.file_len_u64();

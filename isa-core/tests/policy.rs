@@ -123,7 +123,7 @@ fn every_problem_is_its_own_error() {
     let mut b = good.clone();
     b[0] = b'X';
     assert_eq!(PolicyFile::parse(&b).unwrap_err(), PolicyError::BadMagic);
-    for version in [0u16, 3, 0x0101] {
+    for version in [0u16, 4, 0x0101] {
         let mut b = good.clone();
         b[8..10].copy_from_slice(&version.to_le_bytes());
         assert_eq!(
@@ -131,6 +131,10 @@ fn every_problem_is_its_own_error() {
             PolicyError::UnsupportedVersion(version)
         );
     }
+    // Version 3 is the int8 format: refused by name, before its checksum is read.
+    let mut b = good.clone();
+    b[8..10].copy_from_slice(&3u16.to_le_bytes());
+    assert_eq!(PolicyFile::parse(&b).unwrap_err(), PolicyError::Quantized);
     let mut b = good.clone();
     b[10] = 9;
     assert_eq!(

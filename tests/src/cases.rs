@@ -6,6 +6,7 @@ use isa_core::goal::{exploration_bonus, goal_reward, segment_distance};
 use isa_core::goal_buffer::{GoalBuffer, Inserted};
 use isa_core::grid::{GridTask, GridTaskKind};
 use isa_core::mi::{mutual_info, normalized_mutual_info, JointHistogram};
+use isa_core::policy::quant::{QAgentState, QuantFile, QuantPolicy};
 use isa_core::policy::{AgentState, Policy, PolicyFile};
 use isa_core::rng::Rng;
 use isa_core::scope::{DimSet, Scopes};
@@ -47,6 +48,7 @@ pub const ALL: &[Case] = &[
         "scripted_teams_play_as_on_the_host",
         scripted_teams_play_as_on_the_host,
     ),
+    ("int8_numbers_match_the_host", int8_numbers_match_the_host),
 ];
 
 /// PCG32 with `pcg32_srandom_r(42, 54)` gives the reference C demo's first outputs.
@@ -443,5 +445,75 @@ pub fn scripted_teams_play_as_on_the_host() -> CaseResult {
     check(
         scripted_totals::<3>(&mut env, ScriptedPolicy::FocusFire, 8)? == (3, 131, 3),
         "3m focus-fire episodes differ from the host's",
+    )
+}
+
+/// The int8 quantised form of [`POLICY`] (`firmware-sim quantize`, calibrated on 64 of its
+/// episodes; `firmware-sim/tests/quantize.rs` checks the quantiser still makes exactly it).
+const POLICY_INT8: &[u8] =
+    include_bytes!("../../firmware-sim/tests/fixtures/navigation-goal-int8.isa");
+
+/// FNV-1a (32 bits) of every logit and hidden value (little-endian `i32`, `i16`) of the int8
+/// policy's integer forward pass over the trace, as the host computes them
+/// ([`int8_numbers_fnv`]; `tests/tests/host.rs` prints it when it differs).
+pub const INT8_NUMBERS_FNV: u32 = 0x496d_856f;
+
+/// [`INT8_NUMBERS_FNV`] as this target computes it: the trace's observations and goals
+/// quantised by the file's input scales, the previous action the trace's.
+pub fn int8_numbers_fnv() -> Result<u32, &'static str> {
+    let file = QuantFile::parse(POLICY_INT8).map_err(|_| "the int8 policy file does not parse")?;
+    let policy = QuantPolicy::<1300, 100, 12, 40>::load(&file)
+        .map_err(|_| "the int8 policy does not load")?;
+    let p = QuantPolicy::as_ref(&policy);
+    let h = *p.header();
+    let trace = crate::trace::Trace::parse(TRACE)?;
+    check(
+        trace.obs_dim == h.obs_dim && trace.goal_len == h.goal_len,
+        "the trace's sizes are not the policy's",
+    )?;
+    let (mut goal, mut obs) = ([0.0f32; 16], [0.0f32; 32]);
+    let (mut gq, mut oq, mut x) = ([0i8; 16], [0i8; 32], [0i8; 40]);
+    let goal = goal.get_mut(..h.goal_len).ok_or("goal too long")?;
+    let obs = obs.get_mut(..h.obs_dim).ok_or("observation too long")?;
+    let (gq, oq) = (&mut gq[..h.goal_len], &mut oq[..h.obs_dim]);
+    let input = x.get_mut(..h.input).ok_or("input too long")?;
+    let goal_at = h.obs_dim + h.n_actions + h.n_agents;
+    let mut state = QAgentState::<12>::default();
+    let mut logits = [0i32; 8];
+    let logits = logits.get_mut(..h.n_actions).ok_or("too many actions")?;
+    let mut fnv = 0x811c_9dc5u32;
+    let mut eat = |bytes: &[u8]| {
+        for &b in bytes {
+            fnv = (fnv ^ b as u32).wrapping_mul(0x0100_0193);
+        }
+    };
+    for r in 0..trace.len() {
+        let d = trace.decision(r, goal, obs)?;
+        if d.first {
+            state.reset();
+        }
+        file.quantize_input(0, obs, oq).map_err(|_| "observation")?;
+        file.quantize_input(goal_at, goal, gq).map_err(|_| "goal")?;
+        p.write_input(trace.agent, &state, oq, gq, input)
+            .map_err(|_| "the input does not build")?;
+        p.forward(&mut state, input, logits)
+            .map_err(|_| "no forward pass")?;
+        state.prev_action = Some(d.action);
+        for l in logits.iter() {
+            eat(&l.to_le_bytes());
+        }
+        for v in &state.hidden {
+            eat(&v.to_le_bytes());
+        }
+    }
+    Ok(fnv)
+}
+
+/// The int8 policy's integer forward pass over the trace gives the host's integers bit for
+/// bit (through a hash): the cross-target check of the integer agent.
+pub fn int8_numbers_match_the_host() -> CaseResult {
+    check(
+        int8_numbers_fnv()? == INT8_NUMBERS_FNV,
+        "the int8 forward pass's integers differ from the host's",
     )
 }

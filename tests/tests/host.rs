@@ -5,6 +5,11 @@ macro_rules! host_cases {
         $(
             #[test]
             fn $name() {
+                if stringify!($name) == "int8_numbers_match_the_host" {
+                    // Says what to pin when the integer maths changes on purpose.
+                    let fnv = isa_tests::cases::int8_numbers_fnv().unwrap();
+                    assert_eq!(fnv, isa_tests::cases::INT8_NUMBERS_FNV, "host FNV {fnv:#010x}");
+                }
                 isa_tests::cases::$name().unwrap();
             }
         )*
@@ -34,4 +39,5 @@ host_cases!(
     skirmish_3m_snapshot,
     policy_numbers_match_the_host,
     scripted_teams_play_as_on_the_host,
+    int8_numbers_match_the_host,
 );
