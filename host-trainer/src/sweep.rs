@@ -494,15 +494,17 @@ pub fn pending(plan: &Plan, dir: &Path, active: Option<&[String]>) -> (Vec<usize
 pub type Outcomes = Vec<(String, Result<train::Summary>)>;
 
 /// Trains the runs of `plan` that are not done, `jobs` at a time, in the sweep folder `dir`;
-/// returns each trained run's name and outcome, and the runs left to other processes.
+/// returns each trained run's name and outcome, and the runs left to other processes (or
+/// to the sweep's Slurm jobs: a sweep that has submitted jobs needs `squeue` to run here).
 pub fn run_local(
     plan: &Plan,
     dir: &Path,
     jobs: usize,
     checkpoint_every: usize,
     progress: bool,
-) -> (Outcomes, Vec<String>) {
-    let (todo, notes) = pending(plan, dir, None);
+) -> Result<(Outcomes, Vec<String>)> {
+    // Runs queued or running in the sweep's Slurm jobs are left to them.
+    let (todo, notes) = slurm::to_train(plan, dir, true)?;
     let runs: Vec<Job> = todo
         .iter()
         .map(|&k| job(&plan.runs[k], dir, checkpoint_every, progress))
@@ -513,10 +515,10 @@ pub fn run_local(
         dir.display()
     );
     let outcomes = seeds::run_jobs(&runs, jobs, &hint, train_marked);
-    (
+    Ok((
         runs.iter().map(|j| j.label.clone()).zip(outcomes).collect(),
         notes,
-    )
+    ))
 }
 
 /// One element of a Slurm array (or any single run of the sweep by its index): trains run

@@ -211,7 +211,7 @@ pub fn run_sweep(args: SweepArgs) -> Result<()> {
         args.jobs,
         args.checkpoint_every,
         !args.no_progress,
-    );
+    )?;
     for n in notes {
         say!("{n}");
     }

@@ -31,6 +31,14 @@ fn folder(tag: &str) -> PathBuf {
     d
 }
 
+/// A fresh folder for the test `tag` holding `sweep.toml` with `text`: (folder, file).
+fn with_sweep(tag: &str, text: &str) -> (PathBuf, PathBuf) {
+    let d = folder(tag);
+    let file = d.join("sweep.toml");
+    fs::write(&file, text).unwrap();
+    (d, file)
+}
+
 fn isa(args: &[&str], path_env: Option<&str>) -> Output {
     let mut c = Command::new(env!("CARGO_BIN_EXE_isa"));
     c.args(args).env("RAYON_NUM_THREADS", "1");
@@ -54,9 +62,7 @@ fn s(p: &Path) -> &str {
 
 #[test]
 fn a_local_sweep_runs_every_combination_and_is_continued_not_redone() {
-    let d = folder("local");
-    let file = d.join("sweep.toml");
-    fs::write(&file, SWEEP).unwrap();
+    let (d, file) = with_sweep("local", SWEEP);
     let out = d.join("out");
     let o = isa(
         &[
@@ -110,9 +116,7 @@ fn a_local_sweep_runs_every_combination_and_is_continued_not_redone() {
 
 #[test]
 fn a_stopped_run_is_failed_in_the_status_and_continued_from_its_checkpoint() {
-    let d = folder("resume");
-    let file = d.join("sweep.toml");
-    fs::write(&file, SWEEP.replace("seeds = [0, 1]", "seeds = [3]")).unwrap();
+    let (d, file) = with_sweep("resume", &SWEEP.replace("seeds = [0, 1]", "seeds = [3]"));
     let out = d.join("out");
     // The uninterrupted run, for comparison.
     let full = d.join("full");
@@ -209,9 +213,7 @@ fn a_stopped_run_is_failed_in_the_status_and_continued_from_its_checkpoint() {
 
 #[test]
 fn a_folder_of_another_sweep_or_of_something_else_is_not_overwritten() {
-    let d = folder("refuse");
-    let file = d.join("sweep.toml");
-    fs::write(&file, SWEEP).unwrap();
+    let (d, file) = with_sweep("refuse", SWEEP);
     let out = d.join("out");
     fs::create_dir_all(&out).unwrap();
     fs::write(
@@ -247,9 +249,7 @@ fn a_folder_of_another_sweep_or_of_something_else_is_not_overwritten() {
 
 #[test]
 fn the_slurm_script_is_one_array_of_resuming_elements() {
-    let d = folder("script");
-    let file = d.join("sweep.toml");
-    fs::write(&file, SWEEP).unwrap();
+    let (d, file) = with_sweep("script", SWEEP);
     let out = d.join("out");
     let o = isa(
         &[
@@ -285,9 +285,7 @@ fn the_slurm_script_is_one_array_of_resuming_elements() {
 
 #[test]
 fn a_missing_or_failing_sbatch_is_a_clear_error() {
-    let d = folder("sbatch");
-    let file = d.join("sweep.toml");
-    fs::write(&file, SWEEP).unwrap();
+    let (d, file) = with_sweep("sbatch", SWEEP);
     // No sbatch on PATH.
     let empty = d.join("bin-empty");
     fs::create_dir_all(&empty).unwrap();

@@ -187,6 +187,34 @@ pub fn queued_indices(dir: &Path, active: &[String]) -> Result<Vec<usize>> {
     Ok(v)
 }
 
+/// The runs of `plan` in `dir` still to train: not done, not running, and not pending or
+/// running in the sweep's Slurm jobs (asked of `squeue`); with notes on those left out. With
+/// `strict`, a sweep that has submitted jobs and cannot ask `squeue` is an error (a run could
+/// be trained twice); otherwise `squeue`'s absence is ignored.
+pub fn to_train(plan: &Plan, dir: &Path, strict: bool) -> Result<(Vec<usize>, Vec<String>)> {
+    let active = if strict {
+        active_elements(dir).context(
+            "the sweep has submitted Slurm jobs, and without squeue a run could be trained twice",
+        )?
+    } else {
+        active_elements(dir).ok().flatten()
+    };
+    let (mut todo, mut notes) = pending(plan, dir, active.as_deref());
+    if let Some(active) = &active {
+        let queued = queued_indices(dir, active)?;
+        for k in &queued {
+            if todo.contains(k) {
+                notes.push(format!(
+                    "{} is queued in Slurm: left to it",
+                    plan.runs[*k].name()
+                ));
+            }
+        }
+        todo.retain(|k| !queued.contains(k));
+    }
+    Ok((todo, notes))
+}
+
 /// What [`submit`] did.
 #[derive(Debug, Clone)]
 pub enum Submission {
@@ -207,26 +235,7 @@ pub fn submit(
     o: &SlurmOptions,
     dry_run: bool,
 ) -> Result<(Submission, Vec<String>)> {
-    let active = if dry_run {
-        active_elements(dir).ok().flatten()
-    } else {
-        active_elements(dir).context(
-            "the sweep has submitted jobs, and without squeue a run could be submitted twice",
-        )?
-    };
-    let (mut todo, mut notes) = pending(plan, dir, active.as_deref());
-    if let Some(active) = &active {
-        let queued = queued_indices(dir, active)?;
-        for k in &queued {
-            if todo.contains(k) {
-                notes.push(format!(
-                    "{} is queued in Slurm: left to it",
-                    plan.runs[*k].name()
-                ));
-            }
-        }
-        todo.retain(|k| !queued.contains(k));
-    }
+    let (todo, notes) = to_train(plan, dir, !dry_run)?;
     if todo.is_empty() {
         return Ok((Submission::Nothing, notes));
     }
