@@ -68,7 +68,6 @@ pub(crate) fn read_actions(
     macro_rules! try_dtype {
         ($($t:ty),*) => {$(
             if let Ok(a) = actions.cast::<numpy::PyArrayDyn<$t>>() {
-                let a = a.readonly();
                 if a.shape() != shape {
                     return Err(isa_err(format!(
                         "actions have shape {:?}, expected {:?}",
@@ -76,8 +75,9 @@ pub(crate) fn read_actions(
                         shape
                     )));
                 }
-                let view = a.as_array();
-                for (k, (slot, &v)) in out.iter_mut().zip(view.iter()).enumerate() {
+                // A copy (a few bytes per agent) costs less than numpy's borrow tracking.
+                let owned = a.to_owned_array();
+                for (k, (slot, &v)) in out.iter_mut().zip(owned.iter()).enumerate() {
                     #[allow(clippy::unnecessary_fallible_conversions)]
                     let ok = i64::try_from(v).ok().filter(|&v| v >= 0 && (v as usize) < n_actions);
                     match ok {

@@ -3,6 +3,7 @@
 
 use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods};
 use pyo3::prelude::*;
+use pyo3::types::PyTuple;
 
 use isa_core::env::MultiAgentEnv;
 use isa_core::rng::Rng;
@@ -10,11 +11,56 @@ use isa_core::task::{Task, TaskId};
 
 use crate::{build_task, isa_err, read_actions, write_mask};
 
-/// The arrays a step writes, borrowed for writing.
+/// The arrays a step writes, borrowed for writing: slices of `floats` and `flags`.
 struct Out<'a> {
     obs: &'a mut [f32],
     state: &'a mut [f32],
+    rewards: &'a mut [f32],
     masks: &'a mut [bool],
+    terminated: &'a mut [bool],
+    truncated: &'a mut [bool],
+    success: &'a mut [bool],
+}
+
+impl<'a> Out<'a> {
+    /// Splits the two output buffers of `num_envs` environments.
+    fn split(
+        floats: &'a mut [f32],
+        flags: &'a mut [bool],
+        num_envs: usize,
+        obs_len: usize,
+        mask_len: usize,
+    ) -> Self {
+        let (obs, rest) = floats.split_at_mut(num_envs * obs_len);
+        let (state, rewards) = rest.split_at_mut(rest.len() - num_envs);
+        let (masks, rest) = flags.split_at_mut(num_envs * mask_len);
+        let (terminated, rest) = rest.split_at_mut(num_envs);
+        let (truncated, success) = rest.split_at_mut(num_envs);
+        Out {
+            obs,
+            state,
+            rewards,
+            masks,
+            terminated,
+            truncated,
+            success,
+        }
+    }
+}
+
+/// `base[start..start + len]` reshaped to `shape`: a numpy view, no copy.
+fn view<'py, T: numpy::Element, D: numpy::ndarray::Dimension>(
+    base: &Bound<'py, PyArray1<T>>,
+    start: usize,
+    shape: &[usize],
+) -> PyResult<Py<numpy::PyArray<T, D>>> {
+    let len: usize = shape.iter().product();
+    let slice = pyo3::types::PySlice::new(base.py(), start as isize, (start + len) as isize, 1);
+    let v = base
+        .as_any()
+        .get_item(slice)?
+        .call_method1("reshape", (PyTuple::new(base.py(), shape)?,))?;
+    Ok(v.cast_into::<numpy::PyArray<T, D>>()?.unbind())
 }
 
 /// B environments of one task, stepped together.
@@ -39,6 +85,11 @@ pub struct VecEnv {
     n_actions: usize,
     obs_dim: usize,
     state_dim: usize,
+    /// Every float output, `[obs | state | rewards]`: one borrow per step writes them all.
+    floats: Py<PyArray1<f32>>,
+    /// Every bool output, `[masks | terminated | truncated | success]`.
+    flags: Py<PyArray1<bool>>,
+    // Views of `floats` and `flags`: the arrays Python sees.
     obs: Py<PyArray3<f32>>,
     state: Py<PyArray2<f32>>,
     masks: Py<PyArray3<bool>>,
@@ -48,9 +99,26 @@ pub struct VecEnv {
     success: Py<PyArray1<bool>>,
     final_obs: Py<PyArray3<f32>>,
     final_state: Py<PyArray2<f32>>,
+    /// `(obs, rewards, terminated, truncated)`, built once: what every `step` returns.
+    outputs: Py<PyTuple>,
 }
 
 impl VecEnv {
+    /// The output slices of the borrowed buffers.
+    fn split<'a>(
+        &self,
+        floats: &'a mut numpy::PyReadwriteArray1<'_, f32>,
+        flags: &'a mut numpy::PyReadwriteArray1<'_, bool>,
+    ) -> PyResult<Out<'a>> {
+        Ok(Out::split(
+            floats.as_slice_mut().map_err(isa_err)?,
+            flags.as_slice_mut().map_err(isa_err)?,
+            self.envs.len(),
+            self.n_agents * self.obs_dim,
+            self.n_agents * self.n_actions,
+        ))
+    }
+
     /// Writes env `b`'s observations, state and masks into the rows of `out`.
     fn write_env(&self, b: usize, out: &mut Out<'_>) -> PyResult<()> {
         let env = &self.envs[b];
@@ -72,48 +140,33 @@ impl VecEnv {
     /// One step of every environment with the actions in `self.actions` (already checked):
     /// the batched step shared by [`VecEnv::step`] and [`VecEnv::step_repeated`].
     fn step_all(&mut self, py: Python<'_>) -> PyResult<()> {
-        let (obs, state, masks) = (self.obs.bind(py), self.state.bind(py), self.masks.bind(py));
-        let (rewards, terminated) = (self.rewards.bind(py), self.terminated.bind(py));
-        let (truncated, success) = (self.truncated.bind(py), self.success.bind(py));
-        let (final_obs, final_state) = (self.final_obs.bind(py), self.final_state.bind(py));
-        let mut obs = obs.readwrite();
-        let mut state = state.readwrite();
-        let mut masks = masks.readwrite();
-        let mut rewards = rewards.readwrite();
-        let mut terminated = terminated.readwrite();
-        let mut truncated = truncated.readwrite();
-        let mut success = success.readwrite();
-        let mut final_obs = final_obs.readwrite();
-        let mut final_state = final_state.readwrite();
-        let mut out = Out {
-            obs: obs.as_slice_mut().map_err(isa_err)?,
-            state: state.as_slice_mut().map_err(isa_err)?,
-            masks: masks.as_slice_mut().map_err(isa_err)?,
-        };
-        let rewards = rewards.as_slice_mut().map_err(isa_err)?;
-        let terminated = terminated.as_slice_mut().map_err(isa_err)?;
-        let truncated = truncated.as_slice_mut().map_err(isa_err)?;
-        let success = success.as_slice_mut().map_err(isa_err)?;
-        let final_obs = final_obs.as_slice_mut().map_err(isa_err)?;
-        let final_state = final_state.as_slice_mut().map_err(isa_err)?;
+        let (mut floats, mut flags) = (
+            self.floats.bind(py).readwrite(),
+            self.flags.bind(py).readwrite(),
+        );
+        let mut out = self.split(&mut floats, &mut flags)?;
+        // Borrowed only when an episode ends (most steps, none does).
+        let (mut final_obs, mut final_state) = (None, None);
         let (n, o, s) = (self.n_agents, self.obs_dim, self.state_dim);
         for b in 0..self.envs.len() {
             let step = self.envs[b]
                 .step(&self.actions[b * n..(b + 1) * n])
                 .map_err(|e| isa_err(format!("environment {b}: {e}")))?;
-            rewards[b] = step.reward;
-            terminated[b] = step.terminal;
-            truncated[b] = step.done && !step.terminal;
-            success[b] = step.success;
+            out.rewards[b] = step.reward;
+            out.terminated[b] = step.terminal;
+            out.truncated[b] = step.done && !step.terminal;
+            out.success[b] = step.success;
             if step.done {
                 let env = &self.envs[b];
-                let fo = &mut final_obs[b * n * o..(b + 1) * n * o];
+                let fo = final_obs.get_or_insert_with(|| self.final_obs.bind(py).readwrite());
+                let fo = &mut fo.as_slice_mut().map_err(isa_err)?[b * n * o..(b + 1) * n * o];
                 for i in 0..n {
                     env.write_obs(i, &mut fo[i * o..(i + 1) * o])
                         .map_err(isa_err)?;
                 }
-                env.write_state(&mut final_state[b * s..(b + 1) * s])
-                    .map_err(isa_err)?;
+                let fs = final_state.get_or_insert_with(|| self.final_state.bind(py).readwrite());
+                let fs = &mut fs.as_slice_mut().map_err(isa_err)?[b * s..(b + 1) * s];
+                env.write_state(fs).map_err(isa_err)?;
                 let seed = self.rngs[b].next_u64();
                 self.envs[b].reset(seed);
             }
@@ -129,14 +182,11 @@ impl VecEnv {
         for (env, rng) in self.envs.iter_mut().zip(&mut self.rngs) {
             env.reset(rng.next_u64());
         }
-        let (obs, state, masks) = (self.obs.bind(py), self.state.bind(py), self.masks.bind(py));
-        let (mut obs, mut state, mut masks) =
-            (obs.readwrite(), state.readwrite(), masks.readwrite());
-        let mut out = Out {
-            obs: obs.as_slice_mut().map_err(isa_err)?,
-            state: state.as_slice_mut().map_err(isa_err)?,
-            masks: masks.as_slice_mut().map_err(isa_err)?,
-        };
+        let (mut floats, mut flags) = (
+            self.floats.bind(py).readwrite(),
+            self.flags.bind(py).readwrite(),
+        );
+        let mut out = self.split(&mut floats, &mut flags)?;
         for b in 0..self.envs.len() {
             self.write_env(b, &mut out)?;
         }
@@ -168,6 +218,10 @@ impl VecEnv {
         let (id, first) = build_task(task, n_agents)?;
         let (n, a) = (first.n_agents(), first.n_actions());
         let (o, s) = (first.obs_dim(), first.state_dim());
+        let (b, obs_len, mask_len) = (num_envs, n * o, n * a);
+        let floats = PyArray1::<f32>::zeros(py, [b * (obs_len + s + 1)], false);
+        let flags = PyArray1::<bool>::zeros(py, [b * (mask_len + 3)], false);
+        let (state_at, rewards_at) = (b * obs_len, b * (obs_len + s));
         let mut v = VecEnv {
             id,
             envs: vec![first; num_envs],
@@ -177,16 +231,29 @@ impl VecEnv {
             n_actions: a,
             obs_dim: o,
             state_dim: s,
-            obs: PyArray3::zeros(py, [num_envs, n, o], false).unbind(),
-            state: PyArray2::zeros(py, [num_envs, s], false).unbind(),
-            masks: PyArray3::<bool>::zeros(py, [num_envs, n, a], false).unbind(),
-            rewards: PyArray1::zeros(py, [num_envs], false).unbind(),
-            terminated: PyArray1::<bool>::zeros(py, [num_envs], false).unbind(),
-            truncated: PyArray1::<bool>::zeros(py, [num_envs], false).unbind(),
-            success: PyArray1::<bool>::zeros(py, [num_envs], false).unbind(),
+            obs: view(&floats, 0, &[b, n, o])?,
+            state: view(&floats, state_at, &[b, s])?,
+            rewards: view(&floats, rewards_at, &[b])?,
+            masks: view(&flags, 0, &[b, n, a])?,
+            terminated: view(&flags, b * mask_len, &[b])?,
+            truncated: view(&flags, b * (mask_len + 1), &[b])?,
+            success: view(&flags, b * (mask_len + 2), &[b])?,
+            floats: floats.unbind(),
+            flags: flags.unbind(),
             final_obs: PyArray3::zeros(py, [num_envs, n, o], false).unbind(),
             final_state: PyArray2::zeros(py, [num_envs, s], false).unbind(),
+            outputs: PyTuple::empty(py).unbind(),
         };
+        v.outputs = PyTuple::new(
+            py,
+            [
+                v.obs.bind(py).as_any(),
+                v.rewards.bind(py).as_any(),
+                v.terminated.bind(py).as_any(),
+                v.truncated.bind(py).as_any(),
+            ],
+        )?
+        .unbind();
         v.reset_all(py, None)?;
         Ok(v)
     }
@@ -200,26 +267,11 @@ impl VecEnv {
     }
 
     /// One step of every environment; returns `(obs, rewards, terminated, truncated)`.
-    #[allow(clippy::type_complexity)]
-    fn step(
-        &mut self,
-        py: Python<'_>,
-        actions: &Bound<'_, PyAny>,
-    ) -> PyResult<(
-        Py<PyArray3<f32>>,
-        Py<PyArray1<f32>>,
-        Py<PyArray1<bool>>,
-        Py<PyArray1<bool>>,
-    )> {
+    fn step(&mut self, py: Python<'_>, actions: &Bound<'_, PyAny>) -> PyResult<Py<PyTuple>> {
         let shape = [self.envs.len(), self.n_agents];
         read_actions(actions, &shape, self.n_actions, &mut self.actions)?;
         self.step_all(py)?;
-        Ok((
-            self.obs.clone_ref(py),
-            self.rewards.clone_ref(py),
-            self.terminated.clone_ref(py),
-            self.truncated.clone_ref(py),
-        ))
+        Ok(self.outputs.clone_ref(py))
     }
 
     /// `steps` batched steps with the same `actions`, in one call: what `step` does, without

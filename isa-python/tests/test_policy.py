@@ -4,6 +4,7 @@ greedy actions on the same observations, masks and goals), recorded by `firmware
 import os
 import pathlib
 import struct
+import subprocess
 
 import numpy as np
 import pytest
@@ -31,14 +32,12 @@ def read_trace(path):
 
 
 @pytest.fixture(scope="session")
-def policy_file(isa_bin, tmp_path_factory):
+def explore_policy(isa_bin, tmp_path_factory):
     """`ISA_POLICY` (ci.sh passes its smoke run's export), else a short run exported here."""
     if "ISA_POLICY" in os.environ:
         return pathlib.Path(os.environ["ISA_POLICY"]), os.environ.get("ISA_POLICY_TASK", "shooting")
     out = tmp_path_factory.mktemp("train")
     env = dict(os.environ, RAYON_NUM_THREADS="1")
-    import subprocess
-
     done = subprocess.run(
         [isa_bin, "train", "--task", "shooting", "--steps", "12000", "--out", out / "run",
          "--no-progress"], env=env, capture_output=True, text=True, cwd=ROOT,
@@ -46,6 +45,17 @@ def policy_file(isa_bin, tmp_path_factory):
     assert done.returncode == 0, done.stderr
     run([isa_bin, "export", "--run", out / "run", "--policy", "explore", "--out", out / "p.isa"])
     return out / "p.isa", "shooting"
+
+
+# A goal-conditioned navigation policy committed as firmware-sim's test fixture.
+GOAL_POLICY = (ROOT / "firmware-sim" / "tests" / "fixtures" / "navigation-goal.isa", "navigation")
+
+
+@pytest.fixture(params=["explore", "goal"])
+def policy_file(request):
+    if request.param == "goal":
+        return GOAL_POLICY
+    return request.getfixturevalue("explore_policy")
 
 
 def test_same_decisions_as_firmware_sim(policy_file, firmware_sim_bin, tmp_path):
@@ -80,13 +90,23 @@ def test_checks_shapes_and_corruption(policy_file, tmp_path):
     path, _ = policy_file
     policy = isa.Policy.load(path)
     n, o, a = policy.n_agents, policy.obs_dim, policy.n_actions
+    goal = None
+    if policy.kind == "goal":
+        goal = policy.individual_goals(policy.goal(0))
+        assert goal.shape == (n, policy.goal_len)
+        with pytest.raises(isa.IsaError, match="goal-conditioned policy needs goal"):
+            policy.act(np.zeros((n, o), np.float32))
+        with pytest.raises(isa.IsaError, match="goal has shape"):
+            policy.act(np.zeros((n, o), np.float32), goal[:, :-1].copy())
+        with pytest.raises(isa.IsaError, match="goal index has length"):
+            policy.goal(policy.n_goals)
     with pytest.raises(isa.IsaError, match=rf"obs has shape \({n}, {o + 1}\), expected"):
-        policy.act(np.zeros((n, o + 1), np.float32))
+        policy.act(np.zeros((n, o + 1), np.float32), goal)
     with pytest.raises(isa.IsaError, match="mask has shape"):
-        policy.act(np.zeros((n, o), np.float32), None, np.ones((n, a + 1), np.int8))
+        policy.act(np.zeros((n, o), np.float32), goal, np.ones((n, a + 1), np.int8))
     with pytest.raises(isa.IsaError, match="agent 0 has no available action"):
-        policy.act(np.zeros((n, o), np.float32), None, np.zeros((n, a), np.int8))
-    acts = policy.act(np.zeros((n, o), np.float32), greedy=False)
+        policy.act(np.zeros((n, o), np.float32), goal, np.zeros((n, a), np.int8))
+    acts = policy.act(np.zeros((n, o), np.float32), goal, greedy=False)
     assert acts.shape == (n,) and ((0 <= acts) & (acts < a)).all()
     data = bytearray(path.read_bytes())
     data[40] ^= 0xFF
