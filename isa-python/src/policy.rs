@@ -1,10 +1,15 @@
 //! `isa.Policy`: an exported `.isa` policy file deciding in Python, one recurrent state per
-//! agent, through isa-core's forward pass (the same decisions as `firmware-sim`'s nodes).
+//! agent, through isa-core's forward pass (the same decisions as `firmware-sim`'s nodes):
+//! the f32 network of format versions 1 and 2, or the int8 one of version 3
+//! (`isa export --quantize int8`, [`isa_core::policy::quant`]).
 
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
 use isa_core::env::ActionMask;
+use isa_core::policy::quant::{
+    quantize_value, QAgentState, QRow, QuantFile, QuantRef, QUANT_VERSION,
+};
 use isa_core::policy::{AgentState, PolicyFile, PolicyHeader, PolicyKind, PolicyRef};
 use isa_core::rng::Rng;
 
@@ -13,42 +18,158 @@ use crate::{isa_err, matrix};
 /// The largest hidden size a loaded policy may have.
 pub const MAX_HIDDEN: usize = 512;
 
+/// The network of a file and each agent's recurrent state.
+enum Net {
+    /// Format versions 1 and 2.
+    F32 {
+        weights: Vec<f32>,
+        states: Vec<AgentState<MAX_HIDDEN>>,
+        input: Vec<f32>,
+    },
+    /// Format version 3: integer rows and weights, each input column's scale.
+    Int8 {
+        rows: Vec<QRow>,
+        weights: Vec<i8>,
+        scales: Vec<f32>,
+        states: Vec<QAgentState<MAX_HIDDEN>>,
+        input: Vec<i8>,
+        obs: Vec<i8>,
+        goal: Vec<i8>,
+    },
+}
+
 /// A validated policy file and each agent's recurrent state.
 #[pyclass(module = "isa._isa")]
 pub struct Policy {
     bytes: Vec<u8>,
     header: PolicyHeader,
-    weights: Vec<f32>,
-    states: Vec<AgentState<MAX_HIDDEN>>,
-    input: Vec<f32>,
+    net: Net,
     logits: Vec<f32>,
     rng: Rng,
 }
 
+/// Whether `bytes` claim format version 3 (the parsers check everything else).
+fn is_quantised(bytes: &[u8]) -> bool {
+    bytes.len() >= 10 && u16::from_le_bytes([bytes[8], bytes[9]]) == QUANT_VERSION
+}
+
 impl Policy {
     fn from_vec(bytes: Vec<u8>, seed: u64) -> PyResult<Self> {
-        let file = PolicyFile::parse(&bytes).map_err(isa_err)?;
-        let header = *file.header();
+        let (header, net) = if is_quantised(&bytes) {
+            let file = QuantFile::parse(&bytes).map_err(isa_err)?;
+            let h = *file.header();
+            let net = Net::Int8 {
+                rows: file.rows().collect(),
+                weights: file.weights().collect(),
+                scales: (0..h.input).map(|j| file.input_scale(j)).collect(),
+                states: vec![QAgentState::default(); h.n_agents],
+                input: vec![0; h.input],
+                obs: vec![0; h.obs_dim],
+                goal: vec![0; h.goal_len],
+            };
+            (h, net)
+        } else {
+            let file = PolicyFile::parse(&bytes).map_err(isa_err)?;
+            let h = *file.header();
+            let net = Net::F32 {
+                weights: file.weights().collect(),
+                states: vec![AgentState::default(); h.n_agents],
+                input: vec![0.0; h.input],
+            };
+            (h, net)
+        };
         if header.hidden > MAX_HIDDEN {
             return Err(isa_err(format!(
                 "policy hidden size {} is above this build's {MAX_HIDDEN}",
                 header.hidden
             )));
         }
-        let weights: Vec<f32> = file.weights().collect();
         Ok(Policy {
             header,
-            weights,
-            states: vec![AgentState::default(); header.n_agents],
-            input: vec![0.0; header.input],
+            net,
             logits: vec![0.0; header.n_actions],
             rng: Rng::new(seed),
             bytes,
         })
     }
 
-    fn file(&self) -> PyResult<PolicyFile<'_>> {
-        PolicyFile::parse(&self.bytes).map_err(isa_err)
+    /// Stored goal `k` of the file, and agent `agent`'s individual goal of `state`.
+    fn goal_of(&self, k: usize, out: &mut [f32]) -> PyResult<()> {
+        match self.net {
+            Net::F32 { .. } => PolicyFile::parse(&self.bytes).and_then(|f| f.goal(k, out)),
+            Net::Int8 { .. } => QuantFile::parse(&self.bytes).and_then(|f| f.goal(k, out)),
+        }
+        .map_err(isa_err)
+    }
+
+    fn individual_goal_of(&self, agent: usize, state: &[f32], out: &mut [f32]) -> PyResult<()> {
+        match self.net {
+            Net::F32 { .. } => {
+                PolicyFile::parse(&self.bytes).and_then(|f| f.individual_goal(agent, state, out))
+            }
+            Net::Int8 { .. } => {
+                QuantFile::parse(&self.bytes).and_then(|f| f.individual_goal(agent, state, out))
+            }
+        }
+        .map_err(isa_err)
+    }
+
+    /// Agent `i`'s decision on `obs` and `goal` (its rows), greedy or sampled.
+    fn decide(
+        &mut self,
+        i: usize,
+        obs: &[f32],
+        goal: &[f32],
+        avail: ActionMask,
+        greedy: bool,
+    ) -> PyResult<u8> {
+        let h = self.header;
+        match &mut self.net {
+            Net::F32 {
+                weights,
+                states,
+                input,
+            } => {
+                let policy: PolicyRef<'_, MAX_HIDDEN> =
+                    PolicyRef::new(h, weights).map_err(isa_err)?;
+                policy
+                    .write_input(i, &states[i], obs, goal, input)
+                    .map_err(isa_err)?;
+                let rng = if greedy { None } else { Some(&mut self.rng) };
+                policy
+                    .act(&mut states[i], input, avail, rng)
+                    .map_err(isa_err)
+            }
+            Net::Int8 {
+                rows,
+                weights,
+                scales,
+                states,
+                input,
+                obs: oq,
+                goal: gq,
+            } => {
+                if !greedy {
+                    return Err(isa_err(
+                        "an int8 policy decides greedily only (greedy=False needs an f32 file)",
+                    ));
+                }
+                let goal_at = h.obs_dim + h.n_actions + h.n_agents;
+                for (j, (q, &v)) in oq.iter_mut().zip(obs).enumerate() {
+                    *q = quantize_value(v, scales[j]);
+                }
+                let gq = &mut gq[..goal.len()];
+                for (j, (q, &v)) in gq.iter_mut().zip(goal).enumerate() {
+                    *q = quantize_value(v, scales.get(goal_at + j).copied().unwrap_or(0.0));
+                }
+                let policy: QuantRef<'_, MAX_HIDDEN> =
+                    QuantRef::new(h, rows, weights).map_err(isa_err)?;
+                policy
+                    .write_input(i, &states[i], oq, gq, input)
+                    .map_err(isa_err)?;
+                policy.act(&mut states[i], input, avail).map_err(isa_err)
+            }
+        }
     }
 }
 
@@ -73,8 +194,9 @@ impl Policy {
 
     /// Back to the start of an episode: every agent's hidden state zero, no previous action.
     fn reset(&mut self) {
-        for s in &mut self.states {
-            s.reset();
+        match &mut self.net {
+            Net::F32 { states, .. } => states.iter_mut().for_each(AgentState::reset),
+            Net::Int8 { states, .. } => states.iter_mut().for_each(QAgentState::reset),
         }
     }
 
@@ -146,33 +268,25 @@ impl Policy {
                     .collect()
             }
         };
-        let policy: PolicyRef<'_, MAX_HIDDEN> =
-            PolicyRef::new(h, &self.weights).map_err(isa_err)?;
         let mut actions = Vec::with_capacity(n);
-        for i in 0..n {
-            if masks[i].is_empty() {
+        for (i, &avail) in masks.iter().enumerate() {
+            if avail.is_empty() {
                 return Err(isa_err(format!("agent {i} has no available action")));
             }
-            let goal_i = &goal[i * g..(i + 1) * g];
-            policy
-                .write_input(
-                    i,
-                    &self.states[i],
-                    &obs[i * o..(i + 1) * o],
-                    goal_i,
-                    &mut self.input,
-                )
-                .map_err(isa_err)?;
-            let rng = if greedy { None } else { Some(&mut self.rng) };
-            let a = policy
-                .act(&mut self.states[i], &self.input, masks[i], rng)
-                .map_err(isa_err)?;
+            let a = self.decide(
+                i,
+                &obs[i * o..(i + 1) * o],
+                &goal[i * g..(i + 1) * g],
+                avail,
+                greedy,
+            )?;
             actions.push(i64::from(a));
         }
         Ok(PyArray1::from_vec(py, actions))
     }
 
-    /// The action logits of agent `agent` for `obs` and `goal`, without advancing its state.
+    /// The action logits of agent `agent` for `obs` and `goal`, without advancing its state
+    /// (an f32 policy; an int8 one's logits are integers inside its forward pass).
     #[pyo3(signature = (agent, obs, goal=None))]
     fn logits<'py>(
         &mut self,
@@ -181,19 +295,28 @@ impl Policy {
         obs: Vec<f32>,
         goal: Option<Vec<f32>>,
     ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let Net::F32 {
+            weights,
+            states,
+            input,
+        } = &mut self.net
+        else {
+            return Err(isa_err(
+                "logits() reads f32 policies; this file is int8 (version 3)",
+            ));
+        };
         let policy: PolicyRef<'_, MAX_HIDDEN> =
-            PolicyRef::new(self.header, &self.weights).map_err(isa_err)?;
-        let state = self
-            .states
+            PolicyRef::new(self.header, weights).map_err(isa_err)?;
+        let state = states
             .get(agent)
             .ok_or_else(|| isa_err(format!("agent {agent} is not in the policy file")))?;
         let goal = goal.unwrap_or_default();
         policy
-            .write_input(agent, state, &obs, &goal, &mut self.input)
+            .write_input(agent, state, &obs, &goal, input)
             .map_err(isa_err)?;
         let mut scratch = *state;
         policy
-            .forward(&mut scratch, &self.input, &mut self.logits)
+            .forward(&mut scratch, input, &mut self.logits)
             .map_err(isa_err)?;
         Ok(PyArray1::from_slice(py, &self.logits))
     }
@@ -201,7 +324,7 @@ impl Policy {
     /// Stored success state `k` (a goal to draw), `(state_dim,)` float32.
     fn goal<'py>(&self, py: Python<'py>, k: usize) -> PyResult<Bound<'py, PyArray1<f32>>> {
         let mut out = vec![0.0; self.header.state_dim];
-        self.file()?.goal(k, &mut out).map_err(isa_err)?;
+        self.goal_of(k, &mut out)?;
         Ok(PyArray1::from_vec(py, out))
     }
 
@@ -212,14 +335,12 @@ impl Policy {
         state: Vec<f32>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let h = self.header;
-        let file = self.file()?;
         let arr = PyArray2::<f32>::zeros(py, [h.n_agents, h.goal_len], false);
         {
             let mut rw = arr.readwrite();
             let buf = rw.as_slice_mut().map_err(isa_err)?;
             for i in 0..h.n_agents {
-                file.individual_goal(i, &state, &mut buf[i * h.goal_len..(i + 1) * h.goal_len])
-                    .map_err(isa_err)?;
+                self.individual_goal_of(i, &state, &mut buf[i * h.goal_len..(i + 1) * h.goal_len])?;
             }
         }
         Ok(arr)
@@ -229,6 +350,14 @@ impl Policy {
     #[getter]
     fn task(&self) -> &'static str {
         self.header.task.name()
+    }
+    /// `"f32"` (format versions 1 and 2) or `"int8"` (version 3).
+    #[getter]
+    fn precision(&self) -> &'static str {
+        match self.net {
+            Net::F32 { .. } => "f32",
+            Net::Int8 { .. } => "int8",
+        }
     }
     /// `"exploration"` or `"goal"`.
     #[getter]

@@ -47,14 +47,19 @@ def explore_policy(isa_bin, tmp_path_factory):
     return out / "p.isa", "shooting"
 
 
-# A goal-conditioned navigation policy committed as firmware-sim's test fixture.
-GOAL_POLICY = (ROOT / "firmware-sim" / "tests" / "fixtures" / "navigation-goal.isa", "navigation")
+# A goal-conditioned navigation policy committed as firmware-sim's test fixture, in f32 and
+# int8 (format version 3).
+FIXTURES = ROOT / "firmware-sim" / "tests" / "fixtures"
+GOAL_POLICIES = {
+    "goal": (FIXTURES / "navigation-goal.isa", "navigation"),
+    "goal-int8": (FIXTURES / "navigation-goal-int8.isa", "navigation"),
+}
 
 
-@pytest.fixture(params=["explore", "goal"])
+@pytest.fixture(params=["explore", "goal", "goal-int8"])
 def policy_file(request):
-    if request.param == "goal":
-        return GOAL_POLICY
+    if request.param in GOAL_POLICIES:
+        return GOAL_POLICIES[request.param]
     return request.getfixturevalue("explore_policy")
 
 
@@ -62,6 +67,7 @@ def test_same_decisions_as_firmware_sim(policy_file, firmware_sim_bin, tmp_path)
     path, task = policy_file
     policy = isa.Policy.load(path)
     assert policy.task == task and policy.kind in ("exploration", "goal")
+    assert policy.precision == ("int8" if "int8" in path.name else "f32")
     n = policy.n_agents
     traces = []
     for i in range(n):
@@ -106,8 +112,12 @@ def test_checks_shapes_and_corruption(policy_file, tmp_path):
         policy.act(np.zeros((n, o), np.float32), goal, np.ones((n, a + 1), np.int8))
     with pytest.raises(isa.IsaError, match="agent 0 has no available action"):
         policy.act(np.zeros((n, o), np.float32), goal, np.zeros((n, a), np.int8))
-    acts = policy.act(np.zeros((n, o), np.float32), goal, greedy=False)
-    assert acts.shape == (n,) and ((0 <= acts) & (acts < a)).all()
+    if policy.precision == "int8":
+        with pytest.raises(isa.IsaError, match="greedily only"):
+            policy.act(np.zeros((n, o), np.float32), goal, greedy=False)
+    else:
+        acts = policy.act(np.zeros((n, o), np.float32), goal, greedy=False)
+        assert acts.shape == (n,) and ((0 <= acts) & (acts < a)).all()
     data = bytearray(path.read_bytes())
     data[40] ^= 0xFF
     bad = tmp_path / "bad.isa"
