@@ -56,6 +56,20 @@ fn text(o: &Output) -> String {
     )
 }
 
+/// The rows of a run's `metrics.csv` without the wall-clock column `sps`.
+fn metrics_but_sps(p: &Path) -> Vec<String> {
+    let t = fs::read_to_string(p).unwrap();
+    let header: Vec<&str> = t.lines().next().unwrap().split(',').collect();
+    let k = header.iter().position(|c| *c == "sps").unwrap();
+    t.lines()
+        .map(|l| {
+            let mut f: Vec<&str> = l.split(',').collect();
+            f.remove(k);
+            f.join(",")
+        })
+        .collect()
+}
+
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
@@ -107,11 +121,36 @@ fn a_local_sweep_runs_every_combination_and_is_continued_not_redone() {
     assert!(o.status.success(), "{}", text(&o));
     assert_eq!(fs::read(&metrics).unwrap(), before);
     assert_eq!(fs::metadata(&metrics).unwrap().modified().unwrap(), stamp);
-    // The seeds' runs are what `isa train` makes of the same configuration and seed.
+    // A seed's run is what `isa train` makes of the same configuration and seed.
+    let run1 = out.join("navigation/isa/seed-1");
     let cfg: host_trainer::config::TrainConfig =
-        toml::from_str(&fs::read_to_string(out.join("navigation/isa/seed-1/config.toml")).unwrap())
-            .unwrap();
+        toml::from_str(&fs::read_to_string(run1.join("config.toml")).unwrap()).unwrap();
     assert_eq!((cfg.agents, cfg.hidden, cfg.total_steps), (2, 4, 1500));
+    let overrides = d.join("config.toml");
+    fs::write(&overrides, SWEEP.split("[config]").nth(1).unwrap()).unwrap();
+    let alone = d.join("alone");
+    let o = isa(
+        &[
+            "train",
+            "--task",
+            "navigation",
+            "--seed",
+            "1",
+            "--steps",
+            "1500",
+            "--config",
+            s(&overrides),
+            "--out",
+            s(&alone),
+            "--no-progress",
+        ],
+        None,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(
+        metrics_but_sps(&run1.join("metrics.csv")),
+        metrics_but_sps(&alone.join("metrics.csv"))
+    );
 }
 
 #[test]
@@ -187,21 +226,9 @@ fn a_stopped_run_is_failed_in_the_status_and_continued_from_its_checkpoint() {
     );
     assert!(o.status.success(), "{}", text(&o));
     assert!(text(&o).contains("resuming from"), "{}", text(&o));
-    let drop_sps = |p: &Path| -> Vec<String> {
-        let t = fs::read_to_string(p).unwrap();
-        let header: Vec<&str> = t.lines().next().unwrap().split(',').collect();
-        let k = header.iter().position(|c| *c == "sps").unwrap();
-        t.lines()
-            .map(|l| {
-                let mut f: Vec<&str> = l.split(',').collect();
-                f.remove(k);
-                f.join(",")
-            })
-            .collect()
-    };
     assert_eq!(
-        drop_sps(&run.join("metrics.csv")),
-        drop_sps(&full.join("navigation/isa/seed-3/metrics.csv"))
+        metrics_but_sps(&run.join("metrics.csv")),
+        metrics_but_sps(&full.join("navigation/isa/seed-3/metrics.csv"))
     );
     let o = isa(&["sweep", "element", s(&out), "--index", "1"], None);
     assert!(
