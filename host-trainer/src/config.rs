@@ -1,12 +1,24 @@
 //! The training configuration: per-task presets from `hyperparameters.md`, overridable from a
 //! TOML file in which an unknown key or a wrong type is an error naming it.
+//!
+//! A run's configuration is laid together by [`resolve`] (preset or checkpoint, then file,
+//! then flags) and checked once, into a [`ValidConfig`]: the only configuration the trainer
+//! and the bench accept.
 
+use std::ops::Deref;
 use std::path::Path;
 
 use crate::error::{bail, err, Context, Result};
 use serde::{Deserialize, Serialize};
 
+use crate::ppo::PpoParams;
+use crate::scope::{ScopeConfig, Scoring};
 use crate::task::TaskName;
+
+/// Success states the goal buffer holds (the spec's 100).
+pub const GOAL_CAPACITY: usize = 100;
+/// Longest state a goal can have.
+pub const GOAL_DIMS: usize = 256;
 
 /// The learning algorithm of a run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
@@ -139,6 +151,35 @@ impl TrainConfig {
         }
     }
 
+    /// The influence-scope phase's settings in a run of `task` with `agents` agents and
+    /// `seed`.
+    pub fn scope_config(&self, task: TaskName, agents: usize, seed: u64) -> ScopeConfig {
+        ScopeConfig {
+            task,
+            agents,
+            seed,
+            delta: self.delta,
+            transitions: self.scope_transitions,
+            episodes_per_draw: self.scope_episodes_per_draw,
+            scoring: Scoring::Conditioned,
+            w_bin: self.w_bin,
+            windows: self.window,
+        }
+    }
+
+    /// The PPO settings.
+    pub fn ppo_params(&self) -> PpoParams {
+        PpoParams {
+            gamma: self.gamma,
+            gae_lambda: self.gae_lambda,
+            clip_coef: self.clip_coef,
+            vf_coef: self.vf_coef,
+            ent_coef: self.ent_coef,
+            max_grad_norm: self.max_grad_norm,
+            update_epochs: self.update_epochs,
+        }
+    }
+
     /// Whether the run has a scope phase (ISA with measured scopes).
     pub fn measures_scope(&self) -> bool {
         self.algo == Algo::Isa && self.ablation != Ablation::NoScope
@@ -217,17 +258,32 @@ impl TrainConfig {
         }
     }
 
-    /// The preset of `task` with the keys of the TOML file `path` laid over it.
+    /// The preset of `task` with the keys of the TOML file `path` laid over it (checked).
     pub fn from_file(task: TaskName, path: &Path) -> Result<Self> {
+        let cfg = Self::preset(task).merge_file(path)?;
+        cfg.validate()
+            .with_context(|| format!("in {}", path.display()))?;
+        Ok(cfg)
+    }
+
+    /// The keys of the TOML document `text` laid over `self` (checked).
+    pub fn overlay(&self, text: &str) -> Result<Self> {
+        let cfg = self.merge(text)?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// The keys of the TOML file `path` laid over `self`, unchecked.
+    fn merge_file(&self, path: &Path) -> Result<Self> {
         let text =
             std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        Self::preset(task)
-            .overlay(&text)
+        self.merge(&text)
             .with_context(|| format!("in {}", path.display()))
     }
 
-    /// The keys of the TOML document `text` laid over `self`.
-    pub fn overlay(&self, text: &str) -> Result<Self> {
+    /// The keys of the TOML document `text` laid over `self`, unchecked: an unknown key or a
+    /// value of the wrong type is an error naming it.
+    fn merge(&self, text: &str) -> Result<Self> {
         let user: toml::Table = toml::from_str(text).context("not a valid TOML document")?;
         let mut merged = toml::Table::try_from(self).context("serialising the preset")?;
         for (key, value) in user {
@@ -236,11 +292,9 @@ impl TrainConfig {
             };
             *slot = value;
         }
-        let cfg: TrainConfig = toml::Value::Table(merged)
+        toml::Value::Table(merged)
             .try_into()
-            .map_err(|e: toml::de::Error| err!("{}", e.to_string().trim()))?;
-        cfg.validate()?;
-        Ok(cfg)
+            .map_err(|e: toml::de::Error| err!("{}", e.to_string().trim()))
     }
 
     /// Checks the values a user can get wrong.
@@ -271,11 +325,11 @@ impl TrainConfig {
                 bail!("`{key}` must be at least 1");
             }
         }
-        if self.goals_to_start > crate::train::GOAL_CAPACITY {
+        if self.goals_to_start > GOAL_CAPACITY {
             bail!(
                 "`goals_to_start` ({}) exceeds the goal buffer's capacity ({})",
                 self.goals_to_start,
-                crate::train::GOAL_CAPACITY
+                GOAL_CAPACITY
             );
         }
         if self.episodes_per_update > self.buffer_episodes {
@@ -314,5 +368,84 @@ impl TrainConfig {
             bail!("`gamma` and `gae_lambda` must lie in [0, 1]");
         }
         Ok(())
+    }
+}
+
+/// A [`TrainConfig`] that passed [`TrainConfig::validate`]: what the trainer
+/// ([`crate::train::TrainOptions`]) and the bench take, so that they never check again.
+/// Made by [`resolve`] or [`ValidConfig::new`]; read through `Deref`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(transparent)]
+pub struct ValidConfig(TrainConfig);
+
+impl ValidConfig {
+    /// `cfg`, checked.
+    pub fn new(cfg: TrainConfig) -> Result<Self> {
+        cfg.validate()?;
+        Ok(ValidConfig(cfg))
+    }
+
+    /// The configuration, to change it (and check it again with [`ValidConfig::new`]).
+    pub fn into_inner(self) -> TrainConfig {
+        self.0
+    }
+}
+
+impl Deref for ValidConfig {
+    type Target = TrainConfig;
+
+    fn deref(&self) -> &TrainConfig {
+        &self.0
+    }
+}
+
+impl TryFrom<TrainConfig> for ValidConfig {
+    type Error = crate::Error;
+
+    fn try_from(cfg: TrainConfig) -> Result<Self> {
+        ValidConfig::new(cfg)
+    }
+}
+
+/// What command-line flags set over a configuration file (the top layer).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Overrides {
+    /// `--steps`.
+    pub total_steps: Option<usize>,
+    /// `--algo`.
+    pub algo: Option<Algo>,
+    /// `--ablation`.
+    pub ablation: Option<Ablation>,
+}
+
+/// The configuration of a run of `task`, laid together from its layers, lowest first, and
+/// checked once: the configuration of the `checkpoint` being resumed when it is one of `task`
+/// (`(its task, its configuration)`), else the task's preset; the keys of the TOML `file`
+/// (an unknown key or a wrong type is an error naming it); the `flags`.
+pub fn resolve(
+    task: TaskName,
+    checkpoint: Option<(TaskName, &TrainConfig)>,
+    file: Option<&Path>,
+    flags: &Overrides,
+) -> Result<ValidConfig> {
+    let mut cfg = match checkpoint {
+        Some((t, cfg)) if t == task => cfg.clone(),
+        _ => TrainConfig::preset(task),
+    };
+    if let Some(path) = file {
+        cfg = cfg.merge_file(path)?;
+    }
+    if let Some(steps) = flags.total_steps {
+        cfg.total_steps = steps;
+    }
+    if let Some(algo) = flags.algo {
+        cfg.algo = algo;
+    }
+    if let Some(ablation) = flags.ablation {
+        cfg.ablation = ablation;
+    }
+    match file {
+        Some(path) => ValidConfig::new(cfg).with_context(|| format!("in {}", path.display())),
+        None => ValidConfig::new(cfg),
     }
 }

@@ -16,9 +16,9 @@ use isa_core::rng::Rng;
 use serde::Serialize;
 
 use crate::export::{policy_path, read_goals, RunScopes, Which};
+use crate::input::agent_input;
 use crate::ppo::Learner;
 use crate::task::make_task;
-use crate::train::agent_input;
 
 /// What `isa eval` measured.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -80,7 +80,7 @@ pub fn load(run: &Path, which: Which) -> Result<Loaded> {
     learner
         .actor_vars
         .load(&path)
-        .map_err(|e| err!("loading {}: {e}", path.display()))?;
+        .with_context(|| format!("loading {}", path.display()))?;
     let goals = read_goals(run, which, scopes.state_dim)?;
     Ok(Loaded {
         scopes,

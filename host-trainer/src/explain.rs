@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use crate::error::{bail, err, Context, Result};
+use crate::error::{bail, Context, Result};
 use isa_core::env::MultiAgentEnv;
 use isa_core::goal::goal_reward;
 use isa_core::scope::DimSet;
@@ -16,8 +16,8 @@ use crate::config::{Ablation, TrainConfig};
 use crate::eval::{greedy_actions, load, Loaded};
 use crate::export::Which;
 use crate::heatmap::register_fonts;
+use crate::input::agent_input;
 use crate::task::action_names;
-use crate::train::agent_input;
 
 /// One agent's step in the log.
 #[derive(Debug, Clone, Serialize)]
@@ -62,7 +62,7 @@ pub struct Explanation {
 }
 
 fn set(dims: &[usize]) -> Result<DimSet> {
-    DimSet::from_dims(dims).map_err(|e| err!("a scope dimension: {e}"))
+    DimSet::from_dims(dims).context("a scope dimension")
 }
 
 /// One greedy episode of run `run`'s goal-conditioned policy, the goal drawn as `isa eval`

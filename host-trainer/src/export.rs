@@ -390,8 +390,7 @@ pub fn export(run: &Path, which: Which) -> Result<(PolicyHeader, Vec<u8>)> {
     };
     let flat: Vec<f32> = goals.into_iter().flatten().collect();
     let mut bytes = vec![0u8; header.file_len()];
-    encode(&header, &indices, &flat, &weights, &mut bytes)
-        .map_err(|e| err!("encoding the policy: {e}"))?;
+    encode(&header, &indices, &flat, &weights, &mut bytes).context("encoding the policy")?;
     Ok((header, bytes))
 }
 

@@ -15,6 +15,7 @@
 use std::sync::{Arc, Mutex};
 
 use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};
+use isa_core::env::ActionMask;
 
 use crate::kernel::{self, ActorStats, Batch, Dims, Tape, Targets};
 
@@ -23,7 +24,7 @@ use crate::kernel::{self, ActorStats, Batch, Dims, Tape, Targets};
 pub enum Loss {
     /// `policy_loss - ent_coef * entropy` over the actor's logits.
     Actor {
-        /// Actions per agent (at most 32).
+        /// Actions per agent (at most [`ActionMask::CAPACITY`]).
         n_actions: usize,
         /// Ratio clip.
         clip: f32,
@@ -155,10 +156,11 @@ pub fn objective(
     work: &Arc<Mutex<Workspace>>,
 ) -> candle_core::Result<Tensor> {
     if let Loss::Actor { n_actions, .. } = loss {
-        if n_actions == 0 || n_actions > 32 || n_actions != dims.output {
+        if n_actions == 0 || n_actions > ActionMask::CAPACITY || n_actions != dims.output {
             candle_core::bail!(
-                "ppo objective: {n_actions} actions for a network with {} outputs (1 to 32)",
-                dims.output
+                "ppo objective: {n_actions} actions for a network with {} outputs (1 to {})",
+                dims.output,
+                ActionMask::CAPACITY
             );
         }
     } else if dims.output != 1 {

@@ -39,6 +39,12 @@
 #[cfg(target_arch = "x86_64")]
 mod blocked;
 
+use isa_core::env::ActionMask;
+
+/// Logit given to unavailable actions before the softmax (as MAPPO: `-1e10`), here and in
+/// the rollout's sampler.
+pub const MASKED_LOGIT: f64 = -1e10;
+
 /// The shape of a network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Dims {
@@ -898,8 +904,8 @@ pub struct ActorStats {
 
 /// The actor's objective `policy_loss - ent_coef * entropy` over the logits in `tape.out`
 /// (`[t][A][b]`, A = `n_actions`), and its gradient with respect to them into `tape.dout`.
-/// Unavailable actions get the logit offset [`crate::ppo::MASKED_LOGIT`], as
-/// [`crate::ppo::masked_log_softmax`] does. Returns the objective and its parts.
+/// Unavailable actions get the logit offset [`MASKED_LOGIT`], as the tests'
+/// tensor reference (`tests/reference`) does. Returns the objective and its parts.
 pub fn actor_loss(
     batch: &Batch,
     n_actions: usize,
@@ -912,8 +918,8 @@ pub fn actor_loss(
     let n = batch.cells().max(1) as f32;
     sized(&mut tape.dout, batch.t * na * b);
     let mut st = ActorStats::default();
-    let mut logp = [0.0f32; 32];
-    let mut prob = [0.0f32; 32];
+    let mut logp = [0.0f32; ActionMask::CAPACITY];
+    let mut prob = [0.0f32; ActionMask::CAPACITY];
     for s in 0..batch.t {
         let base = s * na * b;
         for q in 0..batch.active[s] {
@@ -921,7 +927,7 @@ pub fn actor_loss(
             let mut max = f32::NEG_INFINITY;
             for a in 0..na {
                 let at = base + a * b + q;
-                let l = tape.out[at] + (tg.avail[at] - 1.0) * 1e10;
+                let l = tape.out[at] + (tg.avail[at] - 1.0) * -(MASKED_LOGIT as f32);
                 logp[a] = l;
                 max = max.max(l);
             }

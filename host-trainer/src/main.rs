@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use host_trainer::config::{Ablation, Algo, TrainConfig};
+use host_trainer::config::{self, Ablation, Algo};
 use host_trainer::export;
 use host_trainer::scope::{self, ScopeConfig, Scoring};
 use host_trainer::task::{make_task, TaskName};
@@ -402,29 +402,15 @@ fn run_train(args: TrainArgs) -> Result<()> {
         .unwrap_or(TaskName::Navigation);
     let seed = args.seed.or(saved.as_ref().map(|s| s.seed)).unwrap_or(0);
     // A --config file is laid over the checkpoint's configuration when resuming (so that
-    // keys agreeing with the checkpoint pass), else over the task's preset.
-    let mut config = match (&args.config, saved) {
-        (Some(path), Some(s)) if s.task == task => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("reading {}", path.display()))?;
-            s.config
-                .overlay(&text)
-                .with_context(|| format!("in {}", path.display()))?
-        }
-        (Some(path), _) => TrainConfig::from_file(task, path)?,
-        (None, Some(s)) if s.task == task => s.config,
-        (None, _) => TrainConfig::preset(task),
+    // keys agreeing with the checkpoint pass), else over the task's preset; the flags over
+    // both.
+    let flags = config::Overrides {
+        total_steps: args.steps,
+        algo: args.algo,
+        ablation: args.ablation,
     };
-    if let Some(steps) = args.steps {
-        config.total_steps = steps;
-    }
-    if let Some(algo) = args.algo {
-        config.algo = algo;
-    }
-    if let Some(ablation) = args.ablation {
-        config.ablation = ablation;
-    }
-    config.validate()?;
+    let checkpoint = saved.as_ref().map(|s| (s.task, &s.config));
+    let config = config::resolve(task, checkpoint, args.config.as_deref(), &flags)?;
     let method = config.method();
     let seed_name = match &args.seeds {
         Some(_) => "seeds".to_string(),
@@ -545,10 +531,8 @@ fn print_summary(s: &train::Summary, algo: Algo) -> Result<()> {
 }
 
 fn run_bench(args: BenchArgs) -> Result<()> {
-    let config = match &args.config {
-        Some(path) => TrainConfig::from_file(args.task, path)?,
-        None => TrainConfig::preset(args.task),
-    };
+    let flags = config::Overrides::default();
+    let config = config::resolve(args.task, None, args.config.as_deref(), &flags)?;
     let r = train::bench(args.task, args.seed, &config, args.repeats)?;
     if args.json {
         say!("{}", serde_json::to_string_pretty(&r)?);

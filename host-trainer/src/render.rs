@@ -22,8 +22,8 @@ use serde::Serialize;
 use crate::eval::{greedy_actions, load};
 use crate::export::Which;
 use crate::heatmap::register_fonts;
+use crate::input::agent_input;
 use crate::task::{make_task, TaskName};
-use crate::train::agent_input;
 
 /// What `isa render` is asked to draw.
 #[derive(Debug, Clone)]

@@ -25,8 +25,8 @@ pub const MAX_CONTEXTS: usize = 512;
 /// position) changes by -2..=2, which w_bin 0.01 cuts into up to 401 bins (a unit's death
 /// zeroes its position: one jump of any size).
 pub const MAX_BINS: usize = 512;
-/// Actions per agent.
-pub const MAX_ACTIONS: usize = 32;
+/// Actions per agent (as many as an action mask holds).
+pub const MAX_ACTIONS: usize = isa_core::env::ActionMask::CAPACITY;
 /// Agents of a team.
 pub const MAX_AGENTS: usize = 64;
 /// Transitions collected per agent at most (the rows are held in memory).

@@ -2,7 +2,7 @@
 //! their actions and state dimensions: the three grid tasks and the five skirmish scenarios
 //! of the paper (`isa_core::skirmish`, our light StarCraft-style simulator, not SMAC).
 
-use crate::error::{bail, err, Result};
+use crate::error::{bail, err, Context, Result};
 use isa_core::grid::{GridTask, GridTaskKind};
 use isa_core::skirmish::{Scenario, Skirmish, SkirmishOptions};
 use isa_core::task::{Task, TaskId};
@@ -167,7 +167,7 @@ pub fn make_task(task: TaskName, agents: Option<usize>) -> Result<Task> {
         TaskKind::Grid(kind) => {
             let n = agents.unwrap_or(kind.default_agents());
             Ok(GridTask::new(kind, n)
-                .map_err(|e| err!("--agents {n}: {e}"))?
+                .with_context(|| format!("--agents {n}"))?
                 .into())
         }
         TaskKind::Skirmish(name) => {

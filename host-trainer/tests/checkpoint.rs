@@ -40,7 +40,7 @@ fn navigation(out: &Path, steps: usize) -> TrainOptions {
     TrainOptions {
         task: TaskName::Navigation,
         seed: 5,
-        config: small(TaskName::Navigation, 1, steps),
+        config: small(TaskName::Navigation, 1, steps).try_into().unwrap(),
         out: out.to_path_buf(),
         progress: false,
         shared_bars: None,
@@ -53,11 +53,19 @@ fn shooting(out: &Path, steps: usize) -> TrainOptions {
     TrainOptions {
         task: TaskName::Shooting,
         seed: 0,
-        config: small(TaskName::Shooting, 3, steps),
+        config: small(TaskName::Shooting, 3, steps).try_into().unwrap(),
         out: out.to_path_buf(),
         progress: false,
         shared_bars: None,
     }
+}
+
+/// `o` with its configuration changed by `f` (and checked again).
+fn with(mut o: TrainOptions, f: impl FnOnce(&mut TrainConfig)) -> TrainOptions {
+    let mut cfg = o.config.into_inner();
+    f(&mut cfg);
+    o.config = cfg.try_into().unwrap();
+    o
 }
 
 fn every(steps: usize) -> Checkpoints {
@@ -284,8 +292,7 @@ fn each_policy_is_kept_as_it_was_at_its_best_test() {
         Some(kept.len().to_string().as_str())
     );
     // A fresh run in the same directory starts with none of the earlier run's files.
-    let mut short = navigation(&full, 1_000);
-    short.config.test_interval = 10_000;
+    let short = with(navigation(&full, 1_000), |c| c.test_interval = 10_000);
     train_with(&short, &every(0)).unwrap();
     for f in [GOAL_POLICY, GOAL_BEST_POLICY, GOALS_BEST] {
         assert!(!full.join(f).exists(), "{f} of the earlier run is left");
@@ -416,8 +423,7 @@ fn checkpoints_that_do_not_fit_are_refused() {
     o.seed = 1;
     check(o, "this run is task shooting (seed 1)");
     // Another network shape, another budget.
-    let mut o = shooting(&run, 1_500);
-    o.config.hidden = 16;
+    let o = with(shooting(&run, 1_500), |c| c.hidden = 16);
     check(o, "`hidden` is 8 in the checkpoint, 16 here");
     check(
         shooting(&run, 5_000),
@@ -480,10 +486,10 @@ fn the_baseline_and_the_unscoped_ablation_resume_too() {
         (Algo::Isa, Ablation::NoScope, 11_000, 5_800),
     ] {
         let options = |out: &Path| {
-            let mut o = navigation(out, steps);
-            o.config.algo = algo;
-            o.config.ablation = ablation;
-            o
+            with(navigation(out, steps), |c| {
+                c.algo = algo;
+                c.ablation = ablation;
+            })
         };
         let tag = format!("{}-{}", algo.name(), ablation.name());
         let (full, cut) = (dir(&format!("full-{tag}")), dir(&format!("cut-{tag}")));

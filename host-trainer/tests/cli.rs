@@ -268,7 +268,7 @@ fn an_ippo_run_is_evaluated_exported_and_drawn_by_default() {
     train(&TrainOptions {
         task: TaskName::M3,
         seed: 0,
-        config,
+        config: config.try_into().unwrap(),
         out: dir.clone(),
         progress: false,
         shared_bars: None,

@@ -49,3 +49,59 @@ fn unknown_keys_and_wrong_types_are_named() {
     assert!(format!("{err:#}").contains("update_epochs"));
     assert!(base.overlay("this is not toml").is_err());
 }
+
+#[test]
+fn a_run_configuration_is_laid_from_its_layers_and_checked_once() {
+    use host_trainer::config::{resolve, Algo, Overrides};
+    let dir = std::env::temp_dir().join(format!("isa-resolve-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("over.toml");
+    std::fs::write(&file, "hidden = 16\ntotal_steps = 0\n").unwrap();
+    let none = Overrides::default();
+    // Preset, then file: the file's `total_steps = 0` is refused, naming the file and the key.
+    let err = resolve(TaskName::Shooting, None, Some(&file), &none).unwrap_err();
+    let msg = format!("{err:#}");
+    assert!(
+        msg.contains("over.toml") && msg.contains("total_steps"),
+        "{msg}"
+    );
+    // The flags lie over the file: the run as a whole is what is checked.
+    let flags = Overrides {
+        total_steps: Some(5_000),
+        algo: Some(Algo::Ippo),
+        ..Overrides::default()
+    };
+    let cfg = resolve(TaskName::Shooting, None, Some(&file), &flags).unwrap();
+    let preset = TrainConfig::preset(TaskName::Shooting);
+    assert_eq!(
+        (cfg.hidden, cfg.total_steps, cfg.algo),
+        (16, 5_000, Algo::Ippo)
+    );
+    assert_eq!(cfg.gamma, preset.gamma);
+    // A checkpoint's configuration replaces the preset of its own task only.
+    let saved = TrainConfig {
+        gamma: 0.5,
+        ..preset.clone()
+    };
+    let ours = resolve(
+        TaskName::Shooting,
+        Some((TaskName::Shooting, &saved)),
+        None,
+        &none,
+    );
+    assert_eq!(ours.unwrap().gamma, 0.5);
+    let other = resolve(
+        TaskName::Unlock,
+        Some((TaskName::Shooting, &saved)),
+        None,
+        &none,
+    );
+    assert_eq!(*other.unwrap(), TrainConfig::preset(TaskName::Unlock));
+    // A configuration is valid only once checked.
+    let bad = TrainConfig {
+        update_epochs: 0,
+        ..preset
+    };
+    assert!(host_trainer::config::ValidConfig::new(bad).is_err());
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -11,10 +11,10 @@ use candle_nn::VarMap;
 use host_trainer::fused::{objective, Loss, UpdateBatch, Workspace};
 use host_trainer::kernel::{self, Batch, Dims, Tape, Targets};
 use host_trainer::net::{NetShape, RecurrentNet};
-use host_trainer::ppo::{
-    entropy, log_prob_of, masked_log_softmax, masked_mean, policy_loss, value_loss,
-};
+
+mod reference;
 use isa_core::rng::Rng;
+use reference::{entropy, log_prob_of, masked_log_softmax, masked_mean, policy_loss, value_loss};
 
 const INPUT: usize = 6;
 const HIDDEN: usize = 5;

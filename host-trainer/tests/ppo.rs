@@ -36,10 +36,10 @@
 
 use anyhow::Result;
 use candle_core::{Device, Tensor};
-use host_trainer::ppo::{
-    entropy, gae, log_prob_of, masked_log_softmax, normalize_advantages, policy_loss, value_loss,
-    ValueNorm,
-};
+use host_trainer::ppo::{gae, normalize_advantages, ValueNorm};
+
+mod reference;
+use reference::{entropy, log_prob_of, masked_log_softmax, policy_loss, value_loss};
 
 fn close(a: &[f32], b: &[f64], tol: f32) {
     assert_eq!(a.len(), b.len());

@@ -14,7 +14,7 @@ fn a_short_run_writes_its_directory() {
     let opts = TrainOptions {
         task: TaskName::Navigation,
         seed: 1,
-        config: tiny(TaskName::Navigation, 2, 1_200),
+        config: tiny(TaskName::Navigation, 2, 1_200).try_into().unwrap(),
         out: dir.clone(),
         progress: false,
         shared_bars: None,
@@ -47,7 +47,7 @@ fn a_short_run_writes_its_directory() {
     // The resolved configuration reads back as the one the run used.
     let back: TrainConfig =
         toml::from_str(&std::fs::read_to_string(dir.join("config.toml")).unwrap()).unwrap();
-    assert_eq!(back, opts.config);
+    assert_eq!(back, *opts.config);
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -57,7 +57,7 @@ fn a_budget_below_the_scope_phase_is_refused() {
     let opts = TrainOptions {
         task: TaskName::Shooting,
         seed: 0,
-        config: tiny(TaskName::Shooting, 3, 500),
+        config: tiny(TaskName::Shooting, 3, 500).try_into().unwrap(),
         out: dir.clone(),
         progress: false,
         shared_bars: None,
@@ -80,7 +80,7 @@ fn a_failing_run_leaves_its_metrics_goals_and_a_summary_naming_the_error() {
     let opts = TrainOptions {
         task: TaskName::Navigation,
         seed: 0,
-        config,
+        config: config.try_into().unwrap(),
         out: dir.clone(),
         progress: false,
         shared_bars: None,
@@ -98,7 +98,8 @@ fn a_failing_run_leaves_its_metrics_goals_and_a_summary_naming_the_error() {
 
 #[test]
 fn bench_times_a_rollout_batch_and_an_update() {
-    let cfg = tiny(TaskName::Navigation, 2, 100_000);
+    let cfg =
+        host_trainer::config::ValidConfig::new(tiny(TaskName::Navigation, 2, 100_000)).unwrap();
     let r = host_trainer::train::bench(TaskName::Navigation, 0, &cfg, 3).unwrap();
     assert_eq!((r.task.as_str(), r.agents, r.repeats), ("navigation", 2, 3));
     // A rollout batch is episodes_per_update (2) episodes, stepped 2 environments at a time:
@@ -130,7 +131,7 @@ fn the_ippo_baseline_and_the_unscoped_ablation_skip_the_scope_phase() {
         let opts = TrainOptions {
             task: TaskName::Navigation,
             seed: 3,
-            config,
+            config: config.try_into().unwrap(),
             out: dir.clone(),
             progress: false,
             shared_bars: None,
@@ -197,7 +198,7 @@ fn several_seeds_go_into_one_folder() {
     let opts = TrainOptions {
         task: TaskName::Shooting,
         seed: 0,
-        config: tiny(TaskName::Shooting, 3, 1_200),
+        config: tiny(TaskName::Shooting, 3, 1_200).try_into().unwrap(),
         out: dir.clone(),
         progress: false,
         shared_bars: None,
@@ -258,7 +259,7 @@ fn every_builtin_task_trains() {
         let opts = TrainOptions {
             task,
             seed: 0,
-            config,
+            config: config.try_into().unwrap(),
             out: dir.clone(),
             progress: false,
             shared_bars: None,

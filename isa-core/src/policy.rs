@@ -519,11 +519,11 @@ fn check_header(h: &PolicyHeader) -> Result<(), PolicyError> {
             "agents, actions, observation and hidden size must all be at least 1",
         ));
     }
-    if h.n_actions > 32 {
+    if h.n_actions > ActionMask::CAPACITY {
         return Err(PolicyError::Capacity {
             what: "action count",
             got: h.n_actions,
-            max: 32,
+            max: ActionMask::CAPACITY,
         });
     }
     let goal = match h.kind {
@@ -1019,8 +1019,8 @@ impl<'a, const H: usize> PolicyRef<'a, H> {
             few = [0.0f32; 8];
             &mut few[..na]
         } else {
-            many = [0.0f32; 32];
-            &mut many[..na.min(32)]
+            many = [0.0f32; ActionMask::CAPACITY];
+            &mut many[..na.min(ActionMask::CAPACITY)]
         };
         self.forward(state, input, logits)?;
         let allowed = |a: usize| avail.contains(a as u8);
@@ -1038,7 +1038,7 @@ impl<'a, const H: usize> PolicyRef<'a, H> {
         let action = match rng {
             None => best,
             Some(rng) => {
-                let mut p = [0.0f32; 32];
+                let mut p = [0.0f32; ActionMask::CAPACITY];
                 let mut total = 0.0f32;
                 for a in (0..na).filter(|&a| allowed(a)) {
                     p[a] = exp(logits[a] - best_logit);

@@ -114,7 +114,7 @@ pub fn trained_run(task: TaskName, hidden: usize, steps: usize, tag: &str) -> Pa
     let opts = TrainOptions {
         task,
         seed: 0,
-        config: cfg,
+        config: cfg.try_into().unwrap(),
         out: dir.clone(),
         progress: false,
         shared_bars: None,

@@ -1,0 +1,87 @@
+//! The network input layout: `[obs_i, onehot(prev, A), onehot(i, N), g_i]` per agent, as the
+//! trainer, `isa eval`, `isa explain`, `isa render` and the decentralised agents build it.
+
+use isa_core::env::MultiAgentEnv;
+use isa_core::task::Task;
+
+use crate::error::Result;
+
+/// Builds the agents' network inputs of one task.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Features {
+    /// Agents N.
+    pub n_agents: usize,
+    /// Actions A.
+    pub n_actions: usize,
+    /// Values of one agent's observation.
+    pub obs_dim: usize,
+    /// Padded goal length G (the goal-conditioned policy's input only).
+    pub goal_len: usize,
+}
+
+impl Features {
+    /// The inputs of `env`'s agents with goals padded to `goal_len` values (the scopes'
+    /// [`crate::scope::TeamScopes::goal_len`]).
+    pub fn new(env: &Task, goal_len: usize) -> Self {
+        Features {
+            n_agents: env.n_agents(),
+            n_actions: env.n_actions(),
+            obs_dim: env.obs_dim(),
+            goal_len,
+        }
+    }
+
+    /// Values of one agent's input, with or without the goal.
+    pub fn width(&self, with_goal: bool) -> usize {
+        self.obs_dim + self.n_actions + self.n_agents + if with_goal { self.goal_len } else { 0 }
+    }
+
+    /// Every agent's input of one environment into `x` (agent-major), and, when asked, its
+    /// availability (0/1 per action) into `avail`. `prevs` holds each agent's previous action,
+    /// `goals` (phase C) each agent's padded individual goal.
+    pub fn write_env(
+        &self,
+        env: &Task,
+        prevs: &[usize],
+        goals: Option<&[Vec<f32>]>,
+        x: &mut Vec<f32>,
+        avail: Option<&mut Vec<f32>>,
+    ) -> Result<()> {
+        for (i, &prev) in prevs.iter().enumerate().take(self.n_agents) {
+            agent_input(env, i, prev, goals.map(|g| g[i].as_slice()), x)?;
+        }
+        if let Some(avail) = avail {
+            for i in 0..self.n_agents {
+                let m = env.avail_actions(i);
+                avail.extend((0..self.n_actions).map(|a| m.contains(a as u8) as u8 as f32));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Appends agent `agent`'s network input `[obs_i, onehot(prev, A), onehot(agent, N), g_i]`
+/// to `out`: `prev` is its previous action (`A` or more before the first: an all-zero
+/// one-hot) and `goal` its padded individual goal (phase C only). The layout of
+/// [`isa_core::policy`]'s files, which the decentralised agents rebuild on their own.
+pub fn agent_input(
+    env: &Task,
+    agent: usize,
+    prev: usize,
+    goal: Option<&[f32]>,
+    out: &mut Vec<f32>,
+) -> Result<()> {
+    let start = out.len();
+    out.resize(start + env.obs_dim(), 0.0);
+    env.write_obs(agent, &mut out[start..])?;
+    for a in 0..env.n_actions() {
+        out.push((a == prev) as u8 as f32);
+    }
+    for i in 0..env.n_agents() {
+        out.push((i == agent) as u8 as f32);
+    }
+    if let Some(g) = goal {
+        out.extend_from_slice(g);
+    }
+    Ok(())
+}

@@ -1,0 +1,114 @@
+//! `isa bench`: the two halves of a training round, timed.
+
+use std::time::Instant;
+
+use isa_core::env::MultiAgentEnv;
+use isa_core::rng::Rng;
+use serde::Serialize;
+
+use super::collector::Collector;
+use super::isa::Isa;
+use super::phase::Phase;
+use super::summary::{Rolling, TimeShares};
+use super::trainee::Trainee;
+use crate::config::ValidConfig;
+use crate::error::{bail, Result};
+use crate::input::Features;
+use crate::scope;
+use crate::task::{make_task, TaskName};
+
+/// What `isa bench` measured, medians over `repeats` rounds.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchReport {
+    /// The task.
+    pub task: String,
+    /// Agents.
+    pub agents: usize,
+    /// Rounds measured.
+    pub repeats: usize,
+    /// One rollout batch: every environment stepped until `episodes_per_update` new episodes
+    /// are in the buffer (the exploration policy, rewarded by the count bonus), seconds.
+    pub rollout_batch_seconds: f64,
+    /// Env steps in a rollout batch.
+    pub rollout_batch_steps: usize,
+    /// One PPO update on the `buffer_episodes` latest episodes, seconds.
+    pub update_seconds: f64,
+    /// Env steps per second of a round, rollout batch plus update.
+    pub steps_per_second: f64,
+}
+
+fn median(mut xs: Vec<f64>) -> f64 {
+    xs.sort_by(f64::total_cmp);
+    match xs.len() {
+        0 => f64::NAN,
+        k if k % 2 == 1 => xs[k / 2],
+        k => 0.5 * (xs[k / 2 - 1] + xs[k / 2]),
+    }
+}
+
+/// Times the two halves of a training round with `cfg`'s settings: one rollout batch and one
+/// PPO update on a full buffer, `repeats` times each (after the scope phase and an untimed
+/// filling of the buffer). The policy is phase B's; phase C's input is wider by the goal.
+pub fn bench(task: TaskName, seed: u64, cfg: &ValidConfig, repeats: usize) -> Result<BenchReport> {
+    if repeats == 0 {
+        bail!("bench: --repeats must be at least 1");
+    }
+    let mut env = make_task(task, Some(cfg.agents))?;
+    let (n, n_actions) = (env.n_agents(), env.n_actions());
+    let scope_cfg = cfg.scope_config(task, n, seed);
+    let report = scope::analyse(&scope::collect(&mut env, &scope_cfg)?, &scope_cfg)?;
+    let scopes = &*report.scopes;
+    let features = Features::new(&env, scopes.goal_len());
+    let ppo = cfg.ppo_params();
+    let mut rng = Rng::with_stream(seed, 1_000);
+    let mut trainee = Trainee::new(&features, cfg, false, &mut rng)?;
+    let mut isa = Isa::new(cfg, scopes, env.state_dim(), n)?;
+    let mut collector = Collector::new(task, n, n_actions, cfg.num_envs, &trainee, &mut rng)?;
+    let mut time = TimeShares::default();
+    let mut success = Rolling::default();
+    let mut step = |trainee: &mut Trainee, isa: &mut Isa<'_>, rng: &mut Rng| {
+        collector.step(
+            trainee,
+            isa,
+            &features,
+            Phase::Explore,
+            rng,
+            &mut time,
+            &mut success,
+        )
+    };
+    while trainee.episodes.len() < cfg.buffer_episodes {
+        step(&mut trainee, &mut isa, &mut rng)?;
+    }
+    trainee.new_episodes = 0;
+    let (mut rollouts, mut sizes, mut updates) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..repeats {
+        let t = Instant::now();
+        let mut taken = 0;
+        while trainee.new_episodes < cfg.episodes_per_update {
+            taken += step(&mut trainee, &mut isa, &mut rng)?;
+        }
+        rollouts.push(t.elapsed().as_secs_f64());
+        sizes.push(taken as f64);
+        let t = Instant::now();
+        trainee.maybe_update(&ppo, cfg)?;
+        updates.push(t.elapsed().as_secs_f64());
+    }
+    let round: Vec<f64> = rollouts.iter().zip(&updates).map(|(r, u)| r + u).collect();
+    let steps_per_second = median(
+        sizes
+            .iter()
+            .zip(&round)
+            .map(|(s, t)| s / t.max(1e-12))
+            .collect(),
+    );
+    Ok(BenchReport {
+        task: task.name().to_string(),
+        agents: n,
+        repeats,
+        rollout_batch_seconds: median(rollouts),
+        rollout_batch_steps: median(sizes) as usize,
+        update_seconds: median(updates),
+        steps_per_second,
+    })
+}

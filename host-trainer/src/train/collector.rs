@@ -1,0 +1,497 @@
+//! Acting: the parallel environments with their episodes in flight (the rollout of Algorithm
+//! 1's phases B and C), and the greedy test episodes.
+
+use std::time::Instant;
+
+use candle_core::Tensor;
+use isa_core::env::MultiAgentEnv;
+use isa_core::rng::Rng;
+use isa_core::task::Task;
+use serde::{Deserialize, Serialize};
+
+use super::checkpoint::{Reader, Tensors};
+use super::isa::{EpisodeGoal, Isa};
+use super::phase::Phase;
+use super::summary::{Rolling, TimeShares};
+use super::trainee::Trainee;
+use crate::config::TrainConfig;
+use crate::error::{bail, Context, Result};
+use crate::input::Features;
+use crate::kernel::MASKED_LOGIT;
+use crate::ppo::{Learner, Sequence};
+use crate::task::{make_task, TaskName};
+
+/// One environment with its in-flight episode.
+struct Slot {
+    env: Task,
+    /// Each agent's sequence so far.
+    seqs: Vec<Sequence>,
+    /// Previous action of each agent (for the input), `n_actions` = none yet.
+    prev: Vec<usize>,
+    /// The global goal of this episode (phase C) and each agent's individual goal and segments.
+    goal: Option<EpisodeGoal>,
+    /// The seed of this episode's reset (a checkpoint replays the episode from it).
+    seed: u64,
+}
+
+/// The parallel environments, their episodes in flight and the acting policy's recurrent
+/// states.
+pub(super) struct Collector {
+    slots: Vec<Slot>,
+    h_actor: Tensor,
+    h_critic: Tensor,
+    n: usize,
+    n_actions: usize,
+    rows: usize,
+    state: Vec<f32>,
+    next_state: Vec<f32>,
+    rewards: Vec<f32>,
+}
+
+impl Collector {
+    /// `num_envs` fresh environments of `task` with `n` agents, in phase B (no goals).
+    pub(super) fn new(
+        task: TaskName,
+        n: usize,
+        n_actions: usize,
+        num_envs: usize,
+        trainee: &Trainee,
+        rng: &mut Rng,
+    ) -> Result<Self> {
+        let mut slots: Vec<Slot> = (0..num_envs)
+            .map(|_| -> Result<Slot> {
+                Ok(Slot {
+                    env: make_task(task, Some(n))?,
+                    seqs: vec![Sequence::default(); n],
+                    prev: vec![n_actions; n],
+                    goal: None,
+                    seed: 0,
+                })
+            })
+            .collect::<Result<_>>()?;
+        for s in &mut slots {
+            s.seed = rng.next_u64();
+            s.env.reset(s.seed);
+        }
+        let rows = num_envs * n;
+        let dims = slots.first().map_or(0, |s| s.env.state_dim());
+        Ok(Collector {
+            h_actor: trainee.learner.actor.zero_hidden(rows)?,
+            h_critic: trainee.learner.critic.zero_hidden(rows)?,
+            slots,
+            n,
+            n_actions,
+            rows,
+            state: vec![0.0; dims],
+            next_state: vec![0.0; dims],
+            rewards: vec![0.0; n],
+        })
+    }
+
+    /// Restarts every environment with a goal for `trainee` (the switch to phase C): partial
+    /// episodes are dropped (their steps stay counted), hidden states start from zero.
+    pub(super) fn restart(
+        &mut self,
+        trainee: &Trainee,
+        isa: &Isa<'_>,
+        features: &Features,
+        rng: &mut Rng,
+    ) -> Result<()> {
+        for s in &mut self.slots {
+            s.seed = rng.next_u64();
+            s.env.reset(s.seed);
+            s.seqs = vec![Sequence::default(); self.n];
+            s.prev.fill(self.n_actions);
+            s.goal = Some(isa.draw_goal(rng, features.goal_len)?);
+        }
+        self.h_actor = trainee.learner.actor.zero_hidden(self.rows)?;
+        self.h_critic = trainee.learner.critic.zero_hidden(self.rows)?;
+        Ok(())
+    }
+
+    /// One step of every environment under `trainee`'s policy, rewarded as `phase` says;
+    /// finished episodes go to `trainee`'s buffer. Returns the env steps taken.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn step(
+        &mut self,
+        trainee: &mut Trainee,
+        isa: &mut Isa<'_>,
+        features: &Features,
+        phase: Phase,
+        rng: &mut Rng,
+        time: &mut TimeShares,
+        train_success: &mut Rolling,
+    ) -> Result<usize> {
+        let (n, n_actions, rows) = (self.n, self.n_actions, self.rows);
+        let mut taken = 0;
+        // Act in every environment at once.
+        let t = Instant::now();
+        let mut x = Vec::with_capacity(rows * features.width(trainee.with_goal));
+        let mut avail = Vec::with_capacity(rows * n_actions);
+        for s in &self.slots {
+            features.write_env(&s.env, &s.prev, s.goals(), &mut x, Some(&mut avail))?;
+        }
+        let width = features.width(trainee.with_goal);
+        let xt = Tensor::from_slice(&x, (rows, width), trainee.learner.device())?;
+        let (logits, h_a) = trainee.learner.actor.step(&xt, &self.h_actor)?;
+        let (values, h_c) = trainee.learner.critic.step(&xt, &self.h_critic)?;
+        // Stored denormalised: an episode is trained on in several updates, and the value
+        // statistics move between them.
+        let vn = trainee.learner.value_norm;
+        let values: Vec<f32> = values
+            .flatten_all()?
+            .to_vec1::<f32>()?
+            .into_iter()
+            .map(|v| vn.denormalize(v))
+            .collect();
+        let (actions, log_probs) = choose(&logits, &avail, n_actions, false, rng)?;
+        // Detached: acting builds no gradient graph, and a carried hidden state that kept its
+        // graph would chain every step of the run together (memory, and a stack overflow when
+        // the chain is finally dropped).
+        self.h_actor = h_a.detach();
+        self.h_critic = h_c.detach();
+        time.data_collection += t.elapsed().as_secs_f64();
+
+        let mut keep = vec![1.0f32; rows];
+        let mut timeouts: Vec<usize> = Vec::new();
+        for (e, s) in self.slots.iter_mut().enumerate() {
+            let t = Instant::now();
+            let acts: Vec<u8> = actions[e * n..(e + 1) * n]
+                .iter()
+                .map(|&a| a as u8)
+                .collect();
+            s.env.write_state(&mut self.state)?;
+            let out = s.env.step(&acts)?;
+            s.env.write_state(&mut self.next_state)?;
+            taken += 1;
+            time.data_collection += t.elapsed().as_secs_f64();
+
+            let t = Instant::now();
+            let acts_usize = &actions[e * n..(e + 1) * n];
+            isa.rewards(
+                &self.state,
+                &self.next_state,
+                s.goal.as_ref(),
+                acts_usize,
+                out.reward,
+                &mut self.rewards,
+            )?;
+            time.credit_assignment += t.elapsed().as_secs_f64();
+
+            for (i, &a) in acts_usize.iter().enumerate() {
+                let r = e * n + i;
+                let seq = &mut s.seqs[i];
+                seq.inputs.extend_from_slice(&x[r * width..(r + 1) * width]);
+                seq.actions.push(a as u32);
+                seq.avail
+                    .extend_from_slice(&avail[r * n_actions..(r + 1) * n_actions]);
+                seq.log_probs.push(log_probs[r]);
+                seq.values.push(values[r]);
+                seq.rewards.push(self.rewards[i]);
+                s.prev[i] = a;
+            }
+            if out.done {
+                if out.success {
+                    isa.goals.insert(&self.next_state).context("goal buffer")?;
+                }
+                train_success.push(out.success);
+                if out.terminal {
+                    for seq in &mut s.seqs {
+                        seq.terminal = true;
+                    }
+                } else {
+                    timeouts.push(e);
+                }
+            }
+        }
+        // Time-outs bootstrap from the critic's value of the final state.
+        if !timeouts.is_empty() {
+            let t = Instant::now();
+            let mut xb = Vec::new();
+            for &e in &timeouts {
+                let s = &self.slots[e];
+                features.write_env(&s.env, &s.prev, s.goals(), &mut xb, None)?;
+            }
+            let idx: Vec<u32> = timeouts
+                .iter()
+                .flat_map(|&e| (0..n).map(move |i| (e * n + i) as u32))
+                .collect();
+            let idx = Tensor::new(idx.as_slice(), trainee.learner.device())?;
+            let hb = self.h_critic.index_select(&idx, 0)?;
+            let xb = Tensor::from_vec(xb, (timeouts.len() * n, width), trainee.learner.device())?;
+            let (vb, _) = trainee.learner.critic.step(&xb, &hb)?;
+            let vb = vb.flatten_all()?.to_vec1::<f32>()?;
+            let vn = trainee.learner.value_norm;
+            for (k, &e) in timeouts.iter().enumerate() {
+                for i in 0..n {
+                    self.slots[e].seqs[i].bootstrap = vn.denormalize(vb[k * n + i]);
+                }
+            }
+            time.data_collection += t.elapsed().as_secs_f64();
+        }
+        // Finished episodes go to the buffer; their environments start anew.
+        for (e, s) in self.slots.iter_mut().enumerate() {
+            if !s.env.is_done() {
+                continue;
+            }
+            let episode = std::mem::replace(&mut s.seqs, vec![Sequence::default(); n]);
+            trainee.push(episode, isa.cfg);
+            s.seed = rng.next_u64();
+            s.env.reset(s.seed);
+            s.prev.fill(n_actions);
+            s.goal = if phase == Phase::Goal {
+                Some(isa.draw_goal(rng, features.goal_len)?)
+            } else {
+                None
+            };
+            keep[e * n..(e + 1) * n].fill(0.0);
+        }
+        if keep.contains(&0.0) {
+            let keep = Tensor::from_vec(keep, (rows, 1), trainee.learner.device())?;
+            self.h_actor = self.h_actor.broadcast_mul(&keep)?;
+            self.h_critic = self.h_critic.broadcast_mul(&keep)?;
+        }
+        Ok(taken)
+    }
+}
+
+/// Samples (or, greedy, takes the argmax of) the masked policy for every row.
+fn choose(
+    logits: &Tensor,
+    avail: &[f32],
+    n_actions: usize,
+    greedy: bool,
+    rng: &mut Rng,
+) -> Result<(Vec<usize>, Vec<f32>)> {
+    let rows = logits.to_vec2::<f32>()?;
+    let mut actions = Vec::with_capacity(rows.len());
+    let mut log_probs = Vec::with_capacity(rows.len());
+    for (r, row) in rows.iter().enumerate() {
+        let mask = &avail[r * n_actions..(r + 1) * n_actions];
+        let masked: Vec<f64> = row
+            .iter()
+            .zip(mask)
+            .map(|(&l, &m)| if m > 0.0 { l as f64 } else { MASKED_LOGIT })
+            .collect();
+        let max = masked.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+        let exp: Vec<f64> = masked.iter().map(|&l| (l - max).exp()).collect();
+        let z: f64 = exp.iter().sum();
+        if !(z.is_finite() && z > 0.0) {
+            bail!("the actor's logits are not finite (row {r}): {row:?}");
+        }
+        let a = if greedy {
+            (0..n_actions)
+                .filter(|&a| mask[a] > 0.0)
+                .max_by(|&x, &y| masked[x].total_cmp(&masked[y]).then(y.cmp(&x)))
+                .unwrap_or(0)
+        } else {
+            let u = rng.next_f32() as f64 * z;
+            let mut acc = 0.0;
+            let mut pick = n_actions - 1;
+            for (a, &e) in exp.iter().enumerate() {
+                acc += e;
+                if u < acc {
+                    pick = a;
+                    break;
+                }
+            }
+            pick
+        };
+        actions.push(a);
+        log_probs.push(((exp[a] / z).max(1e-30)).ln() as f32);
+    }
+    Ok((actions, log_probs))
+}
+
+/// `test_episodes` greedy episodes of the current policy: (success rate, mean team return,
+/// mean length).
+pub(super) fn evaluate(
+    trainee: &Trainee,
+    isa: &Isa<'_>,
+    features: &Features,
+    task: TaskName,
+    cfg: &TrainConfig,
+    rng: &mut Rng,
+) -> Result<(f32, f32, f32)> {
+    let n = features.n_agents;
+    let a_n = features.n_actions;
+    let width = features.width(trainee.with_goal);
+    let learner = &trainee.learner;
+    let (mut successes, mut total_return, mut total_len) = (0usize, 0.0f32, 0usize);
+    let mut done = 0;
+    while done < cfg.test_episodes {
+        let batch = (cfg.test_episodes - done).min(cfg.num_envs);
+        let mut envs: Vec<Task> = (0..batch)
+            .map(|_| make_task(task, Some(n)))
+            .collect::<Result<_>>()?;
+        let goals: Vec<Option<EpisodeGoal>> = (0..batch)
+            .map(|_| {
+                if trainee.with_goal {
+                    isa.draw_goal(rng, features.goal_len).map(Some)
+                } else {
+                    Ok(None)
+                }
+            })
+            .collect::<Result<_>>()?;
+        let mut prev = vec![a_n; batch * n];
+        let mut h = learner.actor.zero_hidden(batch * n)?;
+        let mut finished = vec![false; batch];
+        while finished.iter().any(|f| !f) {
+            let mut x = Vec::with_capacity(batch * n * width);
+            let mut avail = Vec::with_capacity(batch * n * a_n);
+            for (e, env) in envs.iter().enumerate() {
+                let prevs = &prev[e * n..(e + 1) * n];
+                let goal = goals[e].as_ref().map(|g| g.padded.as_slice());
+                features.write_env(env, prevs, goal, &mut x, Some(&mut avail))?;
+            }
+            let xt = Tensor::from_vec(x, (batch * n, width), learner.device())?;
+            let (logits, h_new) = learner.actor.step(&xt, &h)?;
+            h = h_new.detach();
+            let (actions, _) = choose(&logits, &avail, a_n, true, rng)?;
+            for (e, env) in envs.iter_mut().enumerate() {
+                if finished[e] {
+                    continue;
+                }
+                let acts: Vec<u8> = actions[e * n..(e + 1) * n]
+                    .iter()
+                    .map(|&a| a as u8)
+                    .collect();
+                let out = env.step(&acts)?;
+                prev[e * n..(e + 1) * n].copy_from_slice(&actions[e * n..(e + 1) * n]);
+                total_return += out.reward;
+                if out.done {
+                    finished[e] = true;
+                    successes += out.success as usize;
+                    total_len += env.steps();
+                }
+            }
+        }
+        done += batch;
+    }
+    let k = cfg.test_episodes as f32;
+    Ok((successes as f32 / k, total_return / k, total_len as f32 / k))
+}
+
+impl Slot {
+    /// Each agent's padded individual goal, in phase C.
+    fn goals(&self) -> Option<&[Vec<f32>]> {
+        self.goal.as_ref().map(|g| g.padded.as_slice())
+    }
+}
+
+impl Collector {
+    /// Puts the episodes in flight (`inflight.*`), the recurrent states
+    /// (`collector.h_actor`, `collector.h_critic`) and each environment's state and goal
+    /// (`slot.<e>.*`) into `t`; the rest is the records returned, one per environment.
+    pub(super) fn save(&self, t: &mut Tensors, features: &Features) -> Result<Vec<SlotRecord>> {
+        t.sequences("inflight", self.slots.iter().flat_map(|s| s.seqs.iter()));
+        t.tensor("collector.h_actor", &self.h_actor)?;
+        t.tensor("collector.h_critic", &self.h_critic)?;
+        let mut state = vec![0.0f32; self.state.len()];
+        for (e, s) in self.slots.iter().enumerate() {
+            s.env.write_state(&mut state)?;
+            t.f32_flat(format!("slot.{e}.state"), &state);
+            if let Some(g) = &s.goal {
+                g.save(t, &format!("slot.{e}.goal"), features.goal_len);
+            }
+        }
+        Ok(self
+            .slots
+            .iter()
+            .map(|s| SlotRecord {
+                prev: s.prev.clone(),
+                goal: s.goal.is_some(),
+                seed: s.seed,
+            })
+            .collect())
+    }
+
+    /// Puts back what [`Collector::save`] wrote: each environment is reset from its episode's
+    /// seed and replayed through the actions of its episode so far (tasks are deterministic
+    /// from their reset seed), then checked against the saved state.
+    pub(super) fn restore(
+        &mut self,
+        r: &Reader<'_>,
+        records: &[SlotRecord],
+        task: TaskName,
+        features: &Features,
+        learner: &Learner,
+    ) -> Result<()> {
+        let n = self.n;
+        if records.len() != self.slots.len() {
+            bail!(
+                "the checkpoint has {} environments, this run {}",
+                records.len(),
+                self.slots.len()
+            );
+        }
+        let shape = learner.actor.shape();
+        let mut seqs = r
+            .sequences("inflight", self.slots.len() * n, shape.input, shape.output)?
+            .into_iter();
+        let mut state = vec![0.0f32; self.state.len()];
+        for (e, (slot, rec)) in self.slots.iter_mut().zip(records).enumerate() {
+            slot.seqs = seqs.by_ref().take(n).collect();
+            if rec.prev.len() != n {
+                bail!(
+                    "environment {e}: {} previous actions for {n} agents",
+                    rec.prev.len()
+                );
+            }
+            slot.prev = rec.prev.clone();
+            let mut env = make_task(task, Some(n))?;
+            env.reset(rec.seed);
+            slot.seed = rec.seed;
+            let len = slot.seqs.first().map_or(0, Sequence::len);
+            if slot.seqs.iter().any(|s| s.len() != len) {
+                bail!("environment {e}: its agents' sequences differ in length");
+            }
+            for t in 0..len {
+                let acts: Vec<u8> = slot.seqs.iter().map(|s| s.actions[t] as u8).collect();
+                env.step(&acts)
+                    .with_context(|| format!("replaying environment {e}'s step {t}"))?;
+            }
+            env.write_state(&mut state)?;
+            let saved = r.f32(&format!("slot.{e}.state"), &[state.len()])?;
+            let same = saved
+                .iter()
+                .zip(&state)
+                .all(|(a, b)| a.to_bits() == b.to_bits());
+            if !same || env.is_done() {
+                bail!("environment {e} does not replay to the checkpoint's state");
+            }
+            slot.env = env;
+            slot.goal = if rec.goal {
+                let prefix = format!("slot.{e}.goal");
+                Some(EpisodeGoal::restore(r, &prefix, n, features.goal_len)?)
+            } else {
+                None
+            };
+        }
+        let (rows, hidden) = (self.rows, shape.hidden);
+        let dev = learner.device();
+        self.h_actor = Tensor::from_vec(
+            r.f32("collector.h_actor", &[rows, hidden])?,
+            (rows, hidden),
+            dev,
+        )?;
+        self.h_critic = Tensor::from_vec(
+            r.f32("collector.h_critic", &[rows, hidden])?,
+            (rows, hidden),
+            dev,
+        )?;
+        Ok(())
+    }
+}
+
+/// A checkpoint's record of one environment beside its tensors.
+#[derive(Debug, Serialize, Deserialize)]
+pub(super) struct SlotRecord {
+    /// Each agent's previous action.
+    prev: Vec<usize>,
+    /// Whether the episode has a goal (phase C).
+    goal: bool,
+    /// The episode's reset seed (the grid tasks ignore it; a skirmish shuffles by it).
+    #[serde(default)]
+    seed: u64,
+}
