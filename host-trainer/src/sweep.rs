@@ -31,7 +31,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Ablation, Algo, TrainConfig};
+use crate::config::{Ablation, Algo, TrainConfig, ValidConfig};
 use crate::error::{bail, err, Context, Result};
 use crate::seeds::{self, Job};
 use crate::task::TaskName;
@@ -51,8 +51,8 @@ pub struct SweepRun {
     pub task: TaskName,
     /// Its seed.
     pub seed: u64,
-    /// Its resolved configuration (algorithm, ablation and budget included).
-    pub config: TrainConfig,
+    /// Its resolved configuration (algorithm, ablation and budget included), checked.
+    pub config: ValidConfig,
 }
 
 impl SweepRun {
@@ -202,8 +202,9 @@ impl Plan {
                     ablation,
                     ..base.clone()
                 };
-                let what = || format!("{} with {}", task.name(), config.method());
-                config.validate().with_context(what)?;
+                let method = config.method();
+                let what = || format!("{} with {method}", task.name());
+                let config = ValidConfig::new(config).with_context(what)?;
                 let scope = config.agents * config.scope_transitions;
                 if config.measures_scope() && config.total_steps <= scope {
                     bail!(
@@ -590,7 +591,7 @@ mod tests {
         let p = Plan::parse("").unwrap();
         assert_eq!(p.runs.len(), 1);
         assert_eq!(p.runs[0].name(), "navigation/isa/seed-0");
-        assert_eq!(p.runs[0].config, TrainConfig::preset(TaskName::Navigation));
+        assert_eq!(*p.runs[0].config, TrainConfig::preset(TaskName::Navigation));
     }
 
     #[test]
