@@ -54,9 +54,10 @@ if ! command -v qemu-system-arm >/dev/null; then
 fi
 (cd tests/firmware && cargo test --release)
 
-step "one agent as firmware on the emulated Cortex-M4: the host's decisions, flash and instructions"
+step "agents as firmware: the f32 agent on the emulated Cortex-M4, the int8 agent on the Cortex-M0 (QEMU microbit): the host's decisions, flash, RAM and instructions"
 (cd tests/firmware && cargo run --release --bin agent)
-tests/firmware/count-instructions.sh
+(cd tests/firmware && cargo run --release --target thumbv6m-none-eabi --bin agent-int8)
+tests/firmware/count-instructions.sh --all
 
 step "docs"
 RUSTDOCFLAGS="-D warnings --cfg docsrs" cargo doc --workspace --no-deps
@@ -72,6 +73,10 @@ cargo run --release -q -p host-trainer --bin isa -- export --run target/smoke-tr
     --policy explore --out target/smoke-train/explore.isa
 cargo run --release -q -p firmware-sim -- run --policy target/smoke-train/explore.isa \
     --task shooting --episodes 4 --drop 0.1
+cargo run --release -q -p host-trainer --bin isa -- export --run target/smoke-train \
+    --policy explore --quantize int8 --calibration-episodes 2 --out target/smoke-train/explore-int8.isa
+cargo run --release -q -p firmware-sim -- run --policy target/smoke-train/explore-int8.isa \
+    --task shooting --episodes 4
 cargo run --release -q -p firmware-sim -- scripted --task 3m --policy focus-fire --episodes 4 \
     --drop 0.1 >/dev/null
 

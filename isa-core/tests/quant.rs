@@ -178,7 +178,9 @@ fn reference(
             (v + (1i64 << (s - 1))) >> s
         }
     };
-    let req = |r: &QRow, acc: i64| r64(acc * r.mult as i64, r.shift);
+    let req = |r: &QRow, acc: i64| {
+        r64(acc * r.mult as i64, r.shift).clamp(i32::MIN as i64, i32::MAX as i64)
+    };
     let sat = |v: i64| v.clamp(-32767, 32767);
     let table = |k: i64| SIGMOID_Q15[k as usize] as i64;
     let sig = |x: i64| {
@@ -241,7 +243,7 @@ proptest! {
     #![proptest_config(ProptestConfig::with_cases(200))]
     #[test]
     fn forward_equals_the_plain_reference(
-        hidden in 1usize..6,
+        hidden in prop_oneof![1usize..6, Just(12usize)],
         actions in 1usize..5,
         obs in 1usize..5,
         seed in any::<u64>(),
@@ -261,15 +263,16 @@ proptest! {
         };
         let mut rng = isa_core::rng::Rng::new(seed);
         let mut next = |m: u32| rng.below(m) as i64;
-        // Biases and multipliers in the exporter's ranges (|bias| < 2^20 here).
+        // Biases below 2^20; multipliers and shifts both inside the 32-bit path's range
+        // (m < 2^15, s >= 16) and outside it.
         let rows: Vec<QRow> = (0..row_count(hidden, actions))
-            .map(|_| row((next(1 << 21) - (1 << 20)) as i32, 16384 + next(16384) as u16, 10 + next(14) as u8))
+            .map(|_| row((next(1 << 21) - (1 << 20)) as i32, 16384 + next(32768) as u16, 10 + next(14) as u8))
             .collect();
         let w: Vec<i8> = (0..weight_count(h.input, hidden, actions))
             .map(|_| (next(255) - 127) as i8)
             .collect();
-        let p = QuantRef::<8>::new(h, &rows, &w).unwrap();
-        let mut state = QAgentState::<8>::default();
+        let p = QuantRef::<16>::new(h, &rows, &w).unwrap();
+        let mut state = QAgentState::<16>::default();
         let mut ref_h = vec![0i64; hidden];
         for _ in 0..steps {
             let input: Vec<i8> = (0..h.input).map(|_| (next(255) - 127) as i8).collect();
@@ -390,4 +393,15 @@ fn quantised_file_refusals() {
         QuantFile::parse(&bad).unwrap_err(),
         PolicyError::Inconsistent("a row's shift is above 62")
     );
+}
+
+proptest! {
+    /// The 32-bit requantisation equals the `i64` formula, saturated, for any accumulator.
+    #[test]
+    fn requant_equals_the_i64_formula(acc in any::<i32>(), mult in any::<u16>(), shift in 0u8..=62) {
+        let r = row(0, mult, shift);
+        let exact = rshr(acc as i64 * mult as i64, shift as u32)
+            .clamp(i32::MIN as i64, i32::MAX as i64) as i32;
+        prop_assert_eq!(r.requant(acc), exact);
+    }
 }

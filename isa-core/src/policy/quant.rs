@@ -20,25 +20,26 @@
 //! A **row** (one output) holds `i8` weights, an `i32` bias in the accumulator's units and
 //! a fixed-point multiplier `m` (`u16`, 2^14 <= m < 2^15 from the exporter) with a shift
 //! `s` (0 to 62): its output is `round(acc · m / 2^s)` (`acc` the bias plus the sum of
-//! weight times input, the rounding half up: [`rshr`]), saturated to its type. The
+//! weight times input, the rounding half up: [`rshr`]), saturated to `i32` ([`QRow::requant`],
+//! which computes it in 32-bit arithmetic for the exporter's rows), then to its type. The
 //! multiplier carries the row's weight scale, its inputs' scale and its output's format.
 //!
 //! The rows, in the order the pass uses them, 7H + A in all:
-//! - **fc**, H rows over the I input columns, then the ReLU: \`z = sat(requant(max(acc, 0)))\`
+//! - **fc**, H rows over the I input columns, then the ReLU: `z = sat(requant(max(acc, 0)))`
 //!   in [0, 32767]. Its weights are stored **by input column** (column j's H weights
 //!   adjacent), so that the pass skips the zero inputs (most of the one-hot part).
-//! - **ih**, 3H rows over z (\`b_ih + W_ih z\`: reset, update and candidate gates, PyTorch's
-//!   order), and **hh**, 3H rows over h (\`b_hh + W_hh h\`), all to Q12 (each its own row
-//!   scale: one accumulator over \`[z; h]\` would give the recurrent weights, whose inputs
+//! - **ih**, 3H rows over z (`b_ih + W_ih z`: reset, update and candidate gates, PyTorch's
+//!   order), and **hh**, 3H rows over h (`b_hh + W_hh h`), all to Q12 (each its own row
+//!   scale: one accumulator over `[z; h]` would give the recurrent weights, whose inputs
 //!   are an order of magnitude smaller, only a few of the 255 levels).
 //! - **head**, A rows over the normalised hidden state, to Q12 logits: the LayerNorm's weight
-//!   and bias are folded into it at export (\`W_head · diag(w_ln)\` and
-//!   \`b_head + W_head · b_ln\`), exact in real arithmetic.
+//!   and bias are folded into it at export (`W_head · diag(w_ln)` and
+//!   `b_head + W_head · b_ln`), exact in real arithmetic.
 //!
-//! Unit k of the GRU, with \`xi_g\`, \`xh_g\` the ih and hh rows \`gH + k\` (not saturated),
-//! \`r = sigmoid(sat16(xi_0 + xh_0))\`, \`u = sigmoid(sat16(xi_1 + xh_1))\` (Q12 in, Q15 out):
-//! \`n = tanh(sat16(xi_2 + rshr(r · sat16(xh_2), 15)))\`,
-//! \`h'_k = sat16(n + rshr(u · (h_k - n), 15))\`.
+//! Unit k of the GRU, with `xi_g`, `xh_g` the ih and hh rows `gH + k` (not saturated),
+//! `r = sigmoid(sat16(xi_0 + xh_0))`, `u = sigmoid(sat16(xi_1 + xh_1))` (Q12 in, Q15 out):
+//! `n = tanh(sat16(xi_2 + rshr(r · sat16(xh_2), 15)))`,
+//! `h'_k = sat16(n + rshr(u · (h_k - n), 15))`.
 //! The logistic function is a 257-entry table of Q15 values at steps of 1/16 over [-8, 8],
 //! linearly interpolated ([`sigmoid_q12`]: within 6.7e-5 of the exact value on every input);
 //! `tanh(x) = 2 sigmoid(2x) - 1` ([`tanh_q12`]: within 1.4e-4 below |x| = 3.9; it saturates
@@ -101,10 +102,35 @@ pub struct QRow {
 }
 
 impl QRow {
-    /// `round(acc · mult / 2^shift)`, rounding half up ([`rshr`]).
+    /// `round(acc · mult / 2^shift)`, rounding half up ([`rshr`]), saturated to the `i32`
+    /// range. For the exporter's rows (a multiplier below 2^15, a shift of 2 to 46) in 32-bit
+    /// arithmetic only, exactly (a core without a 64-bit multiply pays dearly for `i64`):
+    /// with `acc = hi · 2^16 + lo` (`0 <= lo < 2^16`), `t = hi · m` and `b = lo · m`, the
+    /// result is `(t + floor((b + 2^(s-1)) / 2^16)) >> (s - 16)` for `s >= 16`, and
+    /// `t · 2^(16-s) + floor((b + 2^(s-1)) / 2^s)` below when that stays within 32 bits;
+    /// anything else takes `i64`.
     #[inline(always)]
-    pub fn requant(&self, acc: i32) -> i64 {
-        rshr(acc as i64 * self.mult as i64, self.shift as u32)
+    pub fn requant(&self, acc: i32) -> i32 {
+        let (m, s) = (self.mult as u32, self.shift as u32);
+        if m < 1 << 15 && (2..=46).contains(&s) {
+            let t = (acc >> 16) * m as i32; // |t| < 2^30
+            let b = (acc as u32 & 0xffff) * m; // < 2^31
+            if s >= 16 {
+                let c_hi = if s >= 17 {
+                    (b >> 16) + (1 << (s - 17))
+                } else {
+                    (b + (1 << 15)) >> 16
+                };
+                return (t + c_hi as i32) >> (s - 16);
+            }
+            // s < 16: t · 2^(16-s) + round(b / 2^s), when that cannot leave 32 bits.
+            if t.unsigned_abs() < 1 << (14 + s) {
+                return (t << (16 - s)) + ((b + (1 << (s - 1))) >> s) as i32;
+            }
+        }
+        {
+            rshr(acc as i64 * m as i64, s).clamp(i32::MIN as i64, i32::MAX as i64) as i32
+        }
     }
 }
 
@@ -121,7 +147,7 @@ pub fn rshr(v: i64, s: u32) -> i64 {
 
 /// `v` saturated to [-32767, 32767].
 #[inline(always)]
-pub fn sat16(v: i64) -> i16 {
+pub fn sat16(v: i32) -> i16 {
     v.clamp(-32767, 32767) as i16
 }
 
@@ -199,7 +225,7 @@ pub fn normalise(h: &[i16], out: &mut [i16]) {
     let inv = ((1u64 << 40) / r) as i64;
     for (o, &v) in out.iter_mut().zip(h) {
         let d = n * v as i64 - s;
-        *o = sat16(rshr(d.wrapping_mul(inv), 28));
+        *o = rshr(d.wrapping_mul(inv), 28).clamp(-32767, 32767) as i16;
     }
 }
 
@@ -211,6 +237,71 @@ fn dot(w: &[i8], x: &[i16]) -> i32 {
         s = s.wrapping_add(a as i32 * b as i32);
     }
     s
+}
+
+/// The hidden size of the forward pass's fixed-size path (the grid tasks'): its rows have a
+/// constant length, so their dot products unroll. The same integers as the general path.
+const FIXED_HIDDEN: usize = 12;
+
+/// The first [`FIXED_HIDDEN`] values of `v`, as an array.
+fn fixed<const H: usize>(v: &[i16; H]) -> Result<&[i16; FIXED_HIDDEN], PolicyError> {
+    v.get(..FIXED_HIDDEN)
+        .and_then(|s| s.try_into().ok())
+        .ok_or(PolicyError::Inconsistent("hidden state"))
+}
+
+/// `round(v / 2^15)`, halves up, in 32 bits (for `|v| < 2^31 - 2^14`).
+#[inline(always)]
+fn rshr15(v: i32) -> i32 {
+    (v + (1 << 14)) >> 15
+}
+
+/// One GRU unit from `p`: the reset and update gates' pre-activations (the ih and hh rows'
+/// sums, Q12, not saturated), the candidate's ih and hh rows (Q12), and the unit's previous
+/// output `h` (Q15). Returns its new output (Q15).
+#[inline(always)]
+fn gru_unit(p: [i32; 4], h: i16) -> i16 {
+    let r = sigmoid_q12(sat16(p[0]));
+    let u = sigmoid_q12(sat16(p[1]));
+    let y = sat16(p[3]) as i32;
+    let n = tanh_q12(sat16(p[2].saturating_add(rshr15(r * y))));
+    sat16(n + rshr15(u * (h as i32 - n)))
+}
+
+/// The GRU step of the fixed-size path: the layers' rows as arrays of [`FIXED_HIDDEN`].
+#[inline(always)]
+fn gru_fixed(
+    ih: &[QRow],
+    hh: &[QRow],
+    ih_w: &[[i8; FIXED_HIDDEN]],
+    hh_w: &[[i8; FIXED_HIDDEN]],
+    z: &[i16; FIXED_HIDDEN],
+    h: &[i16; FIXED_HIDDEN],
+    out: &mut [i16; FIXED_HIDDEN],
+) {
+    const K: usize = FIXED_HIDDEN;
+    let proj = |rows: &[QRow], w: &[[i8; K]], row: usize, v: &[i16; K]| match (
+        rows.get(row),
+        w.get(row),
+    ) {
+        (Some(r), Some(w)) => {
+            let mut s = r.bias;
+            for c in 0..K {
+                s = s.wrapping_add(w[c] as i32 * v[c] as i32);
+            }
+            r.requant(s)
+        }
+        _ => 0,
+    };
+    for (k, o) in out.iter_mut().enumerate() {
+        let p = [
+            proj(ih, ih_w, k, z).saturating_add(proj(hh, hh_w, k, h)),
+            proj(ih, ih_w, K + k, z).saturating_add(proj(hh, hh_w, K + k, h)),
+            proj(ih, ih_w, 2 * K + k, z),
+            proj(hh, hh_w, 2 * K + k, h),
+        ];
+        *o = gru_unit(p, h[k]);
+    }
 }
 
 /// Number of rows of a network of hidden size `hidden` and `actions` actions: 7H + A.
@@ -624,28 +715,32 @@ impl<'a, const H: usize> QuantRef<'a, H> {
         for ((z, &a), r) in z.iter_mut().zip(&acc).zip(fc) {
             *z = sat16(r.requant(a.max(0))).max(0);
         }
-        let z = &z[..nh];
         let h_old = state.hidden;
-        let h = &h_old[..nh];
-        // Row `row` of a GRU layer over `v`, to Q12 (not saturated).
-        let proj = |rows: &[QRow], w: &[i8], row: usize, v: &[i16]| {
-            let a = rows[row]
-                .bias
-                .wrapping_add(dot(&w[row * nh..(row + 1) * nh], v));
-            rows[row].requant(a)
-        };
-        for k in 0..nh {
-            let gate = |g: usize| {
-                let row = g * nh + k;
-                proj(ih, ih_w, row, z) + proj(hh, hh_w, row, h)
+        if nh == FIXED_HIDDEN && H >= FIXED_HIDDEN {
+            // Rows of a constant length: every dot product unrolled.
+            let (ih_w, hh_w) = (ih_w.as_chunks().0, hh_w.as_chunks().0);
+            let (z, h) = (fixed(&z)?, fixed(&h_old)?);
+            let mut out = [0i16; FIXED_HIDDEN];
+            gru_fixed(ih, hh, ih_w, hh_w, z, h, &mut out);
+            state.hidden[..FIXED_HIDDEN].copy_from_slice(&out);
+        } else {
+            let (z, h) = (&z[..nh], &h_old[..nh]);
+            // Row `row` of a GRU layer over `v`, to Q12 (not saturated to 16 bits).
+            let proj = |rows: &[QRow], w: &[i8], row: usize, v: &[i16]| {
+                let a = rows[row]
+                    .bias
+                    .wrapping_add(dot(&w[row * nh..(row + 1) * nh], v));
+                rows[row].requant(a)
             };
-            let r = sigmoid_q12(sat16(gate(0)));
-            let u = sigmoid_q12(sat16(gate(1)));
-            let x = proj(ih, ih_w, 2 * nh + k, z);
-            let y = sat16(proj(hh, hh_w, 2 * nh + k, h)) as i32;
-            let n = tanh_q12(sat16(x + rshr((r * y) as i64, 15)));
-            let hk = h[k] as i32;
-            state.hidden[k] = sat16(n as i64 + rshr(u as i64 * (hk - n) as i64, 15));
+            for k in 0..nh {
+                let p = [
+                    proj(ih, ih_w, k, z).saturating_add(proj(hh, hh_w, k, h)),
+                    proj(ih, ih_w, nh + k, z).saturating_add(proj(hh, hh_w, nh + k, h)),
+                    proj(ih, ih_w, 2 * nh + k, z),
+                    proj(hh, hh_w, 2 * nh + k, h),
+                ];
+                state.hidden[k] = gru_unit(p, h[k]);
+            }
         }
         let mut y = [0i16; H];
         normalise(&state.hidden[..nh], &mut y[..nh]);
@@ -653,7 +748,7 @@ impl<'a, const H: usize> QuantRef<'a, H> {
             let s = r
                 .bias
                 .wrapping_add(dot(&head_w[a * nh..(a + 1) * nh], &y[..nh]));
-            *l = r.requant(s).clamp(i32::MIN as i64, i32::MAX as i64) as i32;
+            *l = r.requant(s);
         }
         Ok(())
     }

@@ -20,6 +20,10 @@ use isa_tests::trace::Trace;
 
 include!(concat!(env!("OUT_DIR"), "/policy_weights.rs"));
 
+#[path = "../stack.rs"]
+mod stack;
+use stack::{paint_stack, stack_used};
+
 const POLICY: &[u8] = include_bytes!("../../../../firmware-sim/tests/fixtures/navigation-goal.isa");
 const TRACE: &[u8] =
     include_bytes!("../../../../firmware-sim/tests/fixtures/navigation-goal-agent0.trace");
@@ -79,6 +83,7 @@ fn fail(msg: &str) -> ! {
 
 #[entry]
 fn main() -> ! {
+    paint_stack();
     let file = match PolicyFile::parse(POLICY) {
         Ok(f) => f,
         Err(_) => fail("the embedded policy file does not parse"),
@@ -140,15 +145,17 @@ fn main() -> ! {
             Err(_) => fail("a decision failed"),
         }
     }
+    let stack = stack_used();
     hprintln!(
         "agent {}: {} decisions, {} differ from the host's; mutable state {} bytes \
-         (recurrent state {}, goal, observation and input buffers {})",
+         (recurrent state {}, goal, observation and input buffers {}); stack used {} bytes",
         agent,
         records,
         mismatches,
         size_of::<Mutable>(),
         size_of::<AgentState<H>>(),
-        size_of::<Mutable>() - size_of::<AgentState<H>>()
+        size_of::<Mutable>() - size_of::<AgentState<H>>(),
+        stack
     );
     debug::exit(if mismatches == 0 {
         EXIT_SUCCESS

@@ -1,0 +1,136 @@
+//! One ISA agent as integer-only firmware, for a core without an FPU (the Cortex-M0 of QEMU's
+//! `microbit` machine): the int8 form of the committed navigation policy (format version 3,
+//! `firmware-sim quantize`), embedded (the file, checked at start, and its rows and weights
+//! as `static` arrays in flash), replays agent 0's quantised observations and goals as the
+//! host recorded them (`firmware-sim trace` of the int8 file, quantised by `build.rs`) and
+//! checks that it makes every decision the host made. Exits 0 when all match.
+//!
+//! Each decision (building the input, the integer network step, the masked greedy choice)
+//! runs between the markers `isa_decision_start` and `isa_decision_end`, so that
+//! `count-instructions.sh` counts its instructions exactly. The stack is painted at start and
+//! its deepest use read back at the end (stack painting, `src/stack.rs`), so that the image
+//! reports the RAM it used, stack included.
+#![no_std]
+#![no_main]
+
+use core::mem::size_of;
+
+use cortex_m_rt::{entry, exception, ExceptionFrame};
+use cortex_m_semihosting::debug::{self, EXIT_FAILURE, EXIT_SUCCESS};
+use cortex_m_semihosting::hprintln;
+use isa_core::env::ActionMask;
+use isa_core::policy::quant::{QAgentState, QRow, QuantFile, QuantRef};
+
+/// One decision of the trace, quantised.
+struct Record {
+    first: bool,
+    goal: [i8; GOAL],
+    obs: [i8; OBS],
+    avail: u32,
+    action: u8,
+}
+
+include!(concat!(env!("OUT_DIR"), "/policy_int8.rs"));
+
+const POLICY: &[u8] =
+    include_bytes!("../../../../firmware-sim/tests/fixtures/navigation-goal-int8.isa");
+
+/// Hidden-size capacity: the policy's own (12).
+const H: usize = 12;
+/// Input capacity.
+const I: usize = 32;
+
+#[panic_handler]
+fn panic(_info: &core::panic::PanicInfo) -> ! {
+    fail("panic")
+}
+
+#[exception]
+unsafe fn HardFault(_frame: &ExceptionFrame) -> ! {
+    fail("hard fault")
+}
+
+/// Marks the start of a decision (for the instruction count).
+#[no_mangle]
+#[inline(never)]
+pub extern "C" fn isa_decision_start() {
+    cortex_m::asm::nop();
+}
+
+/// Marks the end of a decision (a body unlike the start marker's, so that the linker does not
+/// fold the two into one address).
+#[no_mangle]
+#[inline(never)]
+pub extern "C" fn isa_decision_end() {
+    cortex_m::asm::nop();
+    cortex_m::asm::nop();
+}
+
+fn fail(msg: &str) -> ! {
+    hprintln!("agent-int8: {}", msg);
+    debug::exit(EXIT_FAILURE);
+    loop {
+        cortex_m::asm::wfi();
+    }
+}
+
+#[path = "../stack.rs"]
+mod stack;
+use stack::{paint_stack, stack_used};
+
+#[entry]
+fn main() -> ! {
+    paint_stack();
+    let file = match QuantFile::parse(POLICY) {
+        Ok(f) => f,
+        Err(_) => fail("the embedded policy file is refused"),
+    };
+    if !file.rows().eq(QROWS.iter().copied()) || !file.weights().eq(QWEIGHTS.iter().copied()) {
+        fail("the flash rows and weights are not the file's");
+    }
+    let policy = match QuantRef::<H>::new(*file.header(), &QROWS, &QWEIGHTS) {
+        Ok(p) => p,
+        Err(_) => fail("the policy does not fit"),
+    };
+    let h = *policy.header();
+    if h.input > I {
+        fail("the input does not fit");
+    }
+    let mut state = QAgentState::<H>::default();
+    let mut input = [0i8; I];
+    let input = &mut input[..h.input];
+    let mut mismatches = 0usize;
+    for d in TRACE.iter() {
+        if d.first {
+            state.reset();
+        }
+        isa_decision_start();
+        let decided = policy
+            .write_input(TRACE_AGENT, &state, &d.obs, &d.goal, input)
+            .and_then(|()| policy.act(&mut state, input, ActionMask(d.avail)));
+        isa_decision_end();
+        match decided {
+            Ok(a) if a == d.action => {}
+            Ok(_) => mismatches += 1,
+            Err(_) => fail("a decision failed"),
+        }
+    }
+    let stack = stack_used();
+    hprintln!(
+        "agent-int8 {}: {} decisions, {} differ from the host's; recurrent state {} bytes; \
+         stack used {} bytes",
+        TRACE_AGENT,
+        TRACE.len(),
+        mismatches,
+        size_of::<QAgentState<H>>(),
+        stack
+    );
+    debug::exit(if mismatches == 0 {
+        EXIT_SUCCESS
+    } else {
+        EXIT_FAILURE
+    });
+    loop {
+        cortex_m::asm::wfi();
+    }
+}
