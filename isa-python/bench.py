@@ -16,8 +16,9 @@ medians. An env step is one joint action of one environment (every agent acting 
   gymnasium).
 - VecEnv: `isa.VecEnv(task, num_envs)`, each call drawing a random action array
   (numpy) and stepping all environments (auto-reset in Rust).
-- Overhead: `VecEnv(task, 1).step(a)` per call, minus the same step inside one call
-  (`step_repeated`): what the Python call, the argument checks and the returned tuple cost.
+- Overhead: `VecEnv("navigation", 1).step(a)` per call, minus the same step inside one call
+  (`step_repeated`): what the Python call, the argument checks and the returned tuple cost
+  (the same for every task; measured on the cheapest step so that its noise stays small).
 """
 
 import argparse
@@ -67,16 +68,25 @@ def vec_loop(venv, chunk=10):
     return body
 
 
-def overhead_us(task, calls=20_000):
-    venv = isa.VecEnv(task, 1, seed=0)
+def overhead_us(blocks=20, calls=1000):
+    """The binding's cost per `VecEnv.step` call beyond the stepping: `calls` separate calls
+    against one `step_repeated(actions, calls)`, in alternating blocks (so that a load change
+    hits both alike), on one navigation environment (the cheapest step: the overhead does not
+    depend on the task). Returns (overhead, step inside) in microseconds."""
+    venv = isa.VecEnv("navigation", 1, seed=0, n_agents=3)
     actions = np.zeros(venv.action_shape, np.int64)
-    t0 = time.perf_counter()
-    for _ in range(calls):
-        venv.step(actions)
-    t1 = time.perf_counter()
-    venv.step_repeated(actions, calls)
-    t2 = time.perf_counter()
-    return ((t1 - t0) - (t2 - t1)) / calls * 1e6, (t2 - t1) / calls * 1e6
+    separate = together = 0.0
+    for _ in range(blocks):
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            venv.step(actions)
+        t1 = time.perf_counter()
+        venv.step_repeated(actions, calls)
+        t2 = time.perf_counter()
+        separate += t1 - t0
+        together += t2 - t1
+    n = blocks * calls
+    return (separate - together) / n * 1e6, together / n * 1e6
 
 
 def main():
@@ -108,7 +118,7 @@ def main():
     for _ in range(args.repeats):
         for name, body in contenders.items():
             rates[name].append(timed(body, args.seconds))
-        o, i = overhead_us(args.task)
+        o, i = overhead_us()
         overheads.append(o)
         inner.append(i)
     med = {name: statistics.median(r) for name, r in rates.items()}
@@ -119,7 +129,7 @@ def main():
               f"{med[name] / base:>9,.1f}")
     print(f"binding overhead per VecEnv.step call: {statistics.median(overheads):.2f} us "
           f"(median of {args.repeats}; min {min(overheads):.2f}, max {max(overheads):.2f}); "
-          f"the step itself, 1 env: {statistics.median(inner):.2f} us")
+          f"the step itself (one navigation env, 3 agents): {statistics.median(inner):.2f} us")
 
 
 if __name__ == "__main__":
