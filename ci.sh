@@ -56,8 +56,22 @@ fi
 
 step "agents as firmware: the f32 agent on the emulated Cortex-M4, the int8 agent on the Cortex-M0 (QEMU microbit): the host's decisions, flash, RAM and instructions"
 (cd tests/firmware && cargo run --release --bin agent)
-(cd tests/firmware && cargo run --release --target thumbv6m-none-eabi --bin agent-int8)
+(cd tests/firmware && cargo run --release --target thumbv6m-none-eabi --bin agent-int8 &&
+    cargo build --release --target thumbv6m-none-eabi --bin refusals-int8)
 tests/firmware/count-instructions.sh --all
+# A bad policy file (f32 on the integer agent, another task, too large a network) is refused
+# with its reason logged, exit code 3.
+for bad in version task size; do
+    set +e
+    out=$(cd tests/firmware && ./qemu-run-m0.sh target/thumbv6m-none-eabi/release/refusals-int8 "$bad")
+    rc=$?
+    set -e
+    echo "$out"
+    if [ "$rc" != 3 ] || ! grep -q "agent-int8: refused: " <<<"$out"; then
+        echo "error: agent-int8 did not refuse the bad policy ($bad): exit code $rc" >&2
+        exit 1
+    fi
+done
 
 step "docs"
 RUSTDOCFLAGS="-D warnings --cfg docsrs" cargo doc --workspace --no-deps

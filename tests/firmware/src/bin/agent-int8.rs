@@ -19,7 +19,8 @@ use cortex_m_rt::{entry, exception, ExceptionFrame};
 use cortex_m_semihosting::debug::{self, EXIT_FAILURE, EXIT_SUCCESS};
 use cortex_m_semihosting::hprintln;
 use isa_core::env::ActionMask;
-use isa_core::policy::quant::{QAgentState, QRow, QuantFile, QuantRef};
+use isa_core::policy::quant::{QAgentState, QRow, QuantRef};
+use isa_core::task::TaskId;
 
 /// One decision of the trace, quantised.
 struct Record {
@@ -34,7 +35,6 @@ include!(concat!(env!("OUT_DIR"), "/policy_int8.rs"));
 
 const POLICY: &[u8] =
     include_bytes!("../../../../firmware-sim/tests/fixtures/navigation-goal-int8.isa");
-
 /// Hidden-size capacity: the policy's own (12).
 const H: usize = 12;
 /// Input capacity.
@@ -78,20 +78,27 @@ fn fail(msg: &str) -> ! {
 mod stack;
 use stack::{paint_stack, stack_used};
 
+#[path = "../refuse.rs"]
+mod refuse;
+use refuse::{accept, log_refusal};
+
 #[entry]
 fn main() -> ! {
     paint_stack();
-    let file = match QuantFile::parse(POLICY) {
+    let file = match accept(POLICY, TaskId::Navigation, H) {
         Ok(f) => f,
-        Err(_) => fail("the embedded policy file is refused"),
+        Err(e) => {
+            log_refusal(&e);
+            fail("the embedded policy is refused")
+        }
     };
-    if !file.rows().eq(QROWS.iter().copied()) || !file.weights().eq(QWEIGHTS.iter().copied()) {
-        fail("the flash rows and weights are not the file's");
-    }
     let policy = match QuantRef::<H>::new(*file.header(), &QROWS, &QWEIGHTS) {
         Ok(p) => p,
         Err(_) => fail("the policy does not fit"),
     };
+    if !file.rows().eq(QROWS.iter().copied()) || !file.weights().eq(QWEIGHTS.iter().copied()) {
+        fail("the flash rows and weights are not the file's");
+    }
     let h = *policy.header();
     if h.input > I {
         fail("the input does not fit");
