@@ -6,8 +6,8 @@
 //! - [`error`]: the library's [`Error`] and [`Result`];
 //! - [`task`]: the built-in tasks, their presets and readable names;
 //! - [`input`]: the network input layout of every agent;
-//! - [`kernel`]: the fused recurrent network's forward and backward passes (portable, and
-//!   register-tiled on AVX2 and FMA);
+//! - [`kernel`]: the fused recurrent network's forward and backward passes, as named stages
+//!   each with its portable and its register-tiled (AVX2 and FMA) body;
 //! - [`net`]: the recurrent actor and critic on candle;
 //! - [`fused`]: the PPO objective as one candle op per network, over [`kernel`];
 //! - [`adam`]: candle-nn's `AdamW` update with its state exposed (for checkpoints);
