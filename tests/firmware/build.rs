@@ -11,10 +11,6 @@ use std::{env, fs, path::PathBuf};
 use isa_core::policy::quant::QuantFile;
 use isa_core::policy::PolicyFile;
 
-const POLICY: &str = "../../firmware-sim/tests/fixtures/navigation-goal.isa";
-const POLICY_INT8: &str = "../../firmware-sim/tests/fixtures/navigation-goal-int8.isa";
-const TRACE_INT8: &str = "../../firmware-sim/tests/fixtures/navigation-goal-int8-agent0.trace";
-
 fn main() {
     let out = PathBuf::from(env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
     let target = env::var("TARGET").unwrap_or_default();
@@ -27,29 +23,67 @@ fn main() {
     println!("cargo:rustc-link-search={}", out.display());
     println!("cargo:rerun-if-changed=memory-mps2.x");
     println!("cargo:rerun-if-changed=memory-microbit.x");
-    int8(&out);
 
-    let bytes = fs::read(POLICY).unwrap_or_else(|e| panic!("reading {POLICY}: {e}"));
-    let file = PolicyFile::parse(&bytes).unwrap_or_else(|e| panic!("{POLICY}: {e}"));
+    let fixtures = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../firmware-sim/tests/fixtures"
+    );
+    f32_agent(&out, "agent", &format!("{fixtures}/navigation-goal"), 12);
+    f32_agent(&out, "agent-3m-f32", &format!("{fixtures}/3m-goal"), 64);
+    int8(
+        &out,
+        "agent-int8",
+        &format!("{fixtures}/navigation-goal-int8"),
+        12,
+        "Navigation",
+    );
+    int8(
+        &out,
+        "agent-3m-int8",
+        &format!("{fixtures}/3m-goal-int8"),
+        64,
+        "M3",
+    );
+}
+
+/// The f32 agent image `bin`'s embedded policy (`STEM.isa`), its weights as a `static`
+/// array, its trace (`STEM-agent0.trace`) and its capacities, into `OUT_DIR/BIN.rs`.
+fn f32_agent(out: &std::path::Path, bin: &str, stem: &str, hidden: usize) {
+    let path = format!("{stem}.isa");
+    let bytes = fs::read(&path).unwrap_or_else(|e| panic!("reading {path}: {e}"));
+    let file = PolicyFile::parse(&bytes).unwrap_or_else(|e| panic!("{path}: {e}"));
+    let h = *file.header();
     let weights: Vec<String> = file
         .weights()
         .map(|w| format!("f32::from_bits({:#010x})", w.to_bits()))
         .collect();
     let code = format!(
         "/// The embedded policy's weights, bit-exact, in flash.\n\
-         pub static WEIGHTS: [f32; {}] = [{}];\n",
+         pub static WEIGHTS: [f32; {}] = [{}];\n\
+         const POLICY: &[u8] = include_bytes!({path:?});\n\
+         const TRACE: &[u8] = include_bytes!(\"{stem}-agent0.trace\");\n\
+         const H: usize = {hidden};\n\
+         const GOAL_CAP: usize = {};\n\
+         const OBS_CAP: usize = {};\n\
+         const INPUT_CAP: usize = {};\n",
         weights.len(),
-        weights.join(", ")
+        weights.join(", "),
+        h.goal_len.max(1),
+        h.obs_dim,
+        h.input
     );
-    fs::write(out.join("policy_weights.rs"), code).expect("writing policy_weights.rs");
-    println!("cargo:rerun-if-changed={POLICY}");
+    fs::write(out.join(format!("{bin}.rs")), code).expect("writing the f32 agent's data");
+    println!("cargo:rerun-if-changed={path}");
+    println!("cargo:rerun-if-changed={stem}-agent0.trace");
 }
 
 /// The int8 policy's rows and weights, and its trace quantised: per record the flag, the
 /// quantised goal and observation, the available actions and the host's action.
-fn int8(out: &std::path::Path) {
-    let bytes = fs::read(POLICY_INT8).unwrap_or_else(|e| panic!("reading {POLICY_INT8}: {e}"));
-    let file = QuantFile::parse(&bytes).unwrap_or_else(|e| panic!("{POLICY_INT8}: {e}"));
+fn int8(out: &std::path::Path, bin: &str, stem: &str, hidden: usize, task: &str) {
+    let policy = format!("{stem}.isa");
+    let trace = format!("{stem}-agent0.trace");
+    let bytes = fs::read(&policy).unwrap_or_else(|e| panic!("reading {policy}: {e}"));
+    let file = QuantFile::parse(&bytes).unwrap_or_else(|e| panic!("{policy}: {e}"));
     let h = *file.header();
     let rows: Vec<String> = file
         .rows()
@@ -61,15 +95,15 @@ fn int8(out: &std::path::Path) {
         })
         .collect();
     let weights: Vec<String> = file.weights().map(|w| w.to_string()).collect();
-    let t = fs::read(TRACE_INT8).unwrap_or_else(|e| panic!("reading {TRACE_INT8}: {e}"));
+    let t = fs::read(&trace).unwrap_or_else(|e| panic!("reading {trace}: {e}"));
     let u16_at = |at: usize| u16::from_le_bytes([t[at], t[at + 1]]) as usize;
     let f32_at = |at: usize| f32::from_le_bytes([t[at], t[at + 1], t[at + 2], t[at + 3]]);
-    assert_eq!(&t[..8], b"ISATRACE", "{TRACE_INT8}: not a trace");
+    assert_eq!(&t[..8], b"ISATRACE", "{trace}: not a trace");
     let (agent, o, g) = (u16_at(10), u16_at(12), u16_at(14));
     assert_eq!(
         (o, g),
         (h.obs_dim, h.goal_len),
-        "{TRACE_INT8}: not the policy's trace"
+        "{trace}: not the policy's trace"
     );
     let n = u32::from_le_bytes([t[16], t[17], t[18], t[19]]) as usize;
     let len = 1 + 4 * g + 4 * o + 4 + 1;
@@ -104,15 +138,23 @@ fn int8(out: &std::path::Path) {
          /// Goal length.\n\
          const GOAL: usize = {g};\n\
          /// The quantised trace.\n\
-         static TRACE: [Record; {}] = [{}];\n",
+         static TRACE: [Record; {}] = [{}];\n\
+         const POLICY: &[u8] = include_bytes!({policy:?});\n\
+         /// Hidden-size capacity: the policy's own.\n\
+         const H: usize = {hidden};\n\
+         /// Input capacity.\n\
+         const I: usize = {};\n\
+         /// The task the image is built for.\n\
+         const TASK: TaskId = TaskId::{task};\n",
         rows.len(),
         rows.join(", "),
         weights.len(),
         weights.join(", "),
         recs.len(),
-        recs.join(", ")
+        recs.join(", "),
+        h.input
     );
-    fs::write(out.join("policy_int8.rs"), code).expect("writing policy_int8.rs");
-    println!("cargo:rerun-if-changed={POLICY_INT8}");
-    println!("cargo:rerun-if-changed={TRACE_INT8}");
+    fs::write(out.join(format!("{bin}.rs")), code).expect("writing the int8 agent's data");
+    println!("cargo:rerun-if-changed={policy}");
+    println!("cargo:rerun-if-changed={trace}");
 }

@@ -20,6 +20,8 @@ cd "$(dirname "$0")"
 IMAGES=(
     "navigation-f32|agent|thumbv7em-none-eabihf|mps2-an386|65536|0|3000"
     "navigation-int8|agent-int8|thumbv6m-none-eabi|microbit|32768|2048|8000"
+    "3m-f32|agent-3m-f32|thumbv7em-none-eabihf|mps2-an386|4194304|0|60000"
+    "3m-int8|agent-3m-int8|thumbv7em-none-eabihf|mps2-an386|4194304|0|25000"
 )
 
 measure() {
