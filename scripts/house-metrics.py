@@ -151,9 +151,13 @@ print(f"functions that write a masked softmax: {len(places)}" + "".join(f"\n  {p
 
 vals = []
 for f in host_files:
-    for i, line in enumerate(strip_tests(open(f).read()).split("\n")):
+    lines = strip_tests(open(f).read()).split("\n")
+    for i, line in enumerate(lines):
         code = line.split("//")[0]
-        if re.search(r"\b(cfg|config|self)\.validate\(\)", code) and "scope" not in rel(f):
+        # (a ScopeConfig's check, in `isa scope`, is not one of these)
+        scope_cfg = any("ScopeConfig {" in l for l in lines[max(0, i - 25):i])
+        if re.search(r"\b(cfg|config|self)\.validate\(\)", code) and "scope" not in rel(f) \
+                and not scope_cfg:
             vals.append(f"{rel(f)}:{i + 1}")
 print(f"TrainConfig validate() calls in host-trainer/src: {len(vals)}" + "".join(f"\n  {v}" for v in vals))
 
