@@ -61,14 +61,16 @@ step "agents as firmware: the f32 agent on the emulated Cortex-M4, the int8 agen
 tests/firmware/count-instructions.sh --all
 # A bad policy file (f32 on the integer agent, another task, too large a network) is refused
 # with its reason logged, exit code 3.
-for bad in version task size; do
+for case in "version:holds an f32 network" "task:was trained on" "size:this build holds at most"; do
+    bad=${case%%:*} reason=${case#*:}
     set +e
     out=$(cd tests/firmware && ./qemu-run-m0.sh target/thumbv6m-none-eabi/release/refusals-int8 "$bad")
     rc=$?
     set -e
     echo "$out"
-    if [ "$rc" != 3 ] || ! grep -q "agent-int8: refused: " <<<"$out"; then
-        echo "error: agent-int8 did not refuse the bad policy ($bad): exit code $rc" >&2
+    if [ "$rc" != 3 ] || ! grep -q "agent-int8: refused: .*$reason" <<<"$out"; then
+        echo "error: agent-int8 did not refuse the bad policy ($bad) for its reason" \
+            "(\"$reason\"): exit code $rc" >&2
         exit 1
     fi
 done
@@ -110,6 +112,8 @@ if ! python3 -c 'import venv, ensurepip' 2>/dev/null; then
         exit 1
     fi
 fi
+# Every package from PyPI at the version CI last ran green with (maturin's build too).
+export PIP_CONSTRAINT="$PWD/.ci/constraints.txt"
 venv="$PWD/target/py-venv"
 rm -rf "$venv"
 python3 -m venv "$venv"

@@ -1,13 +1,13 @@
 #!/usr/bin/env bash
-# `isa sweep --slurm` on a real one-node Slurm cluster started here (the recipe of
-# shared/cluster-recipes.md): installs Debian's slurm-wlm and munge when run as root (and
-# says what is missing otherwise), writes a slurm.conf for localhost in a temporary folder,
+# `isa sweep --slurm` on a real one-node Slurm cluster started here (Debian's packages, no
+# systemd): installs slurm-wlm and munge when run as root (and says what is missing
+# otherwise), writes a slurm.conf for localhost in a temporary folder,
 # starts munged (unless one already answers), slurmctld and slurmd on ports of their own,
 # submits a sweep of 2 tasks x 2 seeds, cancels one element mid-run and requeues it
 # (`scontrol requeue`), waits, and checks that every run finished and that every run's
 # metrics equal those of the same sweep run locally (the requeued run resumed from its
 # checkpoint). Stops the daemons it started by their pid files, whatever happens.
-# Usage: .ci/slurm-test.sh PATH/TO/isa   (about a minute on 2 cores)
+# Usage: .ci/slurm-test.sh PATH/TO/isa   (under a minute on 2 idle cores, 2-3 when loaded)
 set -euo pipefail
 [ $# -eq 1 ] || { echo "usage: $0 PATH/TO/isa" >&2; exit 2; }
 ISA=$(realpath "$1")
@@ -37,6 +37,11 @@ D=$(mktemp -d /tmp/isa-slurm.XXXXXX)
 mkdir -p "$D/state" "$D/spool" "$D/log"
 cleanup() {
     local f
+    # Our jobs first (their steps and isa processes), then the daemons.
+    if [ -n "${JOB:-}" ]; then
+        scancel "$JOB" 2>/dev/null || true
+        for _ in $(seq 30); do [ -z "$(squeue -h -j "$JOB" 2>/dev/null)" ] && break; sleep 0.5; done
+    fi
     for f in "$D/slurmd.pid" "$D/slurmctld.pid" "$D/munged.pid"; do
         if [ -s "$f" ]; then kill "$(cat "$f")" 2>/dev/null || true; fi
     done
@@ -70,7 +75,7 @@ H=$(hostname -s)
 PORT=$((17000 + RANDOM % 2000))
 cat > "$D/slurm.conf" <<CONF
 ClusterName=isatest
-SlurmctldHost=$H
+SlurmctldHost=$H(127.0.0.1)
 SlurmctldPort=$PORT
 SlurmdPort=$((PORT + 2000))
 SlurmUser=root
@@ -90,7 +95,7 @@ SelectTypeParameters=CR_CPU
 ReturnToService=2
 JobAcctGatherType=jobacct_gather/none
 KillWait=10
-NodeName=$H CPUs=$(nproc) State=UNKNOWN
+NodeName=$H NodeAddr=127.0.0.1 CPUs=$(nproc) State=UNKNOWN
 PartitionName=debug Nodes=$H Default=YES MaxTime=INFINITE State=UP
 CONF
 export SLURM_CONF=$D/slurm.conf
@@ -125,6 +130,7 @@ for _ in $(seq 600); do
     sleep 0.1
 done
 [ ! -f "$RUN0/summary.json" ] || fail "element 0 finished before it could be requeued"
+[ -f "$RUN0/checkpoint.safetensors" ] || fail "element 0 wrote no checkpoint within 60 s"
 scontrol requeue "${JOB}_0" || fail "scontrol requeue ${JOB}_0 failed"
 echo "[${SECONDS}s] requeued ${JOB}_0 at $(tail -1 "$RUN0/metrics.csv" | cut -d, -f1) env steps"
 # A requeued job waits for a begin time two minutes on; start it as soon as it is pending.

@@ -12,6 +12,8 @@ command -v python3 >/dev/null || { echo "error: python3 is needed (Debian: apt-g
 D=$(mktemp -d /tmp/isa-tensorboard.XXXXXX)
 trap 'rm -rf "$D"' EXIT
 python3 -m venv "$D/venv" || { echo "error: python3 -m venv failed (Debian: apt-get install -y python3-venv)" >&2; exit 1; }
+# Pinned as in the rest of CI (ci.sh exports the same file).
+export PIP_CONSTRAINT="${PIP_CONSTRAINT:-$HERE/constraints.txt}"
 timeout 600 "$D/venv/bin/pip" install -q tensorboard
 cat > "$D/sweep.toml" <<'TOML'
 tasks = ["navigation", "shooting"]

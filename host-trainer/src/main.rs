@@ -69,6 +69,12 @@ enum Command {
 
 mod sweep_cli;
 
+/// The parser of a count flag such as `--jobs`: 1 or more, so `--jobs 0` is an error that
+/// names the flag rather than a silent 1.
+fn at_least_one() -> clap::builder::RangedU64ValueParser<usize> {
+    clap::builder::RangedU64ValueParser::new().range(1..=65_536)
+}
+
 #[derive(clap::Args, Debug)]
 struct RenderArgs {
     /// The skirmish scenario.
@@ -208,7 +214,7 @@ struct TrainArgs {
     #[arg(long)]
     seeds: Option<String>,
     /// With `--seeds`: runs at a time (each on its own core).
-    #[arg(long, default_value_t = 1, requires = "seeds")]
+    #[arg(long, default_value_t = 1, requires = "seeds", value_parser = at_least_one())]
     jobs: usize,
     /// The algorithm: ISA, or the IPPO baseline (the same learner on the team reward alone).
     #[arg(long, value_enum)]

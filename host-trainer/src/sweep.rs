@@ -277,12 +277,13 @@ pub fn prepare(file: &Path, dir: &Path) -> Result<Plan> {
                 .runs
                 .iter()
                 .zip(&old.runs)
-                .find(|(a, b)| a != b)
-                .map(|(a, b)| {
+                .enumerate()
+                .find(|(_, (a, b))| a != b)
+                .map(|(i, (a, b))| {
                     if a.name() == b.name() {
                         format!("{} is configured differently", a.name())
                     } else {
-                        format!("run {} there is {}, here {}", 0, b.name(), a.name())
+                        format!("run {i} there is {}, here {}", b.name(), a.name())
                     }
                 })
                 .unwrap_or_else(|| {

@@ -24,7 +24,7 @@ pub struct SweepArgs {
     #[arg(long, conflicts_with = "slurm")]
     local: bool,
     /// Runs at a time with `--local` (each on its own core).
-    #[arg(long, default_value_t = 1, requires = "local")]
+    #[arg(long, default_value_t = 1, requires = "local", value_parser = crate::at_least_one())]
     jobs: usize,
     /// Submit one Slurm job array (`sbatch`), one element per run still to train.
     #[arg(long)]
@@ -33,7 +33,7 @@ pub struct SweepArgs {
     #[arg(long, requires = "slurm")]
     dry_run: bool,
     /// With `--slurm`: CPUs per array element.
-    #[arg(long, default_value_t = 1, requires = "slurm")]
+    #[arg(long, default_value_t = 1, requires = "slurm", value_parser = crate::at_least_one())]
     cpus_per_task: usize,
     /// With `--slurm`: another `#SBATCH` option for the script, as given (repeatable):
     /// `--sbatch-arg=--partition=debug --sbatch-arg=--time=4:00:00`.

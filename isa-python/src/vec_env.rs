@@ -11,6 +11,10 @@ use isa_core::task::{Task, TaskId};
 
 use crate::{build_task, isa_err, read_actions, write_mask};
 
+/// The most environments one VecEnv holds (about 2^20: far beyond a CPU's useful batch, and
+/// small enough that no buffer size overflows or asks for more memory than a machine has).
+pub const MAX_ENVS: usize = 1 << 20;
+
 /// The arrays a step writes, borrowed for writing: slices of `floats` and `flags`.
 struct Out<'a> {
     obs: &'a mut [f32],
@@ -141,8 +145,8 @@ impl VecEnv {
     /// the batched step shared by [`VecEnv::step`] and [`VecEnv::step_repeated`].
     fn step_all(&mut self, py: Python<'_>) -> PyResult<()> {
         let (mut floats, mut flags) = (
-            self.floats.bind(py).readwrite(),
-            self.flags.bind(py).readwrite(),
+            writable(self.floats.bind(py))?,
+            writable(self.flags.bind(py))?,
         );
         let mut out = self.split(&mut floats, &mut flags)?;
         // Borrowed only when an episode ends (most steps, none does).
@@ -158,13 +162,19 @@ impl VecEnv {
             out.success[b] = step.success;
             if step.done {
                 let env = &self.envs[b];
-                let fo = final_obs.get_or_insert_with(|| self.final_obs.bind(py).readwrite());
+                let fo = match &mut final_obs {
+                    Some(fo) => fo,
+                    None => final_obs.insert(writable(self.final_obs.bind(py))?),
+                };
                 let fo = &mut fo.as_slice_mut().map_err(isa_err)?[b * n * o..(b + 1) * n * o];
                 for i in 0..n {
                     env.write_obs(i, &mut fo[i * o..(i + 1) * o])
                         .map_err(isa_err)?;
                 }
-                let fs = final_state.get_or_insert_with(|| self.final_state.bind(py).readwrite());
+                let fs = match &mut final_state {
+                    Some(fs) => fs,
+                    None => final_state.insert(writable(self.final_state.bind(py))?),
+                };
                 let fs = &mut fs.as_slice_mut().map_err(isa_err)?[b * s..(b + 1) * s];
                 env.write_state(fs).map_err(isa_err)?;
                 let seed = self.rngs[b].next_u64();
@@ -183,8 +193,8 @@ impl VecEnv {
             env.reset(rng.next_u64());
         }
         let (mut floats, mut flags) = (
-            self.floats.bind(py).readwrite(),
-            self.flags.bind(py).readwrite(),
+            writable(self.floats.bind(py))?,
+            writable(self.flags.bind(py))?,
         );
         let mut out = self.split(&mut floats, &mut flags)?;
         for b in 0..self.envs.len() {
@@ -212,8 +222,10 @@ impl VecEnv {
         seed: u64,
         n_agents: Option<usize>,
     ) -> PyResult<Self> {
-        if num_envs == 0 {
-            return Err(isa_err("num_envs=0: at least one environment is needed"));
+        if num_envs == 0 || num_envs > MAX_ENVS {
+            return Err(isa_err(format!(
+                "num_envs={num_envs}: a VecEnv holds 1 to {MAX_ENVS} environments"
+            )));
         }
         let (id, first) = build_task(task, n_agents)?;
         let (n, a) = (first.n_agents(), first.n_actions());
@@ -366,4 +378,18 @@ impl VecEnv {
     fn steps(&self) -> Vec<usize> {
         self.envs.iter().map(|e| e.steps()).collect()
     }
+}
+
+/// The read-write view of one of the VecEnv's own output buffers, or an [`IsaError`] (never
+/// a panic) when Python code made it read-only (`arr.flags.writeable = False`) or holds a
+/// conflicting borrow.
+fn writable<'py, T: numpy::Element, D: numpy::ndarray::Dimension>(
+    arr: &Bound<'py, numpy::PyArray<T, D>>,
+) -> PyResult<numpy::PyReadwriteArray<'py, T, D>> {
+    arr.try_readwrite().map_err(|e| {
+        isa_err(format!(
+            "a VecEnv output array cannot be written ({e}); do not make the arrays it returns \
+             read-only, copy them instead"
+        ))
+    })
 }

@@ -64,6 +64,15 @@ def test_dtypes_and_shapes():
         venv.step(np.array([[0, 0, 0], [0, 0, 9]]))
     with pytest.raises(isa.IsaError, match="num_envs=0"):
         isa.VecEnv("3m", 0)
+    with pytest.raises(isa.IsaError, match=r"num_envs=1048577: a VecEnv holds 1 to 1048576"):
+        isa.VecEnv("3m", 2**20 + 1)
+
+
+def test_a_read_only_output_buffer_is_an_error_not_a_crash():
+    venv = isa.VecEnv("navigation", 2, seed=0)
+    venv.obs.base.flags.writeable = False
+    with pytest.raises(isa.IsaError, match="cannot be written"):
+        venv.step(np.zeros(venv.action_shape, dtype=np.int64))
 
 
 def test_reset_seed_reproduces():
