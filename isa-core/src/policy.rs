@@ -344,6 +344,66 @@ fn task_of(version: u16, code: u8) -> Result<TaskId, PolicyError> {
     }
 }
 
+/// The first checks of both formats: long enough for a header, the magic; gives the version.
+pub(crate) fn read_version(bytes: &[u8]) -> Result<u16, PolicyError> {
+    if bytes.len() < HEADER_LEN + 4 {
+        return Err(PolicyError::Truncated {
+            needed: HEADER_LEN + 4,
+            got: bytes.len(),
+        });
+    }
+    if bytes[..8] != MAGIC {
+        return Err(PolicyError::BadMagic);
+    }
+    Ok(u16_at(bytes, 8))
+}
+
+/// The checks both formats make once the header is read, in this order: the file is exactly
+/// `needed` bytes long (its format's length for this header), its checksum, the header's
+/// codes and every goal index.
+pub(crate) fn check_frame(
+    bytes: &[u8],
+    header: PolicyHeader,
+    needed: u64,
+) -> Result<PolicyFile<'_>, PolicyError> {
+    // In 64 bits: once it is known not to exceed the slice, the `usize` offsets below
+    // cannot overflow either.
+    if (bytes.len() as u64) < needed {
+        return Err(PolicyError::Truncated {
+            needed: usize::try_from(needed).unwrap_or(usize::MAX),
+            got: bytes.len(),
+        });
+    }
+    let needed = needed as usize;
+    if bytes.len() > needed {
+        return Err(PolicyError::TrailingBytes {
+            expected: needed,
+            got: bytes.len(),
+        });
+    }
+    let stored = u32::from_le_bytes([
+        bytes[needed - 4],
+        bytes[needed - 3],
+        bytes[needed - 2],
+        bytes[needed - 1],
+    ]);
+    let computed = crc32(&bytes[..needed - 4]);
+    if stored != computed {
+        return Err(PolicyError::Checksum { stored, computed });
+    }
+    check_header(&header)?;
+    let file = PolicyFile { bytes, header };
+    for agent in 0..header.n_agents {
+        for j in 0..header.goal_len {
+            let index = file.goal_index(agent, j);
+            if index != PAD && index as usize >= header.state_dim {
+                return Err(PolicyError::GoalIndex { agent, index });
+            }
+        }
+    }
+    Ok(file)
+}
+
 /// The header fields of `bytes` (at least [`HEADER_LEN`] long) in a file of format `version`.
 fn read_header(bytes: &[u8], version: u16) -> Result<PolicyHeader, PolicyError> {
     let task = task_of(version, bytes[10])?;
@@ -378,16 +438,7 @@ impl<'a> PolicyFile<'a> {
     /// Validates `bytes`: length, magic, version, checksum, codes, the input's make-up and
     /// every goal index, in that order, each failure its own error.
     pub fn parse(bytes: &'a [u8]) -> Result<Self, PolicyError> {
-        if bytes.len() < HEADER_LEN + 4 {
-            return Err(PolicyError::Truncated {
-                needed: HEADER_LEN + 4,
-                got: bytes.len(),
-            });
-        }
-        if bytes[..8] != MAGIC {
-            return Err(PolicyError::BadMagic);
-        }
-        let version = u16_at(bytes, 8);
+        let version = read_version(bytes)?;
         if version == quant::QUANT_VERSION {
             return Err(PolicyError::Quantized);
         }
@@ -395,43 +446,7 @@ impl<'a> PolicyFile<'a> {
             return Err(PolicyError::UnsupportedVersion(version));
         }
         let header = read_header(bytes, version)?;
-        // In 64 bits: once it is known not to exceed the slice, the `usize` offsets below
-        // cannot overflow either.
-        let needed = header.file_len_u64();
-        if (bytes.len() as u64) < needed {
-            return Err(PolicyError::Truncated {
-                needed: usize::try_from(needed).unwrap_or(usize::MAX),
-                got: bytes.len(),
-            });
-        }
-        let needed = needed as usize;
-        if bytes.len() > needed {
-            return Err(PolicyError::TrailingBytes {
-                expected: needed,
-                got: bytes.len(),
-            });
-        }
-        let stored = u32::from_le_bytes([
-            bytes[needed - 4],
-            bytes[needed - 3],
-            bytes[needed - 2],
-            bytes[needed - 1],
-        ]);
-        let computed = crc32(&bytes[..needed - 4]);
-        if stored != computed {
-            return Err(PolicyError::Checksum { stored, computed });
-        }
-        check_header(&header)?;
-        let file = PolicyFile { bytes, header };
-        for agent in 0..header.n_agents {
-            for j in 0..header.goal_len {
-                let index = file.goal_index(agent, j);
-                if index != PAD && index as usize >= header.state_dim {
-                    return Err(PolicyError::GoalIndex { agent, index });
-                }
-            }
-        }
-        Ok(file)
+        check_frame(bytes, header, header.file_len_u64())
     }
 
     /// The header.

@@ -72,8 +72,8 @@
 //! ([`PolicyError::NotQuantized`]), each saying which agent the file needs.
 
 use super::{
-    check_header, check_len, crc32, read_header, PolicyError, PolicyFile, PolicyHeader, PolicyKind,
-    HEADER_LEN, MAGIC, PAD,
+    check_frame, check_header, check_len, crc32, read_header, read_version, PolicyError,
+    PolicyFile, PolicyHeader, PolicyKind, HEADER_LEN,
 };
 use crate::env::ActionMask;
 
@@ -356,16 +356,7 @@ impl<'a> QuantFile<'a> {
     /// [`PolicyError::NotQuantized`]), checksum, codes, the input's make-up, every goal index
     /// and every row's shift, in that order, each failure its own error.
     pub fn parse(bytes: &'a [u8]) -> Result<Self, PolicyError> {
-        if bytes.len() < HEADER_LEN + 4 {
-            return Err(PolicyError::Truncated {
-                needed: HEADER_LEN + 4,
-                got: bytes.len(),
-            });
-        }
-        if bytes[..8] != MAGIC {
-            return Err(PolicyError::BadMagic);
-        }
-        let version = u16::from_le_bytes([bytes[8], bytes[9]]);
+        let version = read_version(bytes)?;
         if (super::MIN_VERSION..=super::VERSION).contains(&version) {
             return Err(PolicyError::NotQuantized(version));
         }
@@ -373,40 +364,7 @@ impl<'a> QuantFile<'a> {
             return Err(PolicyError::UnsupportedVersion(version));
         }
         let header = read_header(bytes, version)?;
-        let needed = file_len_u64(&header);
-        if (bytes.len() as u64) < needed {
-            return Err(PolicyError::Truncated {
-                needed: usize::try_from(needed).unwrap_or(usize::MAX),
-                got: bytes.len(),
-            });
-        }
-        let needed = needed as usize;
-        if bytes.len() > needed {
-            return Err(PolicyError::TrailingBytes {
-                expected: needed,
-                got: bytes.len(),
-            });
-        }
-        let stored = u32::from_le_bytes([
-            bytes[needed - 4],
-            bytes[needed - 3],
-            bytes[needed - 2],
-            bytes[needed - 1],
-        ]);
-        let computed = crc32(&bytes[..needed - 4]);
-        if stored != computed {
-            return Err(PolicyError::Checksum { stored, computed });
-        }
-        check_header(&header)?;
-        let common = PolicyFile { bytes, header };
-        for agent in 0..header.n_agents {
-            for j in 0..header.goal_len {
-                let index = common.goal_index(agent, j);
-                if index != PAD && index as usize >= header.state_dim {
-                    return Err(PolicyError::GoalIndex { agent, index });
-                }
-            }
-        }
+        let common = check_frame(bytes, header, file_len_u64(&header))?;
         let file = QuantFile { common };
         if file.rows().any(|r| r.shift > MAX_SHIFT) {
             return Err(PolicyError::Inconsistent("a row's shift is above 62"));
