@@ -171,7 +171,7 @@ pub fn run_sweep(args: SweepArgs) -> Result<()> {
                 _ => "# every run is done or in Slurm's hands: nothing to submit\n".into(),
             }
         } else {
-            slurm::script(&dir, &runs, &o)
+            slurm::script(&dir, &runs, &o)?
         };
         say!("{}", text.trim_end());
         return Ok(());

@@ -311,6 +311,39 @@ fn the_slurm_script_is_one_array_of_resuming_elements() {
 }
 
 #[test]
+fn the_slurm_script_refuses_what_it_cannot_hold() {
+    let (d, file) = with_sweep("script-bad", SWEEP);
+    let o = isa(
+        &[
+            "sweep",
+            s(&file),
+            "--slurm",
+            "--dry-run",
+            "--out",
+            s(&d.join("out")),
+            "--sbatch-arg=--time=1:00:00\necho injected",
+        ],
+        None,
+    );
+    assert!(!o.status.success());
+    assert!(text(&o).contains("holds a line break"), "{}", text(&o));
+    assert!(!text(&o).contains("#!/bin/bash"), "{}", text(&o));
+    let o = isa(
+        &[
+            "sweep",
+            s(&file),
+            "--slurm",
+            "--dry-run",
+            "--out",
+            s(&d.join("with blank")),
+        ],
+        None,
+    );
+    assert!(!o.status.success());
+    assert!(text(&o).contains("holds whitespace"), "{}", text(&o));
+}
+
+#[test]
 fn a_missing_or_failing_sbatch_is_a_clear_error() {
     let (d, file) = with_sweep("sbatch", SWEEP);
     // No sbatch on PATH.

@@ -76,8 +76,32 @@ pub fn array_spec(indices: &[usize]) -> String {
     parts.join(",")
 }
 
-/// The batch script of the runs `indices` of the sweep folder `dir` (absolute).
-pub fn script(dir: &Path, indices: &[usize], o: &SlurmOptions) -> String {
+/// Refuses what the batch script cannot hold as written: an `--sbatch-arg` with a line
+/// break (it would start a line of its own in the script) and a sweep folder whose path holds
+/// whitespace (an `#SBATCH --output=` line ends at the first blank).
+fn check_script_inputs(dir: &Path, o: &SlurmOptions) -> Result<()> {
+    if let Some(a) = o.sbatch_args.iter().find(|a| a.contains(['\n', '\r'])) {
+        let start: String = a.chars().take(60).collect();
+        bail!(
+            "--sbatch-arg {start:?} ({} characters) holds a line break: an #SBATCH option is \
+             one line; give each option as its own --sbatch-arg",
+            a.chars().count()
+        );
+    }
+    let shown = dir.display().to_string();
+    if shown.chars().any(char::is_whitespace) {
+        bail!(
+            "the sweep folder {shown:?} holds whitespace, which an #SBATCH --output line cannot \
+             hold: give an --out without blanks"
+        );
+    }
+    Ok(())
+}
+
+/// The batch script of the runs `indices` of the sweep folder `dir` (absolute); an error for
+/// what it cannot hold (an option with a line break, a folder path with whitespace).
+pub fn script(dir: &Path, indices: &[usize], o: &SlurmOptions) -> Result<String> {
+    check_script_inputs(dir, o)?;
     let name = dir
         .file_name()
         .map_or("sweep".into(), |n| n.to_string_lossy().into_owned());
@@ -104,7 +128,7 @@ pub fn script(dir: &Path, indices: &[usize], o: &SlurmOptions) -> String {
         quote(&dir.display().to_string()),
         o.checkpoint_every
     );
-    s
+    Ok(s)
 }
 
 /// The jobs submitted for the sweep folder `dir`.
@@ -239,7 +263,7 @@ pub fn submit(
     if todo.is_empty() {
         return Ok((Submission::Nothing, notes));
     }
-    let text = script(dir, &todo, o);
+    let text = script(dir, &todo, o)?;
     if dry_run {
         return Ok((Submission::DryRun(text), notes));
     }
