@@ -344,6 +344,48 @@ fn task_of(version: u16, code: u8) -> Result<TaskId, PolicyError> {
     }
 }
 
+/// The network input `[obs, onehot(previous action), onehot(agent), goal]` of agent `agent`
+/// into `out`, in either number format (`zero` and `one` its values of the one-hots), after
+/// checking every length against the header: the layout both the f32 and the int8 paths use.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn write_input_of<T: Copy>(
+    h: &PolicyHeader,
+    agent: usize,
+    prev_action: Option<u8>,
+    obs: &[T],
+    goal: &[T],
+    out: &mut [T],
+    zero: T,
+    one: T,
+) -> Result<(), PolicyError> {
+    if agent >= h.n_agents {
+        return Err(PolicyError::Agent(agent));
+    }
+    check_len("observation", h.obs_dim, obs.len())?;
+    let g = match h.kind {
+        PolicyKind::Exploration => 0,
+        PolicyKind::GoalConditioned => h.goal_len,
+    };
+    check_len("goal", g, goal.len())?;
+    check_len("input buffer", h.input, out.len())?;
+    let (o, rest) = out.split_at_mut(h.obs_dim);
+    o.copy_from_slice(obs);
+    let (a, rest) = rest.split_at_mut(h.n_actions);
+    for (k, v) in a.iter_mut().enumerate() {
+        *v = if prev_action == Some(k as u8) {
+            one
+        } else {
+            zero
+        };
+    }
+    let (i, rest) = rest.split_at_mut(h.n_agents);
+    for (k, v) in i.iter_mut().enumerate() {
+        *v = if k == agent { one } else { zero };
+    }
+    rest.copy_from_slice(goal);
+    Ok(())
+}
+
 /// The first checks of both formats: long enough for a header, the magic; gives the version.
 pub(crate) fn read_version(bytes: &[u8]) -> Result<u16, PolicyError> {
     if bytes.len() < HEADER_LEN + 4 {
@@ -907,29 +949,16 @@ impl<'a, const H: usize> PolicyRef<'a, H> {
         goal: &[f32],
         out: &mut [f32],
     ) -> Result<(), PolicyError> {
-        let h = &self.header;
-        if agent >= h.n_agents {
-            return Err(PolicyError::Agent(agent));
-        }
-        check_len("observation", h.obs_dim, obs.len())?;
-        let g = match h.kind {
-            PolicyKind::Exploration => 0,
-            PolicyKind::GoalConditioned => h.goal_len,
-        };
-        check_len("goal", g, goal.len())?;
-        check_len("input buffer", h.input, out.len())?;
-        let (o, rest) = out.split_at_mut(h.obs_dim);
-        o.copy_from_slice(obs);
-        let (a, rest) = rest.split_at_mut(h.n_actions);
-        for (k, v) in a.iter_mut().enumerate() {
-            *v = (state.prev_action == Some(k as u8)) as u8 as f32;
-        }
-        let (i, rest) = rest.split_at_mut(h.n_agents);
-        for (k, v) in i.iter_mut().enumerate() {
-            *v = (k == agent) as u8 as f32;
-        }
-        rest.copy_from_slice(goal);
-        Ok(())
+        write_input_of(
+            &self.header,
+            agent,
+            state.prev_action,
+            obs,
+            goal,
+            out,
+            0.0,
+            1.0,
+        )
     }
 
     /// One step of the network on `input` (length I): updates `state.hidden` and writes the

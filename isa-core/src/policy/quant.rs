@@ -72,8 +72,8 @@
 //! ([`PolicyError::NotQuantized`]), each saying which agent the file needs.
 
 use super::{
-    check_frame, check_header, check_len, crc32, read_header, read_version, PolicyError,
-    PolicyFile, PolicyHeader, PolicyKind, HEADER_LEN,
+    check_frame, check_header, check_len, crc32, read_header, read_version, write_input_of,
+    PolicyError, PolicyFile, PolicyHeader, HEADER_LEN,
 };
 use crate::env::ActionMask;
 
@@ -609,33 +609,16 @@ impl<'a, const H: usize> QuantRef<'a, H> {
         goal: &[i8],
         out: &mut [i8],
     ) -> Result<(), PolicyError> {
-        let h = &self.header;
-        if agent >= h.n_agents {
-            return Err(PolicyError::Agent(agent));
-        }
-        check_len("observation", h.obs_dim, obs.len())?;
-        let g = match h.kind {
-            PolicyKind::Exploration => 0,
-            PolicyKind::GoalConditioned => h.goal_len,
-        };
-        check_len("goal", g, goal.len())?;
-        check_len("input buffer", h.input, out.len())?;
-        let (o, rest) = out.split_at_mut(h.obs_dim);
-        o.copy_from_slice(obs);
-        let (a, rest) = rest.split_at_mut(h.n_actions);
-        for (k, v) in a.iter_mut().enumerate() {
-            *v = if state.prev_action == Some(k as u8) {
-                ONE
-            } else {
-                0
-            };
-        }
-        let (i, rest) = rest.split_at_mut(h.n_agents);
-        for (k, v) in i.iter_mut().enumerate() {
-            *v = if k == agent { ONE } else { 0 };
-        }
-        rest.copy_from_slice(goal);
-        Ok(())
+        write_input_of(
+            &self.header,
+            agent,
+            state.prev_action,
+            obs,
+            goal,
+            out,
+            0,
+            ONE,
+        )
     }
 
     /// One step of the network on `input` (length I), in integers only: updates
