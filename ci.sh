@@ -84,7 +84,7 @@ rm -rf target/smoke-train
 RAYON_NUM_THREADS=1 cargo run --release -q -p host-trainer --bin isa -- \
     train --task shooting --steps 12000 --out target/smoke-train --no-progress
 test "$(wc -l < target/smoke-train/metrics.csv)" -ge 3
-cargo run --release -q -p host-trainer --bin isa -- bench --task navigation --repeats 3
+cargo run --release -q -p host-trainer --bin isa -- bench --task navigation --repeats 3 --threads 1,2
 cargo run --release -q -p host-trainer --bin isa -- export --run target/smoke-train \
     --policy explore --out target/smoke-train/explore.isa
 cargo run --release -q -p firmware-sim -- run --policy target/smoke-train/explore.isa \

@@ -177,6 +177,7 @@ impl TrainConfig {
             ent_coef: self.ent_coef,
             max_grad_norm: self.max_grad_norm,
             update_epochs: self.update_epochs,
+            threads: 1,
         }
     }
 

@@ -17,7 +17,7 @@ use std::sync::{Arc, Mutex};
 use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};
 use isa_core::env::ActionMask;
 
-use crate::kernel::{self, ActorStats, Batch, Dims, Tape, Targets};
+use crate::kernel::{self, ActorStats, ActorSums, Batch, Dims, Tape, Targets};
 
 /// Which loss the op computes.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -38,20 +38,175 @@ pub enum Loss {
     },
 }
 
-/// One update's batch, shared by every epoch and by both networks.
-#[derive(Debug)]
-pub struct UpdateBatch {
+/// Sequences per chunk of an update's batch (see [`UpdateBatch`]).
+///
+/// A fixed number, not one derived from the thread count: the partition, and with it every
+/// sum the update computes, is the same however many threads share the chunks.
+pub const CHUNK_SEQUENCES: usize = 32;
+
+/// One chunk of an update's batch: its sequences, longest first, and what the losses compare
+/// against.
+#[derive(Debug, Clone)]
+pub struct Chunk {
     /// The inputs.
     pub batch: Batch,
-    /// What the losses compare against.
+    /// The losses' targets.
     pub targets: Targets,
+}
+
+/// One update's batch, shared by every epoch and by both networks, cut into a fixed partition
+/// of chunks that threads evaluate side by side ([`objective`]).
+///
+/// With `b` sequences given longest first, chunk `c` holds sequences `c * CHUNK_SEQUENCES ..
+/// (c + 1) * CHUNK_SEQUENCES` (the last one fewer): consecutive runs of the sorted order, so
+/// that the sequences of a chunk have like lengths and few of its steps run on a handful of
+/// live sequences (chunks dealt out one sequence in `K` took about 1.5 times as long on one
+/// thread at 3m's shapes, each of them walking a long sequence's tail). The chunks' cells
+/// differ (the first holds the longest sequences): [`objective`] deals them out to threads
+/// by their cells. Each chunk's losses are means over the whole batch's cells, and every sum
+/// over chunks (the gradient, the losses' parts) runs in chunk order, so the result is the
+/// same, bit for bit, on any number of threads. A batch of at most `CHUNK_SEQUENCES`
+/// sequences is one chunk, computed as the whole batch always was.
+#[derive(Debug, Clone)]
+pub struct UpdateBatch {
+    chunks: Vec<Chunk>,
+    input: usize,
+    n_actions: usize,
+    sequences: usize,
+    cells: usize,
+}
+
+/// What the losses need of one (step, sequence) cell.
+#[derive(Debug, Clone, Copy)]
+pub struct CellTargets<'a> {
+    /// The action taken.
+    pub action: u32,
+    /// Availability of each action (1.0 / 0.0), `n_actions` values.
+    pub avail: &'a [f32],
+    /// `log pi_old(a)`.
+    pub old_log_prob: f32,
+    /// The normalised advantage.
+    pub advantage: f32,
+    /// The critic's value when acting, normalised.
+    pub old_value: f32,
+    /// The value target, normalised.
+    pub ret: f32,
+}
+
+impl UpdateBatch {
+    /// A batch of no sequence, whose buffers [`UpdateBatch::refill`] fills.
+    pub fn empty(input: usize) -> Self {
+        UpdateBatch {
+            chunks: Vec::new(),
+            input,
+            n_actions: 0,
+            sequences: 0,
+            cells: 0,
+        }
+    }
+
+    /// Cuts `seqs` (each sequence's inputs, `len * input` values, given longest first) into
+    /// chunks, reusing this batch's buffers; every cell's targets are then written with
+    /// [`UpdateBatch::set`]. Errors on a ragged input or a wrong order (the batch is left
+    /// empty).
+    pub fn refill(
+        &mut self,
+        input: usize,
+        n_actions: usize,
+        seqs: &[&[f32]],
+    ) -> Result<(), String> {
+        (self.input, self.n_actions, self.sequences, self.cells) = (input, n_actions, 0, 0);
+        // The whole batch is checked first, so that the chunks' own checks cannot fail.
+        Batch::check(input, seqs)?;
+        let cs = CHUNK_SEQUENCES;
+        let k = seqs.len().div_ceil(cs);
+        self.chunks.truncate(k);
+        while self.chunks.len() < k {
+            self.chunks.push(Chunk {
+                batch: Batch::empty(input),
+                targets: Targets::default(),
+            });
+        }
+        let mut mine: Vec<&[f32]> = Vec::with_capacity(CHUNK_SEQUENCES);
+        for (c, chunk) in self.chunks.iter_mut().enumerate() {
+            mine.clear();
+            mine.extend(seqs.iter().skip(c * cs).take(cs));
+            chunk.batch.refill(input, &mine)?;
+            chunk
+                .targets
+                .resize(chunk.batch.b * chunk.batch.t, n_actions);
+            self.cells += chunk.batch.cells();
+        }
+        self.sequences = seqs.len();
+        Ok(())
+    }
+
+    /// Writes the targets of step `t` of sequence `k` (in the order given to
+    /// [`UpdateBatch::refill`]). Errors if there is no such cell or `cell.avail` is not one
+    /// value per action.
+    pub fn set(&mut self, k: usize, t: usize, cell: CellTargets<'_>) -> Result<(), String> {
+        let n_actions = self.n_actions;
+        if k >= self.sequences || cell.avail.len() != n_actions {
+            return Err(format!(
+                "update batch: no cell for sequence {k} of {} with {} availabilities ({n_actions} actions)",
+                self.sequences,
+                cell.avail.len()
+            ));
+        }
+        let cs = CHUNK_SEQUENCES;
+        let (chunk, q) = (&mut self.chunks[k / cs], k % cs);
+        let (b, batch) = (chunk.batch.b, &chunk.batch);
+        if t >= batch.t || batch.active[t] <= q {
+            return Err(format!("update batch: sequence {k} has no step {t}"));
+        }
+        let c = batch.cell(t, q);
+        let tg = &mut chunk.targets;
+        tg.actions[c] = cell.action;
+        for (a, &v) in cell.avail.iter().enumerate() {
+            tg.avail[(t * n_actions + a) * b + q] = v;
+        }
+        tg.old_log_prob[c] = cell.old_log_prob;
+        tg.advantages[c] = cell.advantage;
+        tg.old_values[c] = cell.old_value;
+        tg.returns[c] = cell.ret;
+        Ok(())
+    }
+
+    /// The chunks, in their fixed order.
+    pub fn chunks(&self) -> &[Chunk] {
+        &self.chunks
+    }
+
+    /// Input features.
+    pub fn input(&self) -> usize {
+        self.input
+    }
+
+    /// Sequences in all.
+    pub fn sequences(&self) -> usize {
+        self.sequences
+    }
+
+    /// Valid (step, sequence) cells in all.
+    pub fn cells(&self) -> usize {
+        self.cells
+    }
+}
+
+/// One chunk's buffers and results in a network's [`Workspace`].
+#[derive(Debug, Default)]
+struct ChunkWork {
+    tape: Tape,
+    grad: Vec<f32>,
+    actor: ActorSums,
+    critic: f64,
 }
 
 /// Buffers of one network's op, kept between epochs and updates, and what the last forward
 /// pass measured.
 #[derive(Debug, Default)]
 pub struct Workspace {
-    tape: Tape,
+    chunks: Vec<ChunkWork>,
     grad: Vec<f32>,
     /// The last loss.
     pub loss: f64,
@@ -59,11 +214,122 @@ pub struct Workspace {
     pub actor: ActorStats,
 }
 
+/// The lane (thread) of each chunk, given each chunk's cells: with two threads the split of
+/// least imbalance (an exact subset sum: the heaviest half as light as it can be); with more,
+/// longest processing time first (each chunk, in order of decreasing cells, to the lane with
+/// the fewest cells so far). A pure function of the cells: the same batch is always dealt
+/// out the same way.
+pub fn deal(cells: &[usize], threads: usize) -> Vec<usize> {
+    let threads = threads.clamp(1, cells.len().max(1));
+    match threads {
+        1 => vec![0; cells.len()],
+        2 => best_halves(cells).into_iter().map(usize::from).collect(),
+        _ => {
+            let mut order: Vec<usize> = (0..cells.len()).collect();
+            // (Stable: chunks of equal cells keep their order.)
+            order.sort_by_key(|&k| std::cmp::Reverse(cells[k]));
+            let mut load = vec![0usize; threads];
+            let mut lane = vec![0usize; cells.len()];
+            for k in order {
+                let (least, _) = load
+                    .iter()
+                    .enumerate()
+                    .min_by_key(|&(j, l)| (*l, j))
+                    .unwrap_or((0, &0));
+                lane[k] = least;
+                load[least] += cells[k];
+            }
+            lane
+        }
+    }
+}
+
+/// The subset of `cells` whose sum is the largest not above half the total (`true`: in it),
+/// by a bitset of the sums each prefix of the chunks reaches.
+fn best_halves(cells: &[usize]) -> Vec<bool> {
+    let half = cells.iter().sum::<usize>() / 2;
+    let words = half / 64 + 1;
+    let bit = |set: &[u64], s: usize| set[s / 64] >> (s % 64) & 1 == 1;
+    // reach[i]: the sums (up to `half`) of subsets of the first i chunks.
+    let mut reach: Vec<Vec<u64>> = Vec::with_capacity(cells.len() + 1);
+    let mut first = vec![0u64; words];
+    first[0] = 1;
+    reach.push(first);
+    for &c in cells {
+        let cur = &reach[reach.len() - 1];
+        let mut next = cur.clone();
+        let (ws, bs) = (c / 64, c % 64);
+        for (w, out) in next.iter_mut().enumerate().skip(ws) {
+            let src = w - ws;
+            let mut v = cur[src] << bs;
+            if bs > 0 && src > 0 {
+                v |= cur[src - 1] >> (64 - bs);
+            }
+            *out |= v;
+        }
+        reach.push(next);
+    }
+    // (Bits above `half` in the last word are never read: a sum at or below it comes only
+    // from smaller ones.)
+    let last = &reach[cells.len()];
+    let mut s = (0..=half).rev().find(|&s| bit(last, s)).unwrap_or(0);
+    let mut chosen = vec![false; cells.len()];
+    for i in (0..cells.len()).rev() {
+        if !bit(&reach[i], s) {
+            chosen[i] = true;
+            s -= cells[i];
+        }
+    }
+    chosen
+}
+
+/// Runs `f` on every chunk and its buffers, on `threads` threads (this one and `threads - 1`
+/// scoped ones, never more than there are chunks), the chunks dealt out by their cells
+/// ([`deal`]). What each chunk computes does not depend on which thread runs it.
+fn for_each_chunk<F>(threads: usize, chunks: &[Chunk], work: &mut [ChunkWork], f: F)
+where
+    F: Fn(&Chunk, &mut ChunkWork) + Sync,
+{
+    let threads = threads.clamp(1, chunks.len().max(1));
+    if threads == 1 {
+        for (c, w) in chunks.iter().zip(work.iter_mut()) {
+            f(c, w);
+        }
+        return;
+    }
+    let cells: Vec<usize> = chunks.iter().map(|c| c.batch.cells()).collect();
+    let mut lanes: Vec<Vec<(&Chunk, &mut ChunkWork)>> = (0..threads).map(|_| Vec::new()).collect();
+    for ((c, w), lane) in chunks
+        .iter()
+        .zip(work.iter_mut())
+        .zip(deal(&cells, threads))
+    {
+        lanes[lane].push((c, w));
+    }
+    let f = &f;
+    std::thread::scope(|s| {
+        let mut lanes = lanes.into_iter();
+        let first = lanes.next().unwrap_or_default();
+        for lane in lanes {
+            s.spawn(move || {
+                for (c, w) in lane {
+                    f(c, w);
+                }
+            });
+        }
+        for (c, w) in first {
+            f(c, w);
+        }
+    });
+}
+
 struct Objective {
     dims: Dims,
     loss: Loss,
     data: Arc<UpdateBatch>,
     work: Arc<Mutex<Workspace>>,
+    /// Threads sharing the chunks.
+    threads: usize,
     /// The gradient this application's forward pass computed (its own, so that a later
     /// application on the same workspace cannot change it).
     grad: Mutex<Vec<f32>>,
@@ -93,33 +359,65 @@ impl CustomOp1 for Objective {
                 self.dims.param_count()
             );
         }
-        let data = &*self.data;
+        let (data, dims, loss) = (&*self.data, self.dims, self.loss);
         let mut w = lock(&self.work)?;
         let w = &mut *w;
-        kernel::forward(self.dims, p, &data.batch, &mut w.tape);
-        w.loss = match self.loss {
-            Loss::Actor {
-                n_actions,
-                clip,
-                ent_coef,
-            } => {
-                let (loss, stats) = kernel::actor_loss(
-                    &data.batch,
+        let cells = data.cells();
+        w.chunks
+            .resize_with(data.chunks().len(), ChunkWork::default);
+        for_each_chunk(self.threads, data.chunks(), &mut w.chunks, |chunk, cw| {
+            kernel::forward(dims, p, &chunk.batch, &mut cw.tape);
+            match loss {
+                Loss::Actor {
                     n_actions,
-                    &data.targets,
                     clip,
                     ent_coef,
-                    &mut w.tape,
-                );
-                w.actor = stats;
-                loss
+                } => {
+                    cw.actor = kernel::actor_loss(
+                        &chunk.batch,
+                        n_actions,
+                        &chunk.targets,
+                        clip,
+                        ent_coef,
+                        cells,
+                        &mut cw.tape,
+                    );
+                }
+                Loss::Critic { clip } => {
+                    cw.critic = kernel::critic_loss(
+                        &chunk.batch,
+                        &chunk.targets,
+                        clip,
+                        cells,
+                        &mut cw.tape,
+                    );
+                }
             }
-            Loss::Critic { clip } => {
-                kernel::critic_loss(&data.batch, &data.targets, clip, &mut w.tape)
-            }
-        };
+            cw.grad.resize(p.len(), 0.0);
+            kernel::backward(dims, p, &chunk.batch, &mut cw.tape, &mut cw.grad);
+        });
+        // The reduction, in the chunks' fixed order.
+        w.grad.clear();
         w.grad.resize(p.len(), 0.0);
-        kernel::backward(self.dims, p, &data.batch, &mut w.tape, &mut w.grad);
+        let (mut actor, mut critic) = (ActorSums::default(), 0.0f64);
+        for (k, cw) in w.chunks.iter().enumerate() {
+            if k == 0 {
+                w.grad.copy_from_slice(&cw.grad);
+            } else {
+                for (g, &c) in w.grad.iter_mut().zip(&cw.grad) {
+                    *g += c;
+                }
+            }
+            actor.add(&cw.actor);
+            critic += cw.critic;
+        }
+        w.loss = match loss {
+            Loss::Actor { ent_coef, .. } => {
+                w.actor = actor.mean(cells);
+                kernel::actor_objective(&w.actor, ent_coef)
+            }
+            Loss::Critic { .. } => kernel::critic_objective(critic, cells),
+        };
         let mut mine = self
             .grad
             .lock()
@@ -146,7 +444,8 @@ impl CustomOp1 for Objective {
 }
 
 /// The loss of the network with shape `dims` and flat parameters `params` (see
-/// [`Dims::params`]) on `data`, as a differentiable scalar. `work` keeps the buffers and
+/// [`Dims::params`]) on `data`, as a differentiable scalar, its chunks shared by `threads`
+/// threads (the result is the same, bit for bit, for any number). `work` keeps the buffers and
 /// receives the loss's parts.
 pub fn objective(
     params: &Tensor,
@@ -154,6 +453,7 @@ pub fn objective(
     loss: Loss,
     data: &Arc<UpdateBatch>,
     work: &Arc<Mutex<Workspace>>,
+    threads: usize,
 ) -> candle_core::Result<Tensor> {
     if let Loss::Actor { n_actions, .. } = loss {
         if n_actions == 0 || n_actions > ActionMask::CAPACITY || n_actions != dims.output {
@@ -163,13 +463,19 @@ pub fn objective(
                 ActionMask::CAPACITY
             );
         }
+        if data.sequences > 0 && data.n_actions != n_actions {
+            candle_core::bail!(
+                "ppo objective: the batch holds targets for {} actions, the loss {n_actions}",
+                data.n_actions
+            );
+        }
     } else if dims.output != 1 {
         candle_core::bail!("ppo objective: a critic has 1 output, not {}", dims.output);
     }
-    if data.batch.input != dims.input {
+    if data.input != dims.input {
         candle_core::bail!(
             "ppo objective: the batch has {} input features, the network {}",
-            data.batch.input,
+            data.input,
             dims.input
         );
     }
@@ -178,6 +484,7 @@ pub fn objective(
         loss,
         data: data.clone(),
         work: work.clone(),
+        threads: threads.max(1),
         grad: Mutex::new(Vec::new()),
     })
 }

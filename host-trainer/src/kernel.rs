@@ -87,6 +87,16 @@ impl Dims {
         isa_core::policy::param_layout(self.input, self.hidden, self.output)
     }
 
+    /// Floating-point operations (a multiply-add counted as 2) of the matrix products of one
+    /// valid cell in one forward and backward pass: forward `W_fc x`, `W_ih z`, `W_hh h`,
+    /// `W_head y`; backward the head's and the gates' products carried to their inputs and
+    /// every weight gradient (`2 (2 H I + 18 H^2 + 3 O H)`). The element-wise work (gates,
+    /// LayerNorm, losses) is not counted.
+    pub fn update_flops(&self) -> usize {
+        let (i, h, o) = (self.input, self.hidden, self.output);
+        2 * (2 * h * i + 18 * h * h + 3 * o * h)
+    }
+
     /// Length of the flat parameter vector.
     pub fn param_count(&self) -> usize {
         self.params().iter().map(|p| p.1).sum()
@@ -157,6 +167,29 @@ impl Batch {
     pub fn refill(&mut self, input: usize, seqs: &[&[f32]]) -> Result<(), String> {
         (self.b, self.t, self.input) = (0, 0, input);
         self.active.clear();
+        Batch::check(input, seqs)?;
+        let b = seqs.len();
+        let t = seqs.first().map_or(0, |s| s.len() / input);
+        self.active
+            .extend((0..t).map(|step| seqs.iter().filter(|s| s.len() / input > step).count()));
+        // Padded cells are never read: the buffer is not cleared.
+        self.x.resize(t * input * b, 0.0);
+        self.xt.resize(t * b * input, 0.0);
+        for (k, s) in seqs.iter().enumerate() {
+            for (step, row) in s.chunks_exact(input).enumerate() {
+                for (i, &v) in row.iter().enumerate() {
+                    self.x[(step * input + i) * b + k] = v;
+                }
+                self.xt[(step * b + k) * input..][..input].copy_from_slice(row);
+            }
+        }
+        (self.b, self.t) = (b, t);
+        Ok(())
+    }
+
+    /// What [`Batch::refill`] checks of its input: a width of at least 1, no sequence ragged,
+    /// none longer than the one before it.
+    pub fn check(input: usize, seqs: &[&[f32]]) -> Result<(), String> {
         if input == 0 {
             return Err("batch: input width must be at least 1".into());
         }
@@ -176,22 +209,6 @@ impl Batch {
             }
             prev = len;
         }
-        let b = seqs.len();
-        let t = seqs.first().map_or(0, |s| s.len() / input);
-        self.active
-            .extend((0..t).map(|step| seqs.iter().filter(|s| s.len() / input > step).count()));
-        // Padded cells are never read: the buffer is not cleared.
-        self.x.resize(t * input * b, 0.0);
-        self.xt.resize(t * b * input, 0.0);
-        for (k, s) in seqs.iter().enumerate() {
-            for (step, row) in s.chunks_exact(input).enumerate() {
-                for (i, &v) in row.iter().enumerate() {
-                    self.x[(step * input + i) * b + k] = v;
-                }
-                self.xt[(step * b + k) * input..][..input].copy_from_slice(row);
-            }
-        }
-        (self.b, self.t) = (b, t);
         Ok(())
     }
 
@@ -498,6 +515,41 @@ impl Targets {
     }
 }
 
+/// Sums over the valid cells of one batch (a chunk of an update's batch) of the parts of the
+/// actor's objective; [`ActorSums::mean`] turns the sums of every chunk into [`ActorStats`].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ActorSums {
+    /// Of `-min(surr1, surr2)`.
+    pub policy_loss: f64,
+    /// Of the entropy over the available actions.
+    pub entropy: f64,
+    /// Of `(ratio - 1) - log ratio`.
+    pub approx_kl: f64,
+    /// Of the cells whose ratio left `[1 - clip, 1 + clip]`.
+    pub clipfrac: f64,
+}
+
+impl ActorSums {
+    /// Adds `other`'s sums to these.
+    pub fn add(&mut self, other: &ActorSums) {
+        self.policy_loss += other.policy_loss;
+        self.entropy += other.entropy;
+        self.approx_kl += other.approx_kl;
+        self.clipfrac += other.clipfrac;
+    }
+
+    /// The means over `cells` valid cells (at least 1 is used).
+    pub fn mean(&self, cells: usize) -> ActorStats {
+        let n = cells.max(1) as f32 as f64;
+        ActorStats {
+            policy_loss: self.policy_loss / n,
+            entropy: self.entropy / n,
+            approx_kl: self.approx_kl / n,
+            clipfrac: self.clipfrac / n,
+        }
+    }
+}
+
 /// Means over the valid cells of one evaluation of the actor's objective.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct ActorStats {
@@ -511,22 +563,25 @@ pub struct ActorStats {
     pub clipfrac: f64,
 }
 
-/// The actor's objective `policy_loss - ent_coef * entropy` over the logits in `tape.out`
-/// (`[t][A][b]`, A = `n_actions`), and its gradient with respect to them into `tape.dout`.
-/// Unavailable actions get the logit offset [`MASKED_LOGIT`], as the tests'
-/// tensor reference (`tests/reference`) does. Returns the objective and its parts.
+/// The actor's objective `policy_loss - ent_coef * entropy` (means over `cells` valid cells:
+/// this batch's, or the whole update's when `batch` is one chunk of it) over the logits in
+/// `tape.out` (`[t][A][b]`, A = `n_actions`), and its gradient with respect to them into
+/// `tape.dout`. Unavailable actions get the logit offset [`MASKED_LOGIT`], as the tests'
+/// tensor reference (`tests/reference`) does. Returns the sums of the objective's parts over
+/// this batch's cells ([`ActorSums::mean`] and [`actor_objective`] finish them).
 pub fn actor_loss(
     batch: &Batch,
     n_actions: usize,
     tg: &Targets,
     clip: f32,
     ent_coef: f32,
+    cells: usize,
     tape: &mut Tape,
-) -> (f64, ActorStats) {
+) -> ActorSums {
     let (b, na) = (batch.b, n_actions);
-    let n = batch.cells().max(1) as f32;
+    let n = cells.max(1) as f32;
     sized(&mut tape.dout, batch.t * na * b);
-    let mut st = ActorStats::default();
+    let mut st = ActorSums::default();
     let mut logp = [0.0f32; ActionMask::CAPACITY];
     let mut prob = [0.0f32; ActionMask::CAPACITY];
     for s in 0..batch.t {
@@ -589,19 +644,21 @@ pub fn actor_loss(
             }
         }
     }
-    let n = n as f64;
-    st.policy_loss /= n;
-    st.entropy /= n;
-    st.approx_kl /= n;
-    st.clipfrac /= n;
-    (st.policy_loss - ent_coef as f64 * st.entropy, st)
+    st
 }
 
-/// The critic's clipped value loss `0.5 * mean(max((v - R)^2, (v_clip - R)^2))` over the
-/// values in `tape.out` (`[t][1][b]`), and its gradient into `tape.dout`.
-pub fn critic_loss(batch: &Batch, tg: &Targets, clip: f32, tape: &mut Tape) -> f64 {
+/// The actor's objective `policy_loss - ent_coef * entropy` from the means of its parts.
+pub fn actor_objective(stats: &ActorStats, ent_coef: f32) -> f64 {
+    stats.policy_loss - ent_coef as f64 * stats.entropy
+}
+
+/// The critic's clipped value loss `0.5 * mean(max((v - R)^2, (v_clip - R)^2))` (the mean
+/// over `cells` valid cells: this batch's, or the whole update's when `batch` is one chunk of
+/// it) over the values in `tape.out` (`[t][1][b]`), and its gradient into `tape.dout`.
+/// Returns the sum of `max(..)` over this batch's cells ([`critic_objective`] finishes it).
+pub fn critic_loss(batch: &Batch, tg: &Targets, clip: f32, cells: usize, tape: &mut Tape) -> f64 {
     let b = batch.b;
-    let n = batch.cells().max(1) as f32;
+    let n = cells.max(1) as f32;
     sized(&mut tape.dout, batch.t * b);
     let mut total = 0.0f64;
     for s in 0..batch.t {
@@ -629,5 +686,11 @@ pub fn critic_loss(batch: &Batch, tg: &Targets, clip: f32, tape: &mut Tape) -> f
             tape.dout[c] = 0.5 * dmax / n;
         }
     }
-    0.5 * total / n as f64
+    total
+}
+
+/// The critic's loss, `0.5 * sum / cells`, from the sum [`critic_loss`] returns (summed over
+/// the chunks of an update).
+pub fn critic_objective(sum: f64, cells: usize) -> f64 {
+    0.5 * sum / cells.max(1) as f32 as f64
 }

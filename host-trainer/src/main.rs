@@ -200,6 +200,10 @@ struct BenchArgs {
     /// Print the figures as JSON.
     #[arg(long)]
     json: bool,
+    /// Threads of the PPO update [default: this machine's cores]; several (`1,2`) time the
+    /// update with each, side by side in every round, and give the speed-up.
+    #[arg(long, value_delimiter = ',', value_parser = at_least_one())]
+    threads: Vec<usize>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -213,9 +217,13 @@ struct TrainArgs {
     /// Several seeds, one run each into OUT/seed-{s}: `0..5` (0 to 4), `0..=4`, or `0,3,7`.
     #[arg(long)]
     seeds: Option<String>,
-    /// With `--seeds`: runs at a time (each on its own core).
+    /// With `--seeds`: runs at a time.
     #[arg(long, default_value_t = 1, requires = "seeds", value_parser = at_least_one())]
     jobs: usize,
+    /// Threads of each run's PPO update [default: this machine's cores, shared out among
+    /// the --jobs]. The results are the same, bit for bit, for any number.
+    #[arg(long, value_parser = at_least_one())]
+    threads: Option<usize>,
     /// The algorithm: ISA, or the IPPO baseline (the same learner on the team reward alone).
     #[arg(long, value_enum)]
     algo: Option<Algo>,
@@ -434,6 +442,10 @@ fn run_train(args: TrainArgs) -> Result<()> {
         out: out.clone(),
         progress: !args.no_progress,
         shared_bars: None,
+        threads: args.threads.unwrap_or_else(|| {
+            let jobs = seeds.as_ref().map_or(1, |s| args.jobs.clamp(1, s.len()));
+            train::default_threads(jobs)
+        }),
     };
     let checkpoints = train::Checkpoints {
         every: args.checkpoint_every,
@@ -539,7 +551,11 @@ fn print_summary(s: &train::Summary, algo: Algo) -> Result<()> {
 fn run_bench(args: BenchArgs) -> Result<()> {
     let flags = config::Overrides::default();
     let config = config::resolve(args.task, None, args.config.as_deref(), &flags)?;
-    let r = train::bench(args.task, args.seed, &config, args.repeats)?;
+    let threads = match args.threads.is_empty() {
+        true => vec![train::default_threads(1)],
+        false => args.threads.clone(),
+    };
+    let r = train::bench(args.task, args.seed, &config, args.repeats, &threads)?;
     if args.json {
         say!("{}", serde_json::to_string_pretty(&r)?);
         return Ok(());
@@ -558,12 +574,22 @@ fn run_bench(args: BenchArgs) -> Result<()> {
         r.rollout_batch_steps,
         r.rollout_batch_seconds * 1e3
     );
-    say!(
-        "  PPO update:    {} episodes x {} epochs in {:.1} ms",
-        config.buffer_episodes,
-        config.update_epochs,
-        r.update_seconds * 1e3
-    );
+    for (k, n) in r.threads.iter().enumerate() {
+        say!(
+            "  PPO update:    {} episodes ({} cells) x {} epochs on {n} thread{} in {:.1} ms: \
+             {:.1} GFLOP/s{}",
+            config.buffer_episodes,
+            r.update_cells,
+            config.update_epochs,
+            if *n == 1 { "" } else { "s" },
+            r.update_ms_by_threads[k],
+            r.update_gflops * r.speedup_by_threads[k],
+            match k {
+                0 => String::new(),
+                _ => format!(", {:.2}x the first", r.speedup_by_threads[k]),
+            }
+        );
+    }
     say!(
         "  => {:.0} env steps/s: {} steps in about {:.1} min",
         r.steps_per_second,

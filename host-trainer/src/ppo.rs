@@ -20,8 +20,7 @@ use std::borrow::Borrow;
 use std::sync::{Arc, Mutex};
 
 use crate::adam::Adam;
-use crate::fused::{objective, Loss, UpdateBatch, Workspace};
-use crate::kernel::{Batch, Targets};
+use crate::fused::{objective, CellTargets, Loss, UpdateBatch, Workspace};
 use crate::net::{NetShape, RecurrentNet};
 
 // ---------------------------------------------------------------------------------------------
@@ -214,6 +213,10 @@ pub struct PpoParams {
     pub max_grad_norm: f64,
     /// Full-batch epochs.
     pub update_epochs: usize,
+    /// Threads sharing each epoch's forward and backward passes (at least 1). Not a
+    /// hyperparameter: the update's result is the same, bit for bit, for any number
+    /// ([`crate::fused::UpdateBatch`]).
+    pub threads: usize,
 }
 
 /// One agent's stretch of an episode, as the update consumes it.
@@ -434,14 +437,9 @@ impl Learner {
             .update_data
             .take()
             .and_then(|d| Arc::try_unwrap(d).ok())
-            .unwrap_or_else(|| UpdateBatch {
-                batch: Batch::empty(input),
-                targets: Targets::default(),
-            });
-        data.batch
-            .refill(input, &inputs)
+            .unwrap_or_else(|| UpdateBatch::empty(input));
+        data.refill(input, a_n, &inputs)
             .map_err(crate::Error::Message)?;
-        let batch = &data.batch;
         // GAE per sequence, then advantages normalised over every real step.
         let mut advantages: Vec<Vec<f32>> = Vec::with_capacity(order.len());
         let mut returns: Vec<Vec<f32>> = Vec::with_capacity(order.len());
@@ -467,23 +465,20 @@ impl Learner {
         let flat_ret: Vec<f32> = returns.iter().flatten().copied().collect();
         self.value_norm.update(&flat_ret);
 
-        // Scatter into the kernel's `[t][b]` layout; targets and the clip's reference values
-        // in the current normalised units.
-        let (b, cells) = (batch.b, batch.b * batch.t);
-        let tg = &mut data.targets;
-        tg.resize(cells, a_n);
+        // Into the chunks' `[t][b]` layout; targets and the clip's reference values in the
+        // current normalised units.
         let mut at = 0;
         for (k, s) in order.iter().enumerate() {
             for t in 0..s.len() {
-                let c = batch.cell(t, k);
-                tg.actions[c] = s.actions[t];
-                for a in 0..a_n {
-                    tg.avail[(t * a_n + a) * b + k] = s.avail[t * a_n + a];
-                }
-                tg.old_log_prob[c] = s.log_probs[t];
-                tg.advantages[c] = flat_adv[at];
-                tg.old_values[c] = self.value_norm.normalize(s.values[t]);
-                tg.returns[c] = self.value_norm.normalize(flat_ret[at]);
+                let cell = CellTargets {
+                    action: s.actions[t],
+                    avail: &s.avail[t * a_n..(t + 1) * a_n],
+                    old_log_prob: s.log_probs[t],
+                    advantage: flat_adv[at],
+                    old_value: self.value_norm.normalize(s.values[t]),
+                    ret: self.value_norm.normalize(flat_ret[at]),
+                };
+                data.set(k, t, cell).map_err(crate::Error::Message)?;
                 at += 1;
             }
         }
@@ -505,6 +500,7 @@ impl Learner {
                 actor_loss,
                 &data,
                 &self.actor_work,
+                p.threads,
             )?;
             let lc = objective(
                 &self.critic.flat_parameters()?,
@@ -512,6 +508,7 @@ impl Learner {
                 critic_loss,
                 &data,
                 &self.critic_work,
+                p.threads,
             )?;
             let (actor, value_loss) = {
                 let a = lock(&self.actor_work)?;

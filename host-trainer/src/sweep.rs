@@ -443,7 +443,7 @@ pub fn run_state(dir: &Path, active: Option<&[String]>) -> RunState {
 
 /// The training options and checkpoints of `run` in the sweep folder `dir`: it resumes when
 /// its directory holds a checkpoint.
-fn job(run: &SweepRun, dir: &Path, checkpoint_every: usize, progress: bool) -> Job {
+fn job(run: &SweepRun, dir: &Path, checkpoint_every: usize, progress: bool, threads: usize) -> Job {
     let out = run.dir(dir);
     let ck = Checkpoints {
         every: checkpoint_every,
@@ -459,6 +459,7 @@ fn job(run: &SweepRun, dir: &Path, checkpoint_every: usize, progress: bool) -> J
             out,
             progress,
             shared_bars: None,
+            threads,
         },
         ck,
     }
@@ -495,13 +496,15 @@ pub fn pending(plan: &Plan, dir: &Path, active: Option<&[String]>) -> (Vec<usize
 /// The outcome of [`run_local`]: each trained run's name and result.
 pub type Outcomes = Vec<(String, Result<train::Summary>)>;
 
-/// Trains the runs of `plan` that are not done, `jobs` at a time, in the sweep folder `dir`;
+/// Trains the runs of `plan` that are not done, `jobs` at a time (each update on `threads`
+/// threads), in the sweep folder `dir`;
 /// returns each trained run's name and outcome, and the runs left to other processes (or
 /// to the sweep's Slurm jobs: a sweep that has submitted jobs needs `squeue` to run here).
 pub fn run_local(
     plan: &Plan,
     dir: &Path,
     jobs: usize,
+    threads: usize,
     checkpoint_every: usize,
     progress: bool,
 ) -> Result<(Outcomes, Vec<String>)> {
@@ -509,7 +512,7 @@ pub fn run_local(
     let (todo, notes) = slurm::to_train(plan, dir, true)?;
     let runs: Vec<Job> = todo
         .iter()
-        .map(|&k| job(&plan.runs[k], dir, checkpoint_every, progress))
+        .map(|&k| job(&plan.runs[k], dir, checkpoint_every, progress, threads))
         .collect();
     let hint = format!(
         "`isa sweep {} --local --out {}` continues it",
@@ -530,6 +533,7 @@ pub fn run_element(
     dir: &Path,
     index: usize,
     checkpoint_every: usize,
+    threads: usize,
 ) -> Result<(String, RunState)> {
     let plan = Plan::of_folder(dir)?;
     let Some(run) = plan.runs.get(index) else {
@@ -544,7 +548,7 @@ pub fn run_element(
     if let s @ RunState::Done { .. } = run_state(&out, None) {
         return Ok((run.name(), s));
     }
-    let j = job(run, dir, checkpoint_every, false);
+    let j = job(run, dir, checkpoint_every, false, threads);
     if j.ck.resume {
         println!(
             "{}: resuming from {}",

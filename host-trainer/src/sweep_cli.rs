@@ -23,9 +23,13 @@ pub struct SweepArgs {
     /// Run here, `--jobs` runs at a time.
     #[arg(long, conflicts_with = "slurm")]
     local: bool,
-    /// Runs at a time with `--local` (each on its own core).
+    /// Runs at a time with `--local`.
     #[arg(long, default_value_t = 1, requires = "local", value_parser = crate::at_least_one())]
     jobs: usize,
+    /// Threads of each run's PPO update [default: with `--local`, this machine's cores shared
+    /// out among the --jobs; with `--slurm`, --cpus-per-task]. Results do not depend on it.
+    #[arg(long, value_parser = crate::at_least_one())]
+    threads: Option<usize>,
     /// Submit one Slurm job array (`sbatch`), one element per run still to train.
     #[arg(long)]
     slurm: bool,
@@ -66,6 +70,9 @@ enum SweepAction {
         /// Env steps between checkpoints.
         #[arg(long, default_value_t = train::DEFAULT_CHECKPOINT_EVERY)]
         checkpoint_every: usize,
+        /// Threads of the PPO update [default: this machine's cores].
+        #[arg(long, value_parser = crate::at_least_one())]
+        threads: Option<usize>,
     },
 }
 
@@ -140,9 +147,11 @@ pub fn run_sweep(args: SweepArgs) -> Result<()> {
             dir,
             index,
             checkpoint_every,
+            threads,
         }) => {
             crate::on_interrupt_checkpoint()?;
-            let (name, state) = sweep::run_element(&dir, index, checkpoint_every)?;
+            let threads = threads.unwrap_or_else(|| train::default_threads(1));
+            let (name, state) = sweep::run_element(&dir, index, checkpoint_every, threads)?;
             let (word, detail) = describe(&state);
             say!("{name}: {word} {detail}");
             return Ok(());
@@ -209,6 +218,8 @@ pub fn run_sweep(args: SweepArgs) -> Result<()> {
         &plan,
         &dir,
         args.jobs,
+        args.threads
+            .unwrap_or_else(|| train::default_threads(args.jobs)),
         args.checkpoint_every,
         !args.no_progress,
     )?;
@@ -235,6 +246,7 @@ pub fn run_sweep(args: SweepArgs) -> Result<()> {
 fn slurm_options(args: &SweepArgs) -> Result<SlurmOptions> {
     Ok(SlurmOptions {
         cpus_per_task: args.cpus_per_task,
+        threads: args.threads.unwrap_or(args.cpus_per_task),
         sbatch_args: args.sbatch_arg.clone(),
         checkpoint_every: args.checkpoint_every,
         isa: std::env::current_exe().context("finding the isa binary")?,

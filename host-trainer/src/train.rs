@@ -78,6 +78,16 @@ pub struct TrainOptions {
     pub progress: bool,
     /// Several runs at once ([`crate::seeds`]): their bars share the terminal, each labelled.
     pub shared_bars: Option<(MultiProgress, String)>,
+    /// Threads of each PPO update ([`crate::ppo::PpoParams::threads`]): the run's results are
+    /// the same, bit for bit, for any number.
+    pub threads: usize,
+}
+
+/// The threads each of `jobs` runs at a time gets by default: this machine's cores shared
+/// out (at least 1).
+pub fn default_threads(jobs: usize) -> usize {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    (cores / jobs.max(1)).max(1)
 }
 
 /// Runs Algorithm 1 and writes the run directory, with a checkpoint every
@@ -251,7 +261,10 @@ impl<'a> Run<'a> {
             cfg,
             scopes,
             features,
-            ppo: cfg.ppo_params(),
+            ppo: PpoParams {
+                threads: opts.threads.max(1),
+                ..cfg.ppo_params()
+            },
             start,
             steps,
             phase: match cfg.algo {

@@ -44,6 +44,7 @@ fn navigation(out: &Path, steps: usize) -> TrainOptions {
         out: out.to_path_buf(),
         progress: false,
         shared_bars: None,
+        threads: 1,
     }
 }
 
@@ -57,6 +58,7 @@ fn shooting(out: &Path, steps: usize) -> TrainOptions {
         out: out.to_path_buf(),
         progress: false,
         shared_bars: None,
+        threads: 1,
     }
 }
 

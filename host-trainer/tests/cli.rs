@@ -150,6 +150,8 @@ fn bad_flags_are_clear_errors() {
             vec!["render", "--task", "3m", "--out", "/nonexistent/dir/e.gif"],
             "creating /nonexistent/dir/e.gif: No such file or directory",
         ),
+        (vec!["train", "--threads", "0"], "0 is not in 1..=65536"),
+        (vec!["bench", "--threads", "1,0"], "0 is not in 1..=65536"),
         (
             vec!["train", "--resume", "/nonexistent/run"],
             "no checkpoint to resume: /nonexistent/run/checkpoint.safetensors does not exist",
@@ -272,6 +274,7 @@ fn an_ippo_run_is_evaluated_exported_and_drawn_by_default() {
         out: dir.clone(),
         progress: false,
         shared_bars: None,
+        threads: 1,
     })
     .unwrap();
     let run = dir.to_str().unwrap();

@@ -8,8 +8,10 @@ use std::sync::{Arc, Mutex};
 use anyhow::Result;
 use candle_core::{Device, Tensor, Var};
 use candle_nn::VarMap;
-use host_trainer::fused::{objective, Loss, UpdateBatch, Workspace};
-use host_trainer::kernel::{self, Batch, Dims, Tape, Targets};
+use host_trainer::fused::{
+    objective, CellTargets, Chunk, Loss, UpdateBatch, Workspace, CHUNK_SEQUENCES,
+};
+use host_trainer::kernel::{self, Batch, Dims, Tape};
 use host_trainer::net::{NetShape, RecurrentNet};
 
 mod reference;
@@ -67,7 +69,12 @@ struct Seq {
 }
 
 fn sequences(n_actions: usize, rng: &mut Rng) -> Vec<Seq> {
-    LENS.iter()
+    sequences_of(&LENS, n_actions, rng)
+}
+
+/// Test sequences of the lengths `lens`; the third holds no available action at all.
+fn sequences_of(lens: &[usize], n_actions: usize, rng: &mut Rng) -> Vec<Seq> {
+    lens.iter()
         .enumerate()
         .map(|(k, &len)| {
             let mut avail = vec![1.0f32; len * n_actions];
@@ -108,30 +115,29 @@ fn fused_batch(seqs: &[Seq], n_actions: usize) -> Result<Arc<UpdateBatch>> {
     let mut order: Vec<&Seq> = seqs.iter().collect();
     order.sort_by_key(|s| std::cmp::Reverse(s.actions.len()));
     let inputs: Vec<&[f32]> = order.iter().map(|s| s.inputs.as_slice()).collect();
-    let batch = Batch::new(INPUT, &inputs).map_err(anyhow::Error::msg)?;
-    let (b, cells) = (batch.b, batch.b * batch.t);
-    let mut tg = Targets {
-        actions: vec![0; cells],
-        avail: vec![1.0; cells * n_actions],
-        old_log_prob: vec![0.0; cells],
-        advantages: vec![0.0; cells],
-        old_values: vec![0.0; cells],
-        returns: vec![0.0; cells],
-    };
+    let mut data = UpdateBatch::empty(INPUT);
+    data.refill(INPUT, n_actions, &inputs)
+        .map_err(anyhow::Error::msg)?;
     for (k, s) in order.iter().enumerate() {
         for t in 0..s.actions.len() {
-            let c = batch.cell(t, k);
-            tg.actions[c] = s.actions[t];
-            for a in 0..n_actions {
-                tg.avail[(t * n_actions + a) * b + k] = s.avail[t * n_actions + a];
-            }
-            tg.old_log_prob[c] = s.old_logp[t];
-            tg.advantages[c] = s.adv[t];
-            tg.old_values[c] = s.old_v[t];
-            tg.returns[c] = s.ret[t];
+            let cell = CellTargets {
+                action: s.actions[t],
+                avail: &s.avail[t * n_actions..(t + 1) * n_actions],
+                old_log_prob: s.old_logp[t],
+                advantage: s.adv[t],
+                old_value: s.old_v[t],
+                ret: s.ret[t],
+            };
+            data.set(k, t, cell).map_err(anyhow::Error::msg)?;
         }
     }
-    Ok(Arc::new(UpdateBatch { batch, targets: tg }))
+    Ok(Arc::new(data))
+}
+
+/// The one chunk of a batch of at most [`CHUNK_SEQUENCES`] sequences.
+fn only_chunk(data: &UpdateBatch) -> &Chunk {
+    assert_eq!(data.chunks().len(), 1, "a batch of one chunk");
+    &data.chunks()[0]
 }
 
 /// Padded `(B, T, ..)` tensors for the reference, in the given order.
@@ -147,7 +153,8 @@ struct Padded {
 }
 
 fn padded(seqs: &[Seq], n_actions: usize) -> Result<Padded> {
-    let (b, t) = (seqs.len(), *LENS.iter().max().unwrap());
+    let t = seqs.iter().map(|s| s.actions.len()).max().unwrap_or(0);
+    let b = seqs.len();
     let cells = b * t;
     let mut x = vec![0.0f32; cells * INPUT];
     let mut actions = vec![0u32; cells];
@@ -249,7 +256,7 @@ fn actor_objective_matches_autograd_through_steps() -> Result<()> {
         clip: clip as f32,
         ent_coef: ent_coef as f32,
     };
-    let fused = objective(&net.flat_parameters()?, net.dims(), loss, &data, &work)?;
+    let fused = objective(&net.flat_parameters()?, net.dims(), loss, &data, &work, 1)?;
     let g_fused = fused.backward()?;
 
     let (r, f) = (reference.to_scalar::<f32>()?, fused.to_scalar::<f32>()?);
@@ -286,7 +293,7 @@ fn critic_objective_matches_autograd_through_steps() -> Result<()> {
     let data = fused_batch(&seqs, 3)?;
     let work = Arc::new(Mutex::new(Workspace::default()));
     let loss = Loss::Critic { clip: clip as f32 };
-    let fused = objective(&net.flat_parameters()?, net.dims(), loss, &data, &work)?;
+    let fused = objective(&net.flat_parameters()?, net.dims(), loss, &data, &work, 1)?;
     let g_fused = fused.backward()?;
     let (r, f) = (reference.to_scalar::<f32>()?, fused.to_scalar::<f32>()?);
     assert!(
@@ -302,16 +309,17 @@ fn kernel_outputs_match_the_stepwise_network() -> Result<()> {
     let mut rng = Rng::new(8);
     let seqs = sequences(3, &mut rng);
     let data = fused_batch(&seqs, 3)?;
+    let chunk = only_chunk(&data);
     let params = net.flat_parameters()?.to_vec1::<f32>()?;
     let mut tape = Tape::default();
-    kernel::forward(net.dims(), &params, &data.batch, &mut tape);
+    kernel::forward(net.dims(), &params, &chunk.batch, &mut tape);
     let reference = net
         .unroll_stepwise(&padded(&seqs, 3)?.x)?
         .to_vec3::<f32>()?;
     // The kernel's sequence k is the k-th longest (a stable sort).
     let mut order: Vec<usize> = (0..LENS.len()).collect();
     order.sort_by_key(|&k| std::cmp::Reverse(LENS[k]));
-    let b = data.batch.b;
+    let b = chunk.batch.b;
     for (k, &orig) in order.iter().enumerate() {
         for (t, want) in reference[orig].iter().take(LENS[orig]).enumerate() {
             for (o, &want) in want.iter().enumerate() {
@@ -333,6 +341,7 @@ fn portable_and_dispatched_passes_agree() -> Result<()> {
     let (_varmap, net) = network(3, "actor", 11)?;
     let seqs = sequences(3, &mut Rng::new(12));
     let data = fused_batch(&seqs, 3)?;
+    let chunk = only_chunk(&data);
     let (dims, params) = (net.dims(), net.flat_parameters()?.to_vec1::<f32>()?);
     let mut grads = Vec::new();
     let mut outs = Vec::new();
@@ -340,15 +349,15 @@ fn portable_and_dispatched_passes_agree() -> Result<()> {
         let mut tape = Tape::default();
         let mut grad = vec![0.0f32; dims.param_count()];
         if portable {
-            kernel::forward_portable(dims, &params, &data.batch, &mut tape);
+            kernel::forward_portable(dims, &params, &chunk.batch, &mut tape);
         } else {
-            kernel::forward(dims, &params, &data.batch, &mut tape);
+            kernel::forward(dims, &params, &chunk.batch, &mut tape);
         }
         tape.dout = tape.out.iter().map(|&y| y - 0.3).collect();
         if portable {
-            kernel::backward_portable(dims, &params, &data.batch, &mut tape, &mut grad);
+            kernel::backward_portable(dims, &params, &chunk.batch, &mut tape, &mut grad);
         } else {
-            kernel::backward(dims, &params, &data.batch, &mut tape, &mut grad);
+            kernel::backward(dims, &params, &chunk.batch, &mut tape, &mut grad);
         }
         outs.push(tape.out.clone());
         grads.push(grad);
@@ -471,8 +480,8 @@ fn a_reused_workspace_gives_what_a_fresh_one_gives() -> Result<()> {
     // Small then large (the large batch's first rows overlap the small one's later steps),
     // then small again.
     for data in [&small, &large, &small] {
-        let a = objective(&params, net.dims(), loss, data, &reused)?;
-        let b = objective(&params, net.dims(), loss, data, &Arc::default())?;
+        let a = objective(&params, net.dims(), loss, data, &reused, 1)?;
+        let b = objective(&params, net.dims(), loss, data, &Arc::default(), 1)?;
         assert_eq!(a.to_scalar::<f32>()?, b.to_scalar::<f32>()?);
         let (ga, gb) = (a.backward()?, b.backward()?);
         for (name, var) in varmap.data().lock().unwrap().iter() {
@@ -518,15 +527,17 @@ fn masked_actions_get_exactly_zero_gradient() -> Result<()> {
     let (_varmap, net) = network(4, "actor", 17)?;
     let seqs = sequences(4, &mut Rng::new(18));
     let data = fused_batch(&seqs, 4)?;
+    let chunk = only_chunk(&data);
     let params = net.flat_parameters()?.to_vec1::<f32>()?;
     let mut tape = Tape::default();
-    kernel::forward(net.dims(), &params, &data.batch, &mut tape);
-    kernel::actor_loss(&data.batch, 4, &data.targets, 0.2, 0.01, &mut tape);
-    let (b, mut masked) = (data.batch.b, 0);
-    for t in 0..data.batch.t {
-        for k in 0..data.batch.active[t] {
+    kernel::forward(net.dims(), &params, &chunk.batch, &mut tape);
+    let cells = chunk.batch.cells();
+    kernel::actor_loss(&chunk.batch, 4, &chunk.targets, 0.2, 0.01, cells, &mut tape);
+    let (b, mut masked) = (chunk.batch.b, 0);
+    for t in 0..chunk.batch.t {
+        for k in 0..chunk.batch.active[t] {
             let avail: Vec<f32> = (0..4)
-                .map(|a| data.targets.avail[(t * 4 + a) * b + k])
+                .map(|a| chunk.targets.avail[(t * 4 + a) * b + k])
                 .collect();
             if avail.iter().all(|&m| m == 0.0) {
                 continue; // the uniform fallback: every action has a gradient
@@ -556,10 +567,10 @@ fn objective_refuses_mismatched_shapes() -> Result<()> {
         clip: 0.2,
         ent_coef: 0.0,
     };
-    let err = objective(&net.flat_parameters()?, net.dims(), wrong, &data, &work).unwrap_err();
+    let err = objective(&net.flat_parameters()?, net.dims(), wrong, &data, &work, 1).unwrap_err();
     assert!(err.to_string().contains("4 actions"), "{err}");
     let critic = Loss::Critic { clip: 0.2 };
-    let err = objective(&net.flat_parameters()?, net.dims(), critic, &data, &work).unwrap_err();
+    let err = objective(&net.flat_parameters()?, net.dims(), critic, &data, &work, 1).unwrap_err();
     assert!(err.to_string().contains("1 output"), "{err}");
     let short = Dims {
         input: INPUT,
@@ -571,7 +582,7 @@ fn objective_refuses_mismatched_shapes() -> Result<()> {
         clip: 0.2,
         ent_coef: 0.0,
     };
-    let err = objective(&net.flat_parameters()?, short, ok, &data, &work).unwrap_err();
+    let err = objective(&net.flat_parameters()?, short, ok, &data, &work, 1).unwrap_err();
     assert!(err.to_string().contains("parameters given"), "{err}");
     Ok(())
 }
@@ -635,4 +646,203 @@ fn vectorised_exp_is_isa_cores_bit_for_bit() {
             "exp({x:e}): {a:e} vs {b:e}"
         );
     }
+}
+
+/// Gradients of every variable of `varmap` in `g`, in name order, as bits.
+fn gradient_bits(varmap: &VarMap, g: &candle_core::backprop::GradStore) -> Result<Vec<u32>> {
+    let data = varmap.data().lock().unwrap();
+    let mut names: Vec<&String> = data.keys().collect();
+    names.sort();
+    let mut bits = Vec::new();
+    for name in names {
+        let grad = g.get(data[name].as_tensor()).expect("a gradient");
+        bits.extend(
+            grad.flatten_all()?
+                .to_vec1::<f32>()?
+                .iter()
+                .map(|v| v.to_bits()),
+        );
+    }
+    Ok(bits)
+}
+
+/// A batch of several chunks: the loss is still the mean over every cell of the batch (the
+/// reference's), and its value and gradient are the same, bit for bit, on 1, 2, 3 or 5
+/// threads.
+#[test]
+fn a_batch_of_several_chunks_matches_autograd_on_any_number_of_threads() -> Result<()> {
+    let n_actions = 4;
+    let (varmap, net) = network(n_actions, "actor", 21)?;
+    let mut rng = Rng::new(22);
+    // 3 full chunks and a short one, of ragged lengths.
+    let lens: Vec<usize> = (0..3 * CHUNK_SEQUENCES + 5)
+        .map(|_| 1 + rng.below(9) as usize)
+        .collect();
+    let seqs = sequences_of(&lens, n_actions, &mut rng);
+    let data = fused_batch(&seqs, n_actions)?;
+    assert_eq!(data.chunks().len(), 4);
+    assert_eq!(data.sequences(), lens.len());
+    assert_eq!(data.cells(), lens.iter().sum::<usize>());
+    let (clip, ent_coef) = (0.2, 0.05);
+    let p = padded(&seqs, n_actions)?;
+    let cells = p.valid.elem_count();
+    let logits = net.unroll_stepwise(&p.x)?.reshape((cells, n_actions))?;
+    let log_probs = masked_log_softmax(&logits, &p.avail)?;
+    let new_logp = log_prob_of(&log_probs, &p.actions)?;
+    let ent = masked_mean(&entropy(&log_probs, &p.avail)?, &p.valid)?;
+    let pl = policy_loss(&new_logp, &p.old_logp, &p.adv, &p.valid, clip)?;
+    let reference = (&pl.loss - (&ent * ent_coef)?)?;
+    let g_ref = reference.backward()?;
+    let loss = Loss::Actor {
+        n_actions,
+        clip: clip as f32,
+        ent_coef: ent_coef as f32,
+    };
+    let mut first: Option<(u32, Vec<u32>, kernel::ActorStats)> = None;
+    for threads in [1, 2, 3, 5] {
+        let work = Arc::new(Mutex::new(Workspace::default()));
+        let fused = objective(
+            &net.flat_parameters()?,
+            net.dims(),
+            loss,
+            &data,
+            &work,
+            threads,
+        )?;
+        let g_fused = fused.backward()?;
+        let stats = work.lock().unwrap().actor;
+        let got = (
+            fused.to_scalar::<f32>()?.to_bits(),
+            gradient_bits(&varmap, &g_fused)?,
+            stats,
+        );
+        match &first {
+            None => {
+                let (r, f) = (reference.to_scalar::<f32>()?, fused.to_scalar::<f32>()?);
+                assert!((r - f).abs() < 1e-5, "loss {f}, reference {r}");
+                let clipfrac = stats.clipfrac as f32;
+                assert!((clipfrac - pl.clipfrac).abs() < 1e-6, "clipfrac {clipfrac}");
+                assert!((stats.entropy as f32 - ent.to_scalar::<f32>()?).abs() < 1e-5);
+                assert_same_gradients(&varmap, &g_ref, &g_fused)?;
+                first = Some(got);
+            }
+            Some(want) => assert!(got == *want, "{threads} threads give other bits than 1"),
+        }
+    }
+    // The critic's too.
+    let (varmap, net) = network(1, "critic", 23)?;
+    let mut first = None;
+    for threads in [1, 2, 3, 5] {
+        let work = Arc::new(Mutex::new(Workspace::default()));
+        let l = Loss::Critic { clip: 0.2 };
+        let fused = objective(
+            &net.flat_parameters()?,
+            net.dims(),
+            l,
+            &data,
+            &work,
+            threads,
+        )?;
+        let got = (
+            fused.to_scalar::<f32>()?.to_bits(),
+            gradient_bits(&varmap, &fused.backward()?)?,
+        );
+        match &first {
+            None => first = Some(got),
+            Some(want) => assert!(
+                got == *want,
+                "critic: {threads} threads give other bits than 1"
+            ),
+        }
+    }
+    Ok(())
+}
+
+/// The partition into chunks: consecutive runs of `CHUNK_SEQUENCES` sequences in the order
+/// given, each cell's targets in its sequence's chunk, and a bad cell refused.
+#[test]
+fn an_update_batch_cuts_its_sequences_into_consecutive_chunks() -> Result<()> {
+    let mut rng = Rng::new(24);
+    let lens: Vec<usize> = (0..CHUNK_SEQUENCES + 3).map(|k| 40 - k).collect();
+    let seqs = sequences_of(&lens, 3, &mut rng);
+    let data = fused_batch(&seqs, 3)?;
+    let sizes: Vec<usize> = data.chunks().iter().map(|c| c.batch.b).collect();
+    assert_eq!(sizes, [CHUNK_SEQUENCES, 3]);
+    // Sequence CHUNK_SEQUENCES + 1 (length 40 - 33 = 7) is the second chunk's second.
+    let second = &data.chunks()[1];
+    assert_eq!(second.batch.t, 40 - CHUNK_SEQUENCES);
+    let k = CHUNK_SEQUENCES + 1;
+    let c = second.batch.cell(2, 1);
+    assert_eq!(second.targets.actions[c], seqs[k].actions[2]);
+    assert_eq!(second.targets.advantages[c], seqs[k].adv[2]);
+    let mut data = Arc::try_unwrap(data).unwrap();
+    let avail = [1.0f32; 3];
+    let cell = CellTargets {
+        action: 0,
+        avail: &avail,
+        old_log_prob: 0.0,
+        advantage: 0.0,
+        old_value: 0.0,
+        ret: 0.0,
+    };
+    let err = data.set(k, 7, cell).unwrap_err();
+    assert!(err.contains("no step 7"), "{err}");
+    let err = data.set(lens.len(), 0, cell).unwrap_err();
+    assert!(err.contains("no cell"), "{err}");
+    let err = data
+        .set(
+            0,
+            0,
+            CellTargets {
+                avail: &avail[..2],
+                ..cell
+            },
+        )
+        .unwrap_err();
+    assert!(err.contains("2 availabilities"), "{err}");
+    Ok(())
+}
+
+/// The heavier lane's cells under a dealing.
+fn heaviest(cells: &[usize], lanes: &[usize], threads: usize) -> usize {
+    let mut load = vec![0; threads];
+    for (c, &l) in cells.iter().zip(lanes) {
+        assert!(l < threads, "lane {l} of {threads}");
+        load[l] += c;
+    }
+    load.into_iter().max().unwrap_or(0)
+}
+
+/// Two threads get the split of least imbalance (checked against every split of small
+/// random batches); more get every chunk a lane, longest first.
+#[test]
+fn chunks_are_dealt_out_by_their_cells() {
+    use host_trainer::fused::deal;
+    // A 3m batch's chunks: longest-first-to-the-lightest gives 2882 / 2431; the best split
+    // is {1896, 697} against the rest, 2593 / 2720.
+    let cells = [1896, 1184, 697, 550, 506, 480];
+    let lanes = deal(&cells, 2);
+    assert_eq!(heaviest(&cells, &lanes, 2), 2720);
+    assert_eq!(lanes[0], lanes[2]);
+    let mut rng = Rng::new(25);
+    for _ in 0..200 {
+        let k = 1 + rng.below(10) as usize;
+        let cells: Vec<usize> = (0..k).map(|_| rng.below(3000) as usize).collect();
+        let best = (0u32..1 << k)
+            .map(|mask| {
+                let lanes: Vec<usize> = (0..k).map(|i| (mask >> i & 1) as usize).collect();
+                heaviest(&cells, &lanes, 2)
+            })
+            .min()
+            .unwrap();
+        assert_eq!(heaviest(&cells, &deal(&cells, 2), 2), best, "{cells:?}");
+    }
+    let cells = [900, 100, 500, 500, 300];
+    let lanes = deal(&cells, 3);
+    assert_eq!(lanes, [0, 2, 1, 2, 1]);
+    assert_eq!(heaviest(&cells, &lanes, 3), 900);
+    // More threads than chunks: one chunk each; one thread: all on it.
+    assert_eq!(deal(&[5, 9], 4), [1, 0]);
+    assert_eq!(deal(&[5, 9, 1], 1), [0, 0, 0]);
+    assert!(deal(&[], 2).is_empty());
 }

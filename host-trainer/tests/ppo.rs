@@ -176,6 +176,7 @@ fn params() -> host_trainer::ppo::PpoParams {
         ent_coef: 0.001,
         max_grad_norm: 10.0,
         update_epochs: 2,
+        threads: 1,
     }
 }
 
@@ -204,5 +205,70 @@ fn a_nan_in_the_loss_stops_the_update() -> Result<()> {
         .unwrap_err()
         .to_string();
     assert!(err.contains("NaN") && err.contains("stopping"), "{err}");
+    Ok(())
+}
+
+/// Updates on 1, 2 and 3 threads leave the same weights, optimiser state and statistics, bit
+/// for bit, on a batch of several chunks.
+#[test]
+fn an_update_gives_the_same_bits_on_any_number_of_threads() -> Result<()> {
+    use host_trainer::ppo::Learner;
+    let mut rng = isa_core::rng::Rng::new(3);
+    // 80 sequences of ragged lengths: three chunks.
+    let seqs: Vec<host_trainer::ppo::Sequence> = (0..80)
+        .map(|k| {
+            let len = 1 + (k * 7) % 11;
+            host_trainer::ppo::Sequence {
+                inputs: (0..len * 4).map(|_| rng.next_f32() - 0.5).collect(),
+                actions: (0..len).map(|_| rng.below(3)).collect(),
+                avail: vec![1.0; len * 3],
+                log_probs: vec![-(3.0f32).ln(); len],
+                values: (0..len).map(|_| rng.next_f32()).collect(),
+                rewards: (0..len)
+                    .map(|_| (rng.next_f32() < 0.2) as u8 as f32)
+                    .collect(),
+                bootstrap: 0.5,
+                terminal: k % 3 == 0,
+            }
+        })
+        .collect();
+    let mut outcomes = Vec::new();
+    for threads in [1, 2, 3] {
+        let mut learner = Learner::new(4, 8, 3, 1e-2, 1e-5, &mut isa_core::rng::Rng::new(0))?;
+        let p = host_trainer::ppo::PpoParams {
+            threads,
+            ..params()
+        };
+        let mut stats = Vec::new();
+        for _ in 0..2 {
+            let s = learner.update(&seqs, &p)?;
+            stats.push(
+                [
+                    s.policy_loss,
+                    s.value_loss,
+                    s.entropy,
+                    s.approx_kl,
+                    s.clipfrac,
+                ]
+                .map(f32::to_bits),
+            );
+        }
+        let mut bits = Vec::new();
+        for vars in [&learner.actor_vars, &learner.critic_vars] {
+            let data = vars.data().lock().unwrap();
+            let mut names: Vec<&String> = data.keys().collect();
+            names.sort();
+            for name in names {
+                let v = data[name].as_tensor().flatten_all()?.to_vec1::<f32>()?;
+                bits.extend(v.iter().map(|x| x.to_bits()));
+            }
+        }
+        outcomes.push((threads, stats, bits));
+    }
+    let (_, stats, bits) = &outcomes[0];
+    for (threads, s, b) in &outcomes[1..] {
+        assert_eq!(s, stats, "{threads} threads: other statistics than 1");
+        assert!(b == bits, "{threads} threads: other weights than 1");
+    }
     Ok(())
 }

@@ -289,12 +289,17 @@ fn the_slurm_script_is_one_array_of_resuming_elements() {
             "--sbatch-arg=--partition=debug",
             "--checkpoint-every",
             "500",
+            "--cpus-per-task",
+            "4",
         ],
         None,
     );
     assert!(o.status.success(), "{}", text(&o));
     let t = text(&o);
     assert!(t.contains("#SBATCH --array=0-1\n"), "{t}");
+    // Each element's update runs on the CPUs it asks for.
+    assert!(t.contains("#SBATCH --cpus-per-task=4\n"), "{t}");
+    assert!(t.contains("--threads 4\n"), "{t}");
     assert!(
         t.contains("#SBATCH --requeue\n#SBATCH --partition=debug\n")
             || t.contains("#SBATCH --partition=debug\n"),

@@ -18,6 +18,7 @@ fn a_short_run_writes_its_directory() {
         out: dir.clone(),
         progress: false,
         shared_bars: None,
+        threads: 1,
     };
     let summary = train(&opts).unwrap();
     assert!(summary.env_steps >= 1_200);
@@ -61,6 +62,7 @@ fn a_budget_below_the_scope_phase_is_refused() {
         out: dir.clone(),
         progress: false,
         shared_bars: None,
+        threads: 1,
     };
     let err = train(&opts).unwrap_err().to_string();
     assert!(
@@ -84,6 +86,7 @@ fn a_failing_run_leaves_its_metrics_goals_and_a_summary_naming_the_error() {
         out: dir.clone(),
         progress: false,
         shared_bars: None,
+        threads: 1,
     };
     let err = format!("{:#}", train(&opts).unwrap_err());
     assert!(err.contains("visit counter"), "{err}");
@@ -100,8 +103,13 @@ fn a_failing_run_leaves_its_metrics_goals_and_a_summary_naming_the_error() {
 fn bench_times_a_rollout_batch_and_an_update() {
     let cfg =
         host_trainer::config::ValidConfig::new(tiny(TaskName::Navigation, 2, 100_000)).unwrap();
-    let r = host_trainer::train::bench(TaskName::Navigation, 0, &cfg, 3).unwrap();
+    let r = host_trainer::train::bench(TaskName::Navigation, 0, &cfg, 3, &[1, 2]).unwrap();
     assert_eq!((r.task.as_str(), r.agents, r.repeats), ("navigation", 2, 3));
+    assert_eq!(r.threads, [1, 2]);
+    assert_eq!(r.update_ms_by_threads.len(), 2);
+    assert_eq!(r.speedup_by_threads[0], 1.0);
+    assert_eq!(r.update_ms, r.update_ms_by_threads[0]);
+    assert!(r.update_cells >= 2 && r.update_gflops > 0.0, "{r:?}");
     // A rollout batch is episodes_per_update (2) episodes, stepped 2 environments at a time:
     // at least 2 steps, at most 2 episodes beyond, each at most 60 steps.
     assert!(
@@ -111,8 +119,10 @@ fn bench_times_a_rollout_batch_and_an_update() {
     );
     assert!(r.rollout_batch_seconds > 0.0 && r.update_seconds > 0.0);
     assert!(r.steps_per_second.is_finite() && r.steps_per_second > 0.0);
-    let err = host_trainer::train::bench(TaskName::Navigation, 0, &cfg, 0).unwrap_err();
+    let err = host_trainer::train::bench(TaskName::Navigation, 0, &cfg, 0, &[1]).unwrap_err();
     assert!(err.to_string().contains("--repeats"), "{err}");
+    let err = host_trainer::train::bench(TaskName::Navigation, 0, &cfg, 1, &[0]).unwrap_err();
+    assert!(err.to_string().contains("thread"), "{err}");
 }
 
 #[test]
@@ -135,6 +145,7 @@ fn the_ippo_baseline_and_the_unscoped_ablation_skip_the_scope_phase() {
             out: dir.clone(),
             progress: false,
             shared_bars: None,
+            threads: 1,
         };
         let summary = train(&opts).unwrap();
         assert!(summary.env_steps >= 900);
@@ -202,6 +213,7 @@ fn several_seeds_go_into_one_folder() {
         out: dir.clone(),
         progress: false,
         shared_bars: None,
+        threads: 1,
     };
     let outcomes = host_trainer::seeds::run(
         &opts,
@@ -263,10 +275,63 @@ fn every_builtin_task_trains() {
             out: dir.clone(),
             progress: false,
             shared_bars: None,
+            threads: 1,
         };
         let s = train(&opts).unwrap_or_else(|e| panic!("{}: {e:#}", task.name()));
         assert!(s.env_steps >= opts.config.total_steps, "{}", task.name());
         assert!(dir.join("summary.json").exists());
         std::fs::remove_dir_all(&dir).ok();
+    }
+}
+
+/// A run's metrics (without the wall-clock `sps` column), goals and policies, the same bit for
+/// bit on 1, 2 and 3 update threads, with update batches of several chunks.
+#[test]
+fn a_run_is_the_same_on_any_number_of_update_threads() {
+    let mut cfg = tiny(TaskName::Navigation, 4, 1_500);
+    // 24 episodes of 4 agents: 96 sequences, three chunks of the update's partition.
+    cfg.buffer_episodes = 24;
+    cfg.episodes_per_update = 8;
+    cfg.num_envs = 4;
+    // (threads, metrics rows, the exploration policy's file, goals.json)
+    type Outputs = (usize, Vec<String>, Vec<u8>, Vec<u8>);
+    let mut seen: Vec<Outputs> = Vec::new();
+    for threads in [1, 2, 3] {
+        let dir = std::env::temp_dir().join(format!(
+            "isa-train-threads-{threads}-{}",
+            std::process::id()
+        ));
+        let opts = TrainOptions {
+            task: TaskName::Navigation,
+            seed: 4,
+            config: cfg.clone().try_into().unwrap(),
+            out: dir.clone(),
+            progress: false,
+            shared_bars: None,
+            threads,
+        };
+        train(&opts).unwrap();
+        let csv = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+        let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+        let sps = header.iter().position(|h| *h == "sps").unwrap();
+        let rows: Vec<String> = csv
+            .lines()
+            .map(|l| {
+                let mut cells: Vec<&str> = l.split(',').collect();
+                cells.remove(sps);
+                cells.join(",")
+            })
+            .collect();
+        assert!(rows.len() >= 3, "{csv}");
+        let policy = std::fs::read(dir.join(host_trainer::train::EXPLORE_POLICY)).unwrap();
+        let goals = std::fs::read(dir.join("goals.json")).unwrap();
+        seen.push((threads, rows, policy, goals));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+    let (_, rows, policy, goals) = &seen[0];
+    for (threads, r, p, g) in &seen[1..] {
+        assert_eq!(r, rows, "{threads} threads: other metrics than 1");
+        assert!(p == policy, "{threads} threads: another policy than 1");
+        assert!(g == goals, "{threads} threads: other goals than 1");
     }
 }

@@ -31,6 +31,8 @@ pub const JOBS: &str = "jobs.json";
 pub struct SlurmOptions {
     /// CPUs per element (`--cpus-per-task`).
     pub cpus_per_task: usize,
+    /// Threads of each element's PPO update (`isa sweep element --threads`).
+    pub threads: usize,
     /// More `#SBATCH` options, each as given (`--partition=debug`, `--time=2:00:00`).
     pub sbatch_args: Vec<String>,
     /// Env steps between checkpoints, passed to each element.
@@ -123,10 +125,12 @@ pub fn script(dir: &Path, indices: &[usize], o: &SlurmOptions) -> Result<String>
     );
     s += "export RAYON_NUM_THREADS=1\n";
     s += &format!(
-        "exec {} sweep element {} --index \"$SLURM_ARRAY_TASK_ID\" --checkpoint-every {}\n",
+        "exec {} sweep element {} --index \"$SLURM_ARRAY_TASK_ID\" --checkpoint-every {} \
+         --threads {}\n",
         quote(&o.isa.display().to_string()),
         quote(&dir.display().to_string()),
-        o.checkpoint_every
+        o.checkpoint_every,
+        o.threads.max(1)
     );
     Ok(s)
 }

@@ -14,6 +14,7 @@ use super::trainee::Trainee;
 use crate::config::ValidConfig;
 use crate::error::{bail, Result};
 use crate::input::Features;
+use crate::ppo::PpoParams;
 use crate::scope;
 use crate::task::{make_task, TaskName};
 
@@ -31,9 +32,23 @@ pub struct BenchReport {
     pub rollout_batch_seconds: f64,
     /// Env steps in a rollout batch.
     pub rollout_batch_steps: usize,
-    /// One PPO update on the `buffer_episodes` latest episodes, seconds.
+    /// One PPO update on the `buffer_episodes` latest episodes, seconds (on the first of
+    /// `threads`).
     pub update_seconds: f64,
-    /// Env steps per second of a round, rollout batch plus update.
+    /// The same in milliseconds.
+    pub update_ms: f64,
+    /// Valid (step, agent) cells in the update's batch, median.
+    pub update_cells: usize,
+    /// The matrix products' floating-point operations per second of the update
+    /// ([`crate::kernel::Dims::update_flops`] over its time), in GFLOP/s.
+    pub update_gflops: f64,
+    /// The thread counts measured, each round updating once with each (same batch).
+    pub threads: Vec<usize>,
+    /// The update's median time with each of `threads`, milliseconds.
+    pub update_ms_by_threads: Vec<f64>,
+    /// The first thread count's median update time over each one's (the first's is 1).
+    pub speedup_by_threads: Vec<f64>,
+    /// Env steps per second of a round, rollout batch plus update (on the first of `threads`).
     pub steps_per_second: f64,
 }
 
@@ -49,9 +64,20 @@ fn median(mut xs: Vec<f64>) -> f64 {
 /// Times the two halves of a training round with `cfg`'s settings: one rollout batch and one
 /// PPO update on a full buffer, `repeats` times each (after the scope phase and an untimed
 /// filling of the buffer). The policy is phase B's; phase C's input is wider by the goal.
-pub fn bench(task: TaskName, seed: u64, cfg: &ValidConfig, repeats: usize) -> Result<BenchReport> {
+/// With several `threads`, each round updates once on each count, in turn, on the same
+/// buffer: their times are measured side by side, under the same load.
+pub fn bench(
+    task: TaskName,
+    seed: u64,
+    cfg: &ValidConfig,
+    repeats: usize,
+    threads: &[usize],
+) -> Result<BenchReport> {
     if repeats == 0 {
         bail!("bench: --repeats must be at least 1");
+    }
+    if threads.is_empty() || threads.contains(&0) {
+        bail!("bench: give one or more thread counts, each at least 1 (--threads 1,2)");
     }
     let mut env = make_task(task, Some(cfg.agents))?;
     let (n, n_actions) = (env.n_agents(), env.n_actions());
@@ -81,7 +107,8 @@ pub fn bench(task: TaskName, seed: u64, cfg: &ValidConfig, repeats: usize) -> Re
         step(&mut trainee, &mut isa, &mut rng)?;
     }
     trainee.new_episodes = 0;
-    let (mut rollouts, mut sizes, mut updates) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut rollouts, mut sizes, mut cells) = (Vec::new(), Vec::new(), Vec::new());
+    let mut updates: Vec<Vec<f64>> = vec![Vec::new(); threads.len()];
     for _ in 0..repeats {
         let t = Instant::now();
         let mut taken = 0;
@@ -90,11 +117,19 @@ pub fn bench(task: TaskName, seed: u64, cfg: &ValidConfig, repeats: usize) -> Re
         }
         rollouts.push(t.elapsed().as_secs_f64());
         sizes.push(taken as f64);
-        let t = Instant::now();
-        trainee.maybe_update(&ppo, cfg)?;
-        updates.push(t.elapsed().as_secs_f64());
+        cells.push(trainee.buffered_steps() as f64);
+        for (k, &n) in threads.iter().enumerate() {
+            let ppo = PpoParams { threads: n, ..ppo };
+            let t = Instant::now();
+            trainee.update(&ppo)?;
+            updates[k].push(t.elapsed().as_secs_f64());
+        }
     }
-    let round: Vec<f64> = rollouts.iter().zip(&updates).map(|(r, u)| r + u).collect();
+    let round: Vec<f64> = rollouts
+        .iter()
+        .zip(&updates[0])
+        .map(|(r, u)| r + u)
+        .collect();
     let steps_per_second = median(
         sizes
             .iter()
@@ -102,13 +137,25 @@ pub fn bench(task: TaskName, seed: u64, cfg: &ValidConfig, repeats: usize) -> Re
             .map(|(s, t)| s / t.max(1e-12))
             .collect(),
     );
+    let by_threads: Vec<f64> = updates.into_iter().map(median).collect();
+    let update_cells = median(cells) as usize;
+    let flops = ppo.update_epochs as f64
+        * update_cells as f64
+        * (trainee.learner.actor.dims().update_flops()
+            + trainee.learner.critic.dims().update_flops()) as f64;
     Ok(BenchReport {
         task: task.name().to_string(),
         agents: n,
         repeats,
         rollout_batch_seconds: median(rollouts),
         rollout_batch_steps: median(sizes) as usize,
-        update_seconds: median(updates),
+        update_seconds: by_threads[0],
+        update_ms: by_threads[0] * 1e3,
+        update_cells,
+        update_gflops: flops / by_threads[0] / 1e9,
+        threads: threads.to_vec(),
+        speedup_by_threads: by_threads.iter().map(|t| by_threads[0] / t).collect(),
+        update_ms_by_threads: by_threads.iter().map(|t| t * 1e3).collect(),
         steps_per_second,
     })
 }

@@ -58,10 +58,21 @@ impl Trainee {
         if self.new_episodes < cfg.episodes_per_update {
             return Ok(false);
         }
+        self.update(p)?;
+        Ok(true)
+    }
+
+    /// One PPO update on every buffered episode.
+    pub(super) fn update(&mut self, p: &PpoParams) -> Result<()> {
         let seqs: Vec<&Sequence> = self.episodes.iter().flatten().collect();
         self.last = self.learner.update(&seqs, p)?;
         self.new_episodes = 0;
-        Ok(true)
+        Ok(())
+    }
+
+    /// The (step, agent) cells of the buffered episodes: what an update trains on.
+    pub(super) fn buffered_steps(&self) -> usize {
+        self.episodes.iter().flatten().map(Sequence::len).sum()
     }
 
     /// Puts the learner (`actor.*`, `critic.*`, `adam.m.*`, `adam.v.*`) and the episode

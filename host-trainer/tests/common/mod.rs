@@ -118,6 +118,7 @@ pub fn trained_run(task: TaskName, hidden: usize, steps: usize, tag: &str) -> Pa
         out: dir.clone(),
         progress: false,
         shared_bars: None,
+        threads: 1,
     };
     train(&opts).unwrap();
     dir
