@@ -83,6 +83,7 @@ fn params(epochs: usize) -> PpoParams {
         ent_coef: 0.001,
         max_grad_norm: 10.0,
         update_epochs: epochs,
+        chunk: 32,
         threads: 1,
     }
 }

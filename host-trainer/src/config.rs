@@ -73,6 +73,10 @@ impl Ablation {
     }
 }
 
+fn default_update_chunk() -> usize {
+    crate::fused::CHUNK_SEQUENCES
+}
+
 /// Every hyperparameter of an ISA run (CleanRL's names where it has one).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -117,6 +121,13 @@ pub struct TrainConfig {
     pub episodes_per_update: usize,
     /// PPO epochs per update (full batch).
     pub update_epochs: usize,
+    /// Sequences per chunk of an update's batch ([`crate::fused::UpdateBatch`]): the unit of
+    /// work its threads share. Smaller chunks let more threads share an update (3m's 192
+    /// sequences make 6 chunks of 32) at some cost on each; the partition sets the order of
+    /// the update's sums, so runs with different values differ in the last bits. Runs written
+    /// before it existed read as the default, 32.
+    #[serde(default = "default_update_chunk")]
+    pub update_chunk: usize,
     /// Discount.
     pub gamma: f32,
     /// GAE lambda.
@@ -177,6 +188,7 @@ impl TrainConfig {
             ent_coef: self.ent_coef,
             max_grad_norm: self.max_grad_norm,
             update_epochs: self.update_epochs,
+            chunk: self.update_chunk,
             threads: 1,
         }
     }
@@ -209,6 +221,7 @@ impl TrainConfig {
             buffer_episodes: 32,
             episodes_per_update: 8,
             update_epochs: 8,
+            update_chunk: crate::fused::CHUNK_SEQUENCES,
             gamma: 0.9,
             gae_lambda: 0.95,
             learning_rate: 5e-4,
@@ -317,6 +330,7 @@ impl TrainConfig {
             ("buffer_episodes", self.buffer_episodes),
             ("episodes_per_update", self.episodes_per_update),
             ("update_epochs", self.update_epochs),
+            ("update_chunk", self.update_chunk),
             ("test_interval", self.test_interval),
             ("test_episodes", self.test_episodes),
             ("total_steps", self.total_steps),

@@ -38,10 +38,14 @@ pub enum Loss {
     },
 }
 
-/// Sequences per chunk of an update's batch (see [`UpdateBatch`]).
+/// Sequences per chunk of an update's batch by default (see [`UpdateBatch`]; the config key
+/// `update_chunk`).
 ///
 /// A fixed number, not one derived from the thread count: the partition, and with it every
-/// sum the update computes, is the same however many threads share the chunks.
+/// sum the update computes, is the same however many threads share the chunks. Measured
+/// with `isa bench --task 3m` on one thread: chunks of 32 cost what one batch of 192 does,
+/// chunks of 16 about 1.15 times as much (the weight gradients are accumulated once per step
+/// and chunk).
 pub const CHUNK_SEQUENCES: usize = 32;
 
 /// One chunk of an update's batch: its sequences, longest first, and what the losses compare
@@ -57,19 +61,20 @@ pub struct Chunk {
 /// One update's batch, shared by every epoch and by both networks, cut into a fixed partition
 /// of chunks that threads evaluate side by side ([`objective`]).
 ///
-/// With `b` sequences given longest first, chunk `c` holds sequences `c * CHUNK_SEQUENCES ..
-/// (c + 1) * CHUNK_SEQUENCES` (the last one fewer): consecutive runs of the sorted order, so
+/// With `b` sequences given longest first and `n` sequences per chunk, chunk `c` holds
+/// sequences `c * n .. (c + 1) * n` (the last one fewer): consecutive runs of the sorted order, so
 /// that the sequences of a chunk have like lengths and few of its steps run on a handful of
 /// live sequences (chunks dealt out one sequence in `K` took about 1.5 times as long on one
 /// thread at 3m's shapes, each of them walking a long sequence's tail). The chunks' cells
 /// differ (the first holds the longest sequences): [`objective`] deals them out to threads
 /// by their cells. Each chunk's losses are means over the whole batch's cells, and every sum
 /// over chunks (the gradient, the losses' parts) runs in chunk order, so the result is the
-/// same, bit for bit, on any number of threads. A batch of at most `CHUNK_SEQUENCES`
-/// sequences is one chunk, computed as the whole batch always was.
+/// same, bit for bit, on any number of threads. A batch of at most `n` sequences is one
+/// chunk, computed as the whole batch always was.
 #[derive(Debug, Clone)]
 pub struct UpdateBatch {
     chunks: Vec<Chunk>,
+    per_chunk: usize,
     input: usize,
     n_actions: usize,
     sequences: usize,
@@ -98,6 +103,7 @@ impl UpdateBatch {
     pub fn empty(input: usize) -> Self {
         UpdateBatch {
             chunks: Vec::new(),
+            per_chunk: CHUNK_SEQUENCES,
             input,
             n_actions: 0,
             sequences: 0,
@@ -106,19 +112,24 @@ impl UpdateBatch {
     }
 
     /// Cuts `seqs` (each sequence's inputs, `len * input` values, given longest first) into
-    /// chunks, reusing this batch's buffers; every cell's targets are then written with
-    /// [`UpdateBatch::set`]. Errors on a ragged input or a wrong order (the batch is left
-    /// empty).
+    /// chunks of `per_chunk` sequences, reusing this batch's buffers; every cell's targets are
+    /// then written with [`UpdateBatch::set`]. Errors on a ragged input, a wrong order or a
+    /// chunk of no sequence (the batch is left empty).
     pub fn refill(
         &mut self,
         input: usize,
         n_actions: usize,
+        per_chunk: usize,
         seqs: &[&[f32]],
     ) -> Result<(), String> {
         (self.input, self.n_actions, self.sequences, self.cells) = (input, n_actions, 0, 0);
         // The whole batch is checked first, so that the chunks' own checks cannot fail.
         Batch::check(input, seqs)?;
-        let cs = CHUNK_SEQUENCES;
+        if per_chunk == 0 {
+            return Err("update batch: a chunk holds at least 1 sequence".into());
+        }
+        let cs = per_chunk;
+        self.per_chunk = cs;
         let k = seqs.len().div_ceil(cs);
         self.chunks.truncate(k);
         while self.chunks.len() < k {
@@ -127,7 +138,7 @@ impl UpdateBatch {
                 targets: Targets::default(),
             });
         }
-        let mut mine: Vec<&[f32]> = Vec::with_capacity(CHUNK_SEQUENCES);
+        let mut mine: Vec<&[f32]> = Vec::with_capacity(cs);
         for (c, chunk) in self.chunks.iter_mut().enumerate() {
             mine.clear();
             mine.extend(seqs.iter().skip(c * cs).take(cs));
@@ -153,7 +164,7 @@ impl UpdateBatch {
                 cell.avail.len()
             ));
         }
-        let cs = CHUNK_SEQUENCES;
+        let cs = self.per_chunk;
         let (chunk, q) = (&mut self.chunks[k / cs], k % cs);
         let (b, batch) = (chunk.batch.b, &chunk.batch);
         if t >= batch.t || batch.active[t] <= q {
@@ -191,6 +202,11 @@ impl UpdateBatch {
     pub fn cells(&self) -> usize {
         self.cells
     }
+
+    /// Valid cells of each chunk, in order.
+    pub fn chunk_cells(&self) -> Vec<usize> {
+        self.chunks.iter().map(|c| c.batch.cells()).collect()
+    }
 }
 
 /// One chunk's buffers and results in a network's [`Workspace`].
@@ -212,6 +228,9 @@ pub struct Workspace {
     pub loss: f64,
     /// The parts of the last actor loss.
     pub actor: ActorStats,
+    /// Wall time spent in the chunks' passes (the part threads share), summed over the
+    /// applications of the op since it was last reset.
+    pub pass_seconds: f64,
 }
 
 /// The lane (thread) of each chunk, given each chunk's cells: with two threads the split of
@@ -365,6 +384,7 @@ impl CustomOp1 for Objective {
         let cells = data.cells();
         w.chunks
             .resize_with(data.chunks().len(), ChunkWork::default);
+        let started = std::time::Instant::now();
         for_each_chunk(self.threads, data.chunks(), &mut w.chunks, |chunk, cw| {
             kernel::forward(dims, p, &chunk.batch, &mut cw.tape);
             match loss {
@@ -396,6 +416,7 @@ impl CustomOp1 for Objective {
             cw.grad.resize(p.len(), 0.0);
             kernel::backward(dims, p, &chunk.batch, &mut cw.tape, &mut cw.grad);
         });
+        w.pass_seconds += started.elapsed().as_secs_f64();
         // The reduction, in the chunks' fixed order.
         w.grad.clear();
         w.grad.resize(p.len(), 0.0);

@@ -591,6 +591,19 @@ fn run_bench(args: BenchArgs) -> Result<()> {
         );
     }
     say!(
+        "  {} chunks of {} sequences ({} cells); {:.1}% of the update in their passes: on 2 / 4 \
+         / 16 / 64 threads at most {}",
+        r.chunk_cells.len(),
+        config.update_chunk,
+        r.update_cells,
+        100.0 * r.parallel_fraction,
+        r.projected_speedup
+            .iter()
+            .map(|(_, s)| format!("{s:.2}x"))
+            .collect::<Vec<_>>()
+            .join(" / ")
+    );
+    say!(
         "  => {:.0} env steps/s: {} steps in about {:.1} min",
         r.steps_per_second,
         config.total_steps,

@@ -213,6 +213,8 @@ pub struct PpoParams {
     pub max_grad_norm: f64,
     /// Full-batch epochs.
     pub update_epochs: usize,
+    /// Sequences per chunk of the update's batch ([`crate::fused::UpdateBatch`]; at least 1).
+    pub chunk: usize,
     /// Threads sharing each epoch's forward and backward passes (at least 1). Not a
     /// hyperparameter: the update's result is the same, bit for bit, for any number
     /// ([`crate::fused::UpdateBatch`]).
@@ -438,7 +440,7 @@ impl Learner {
             .take()
             .and_then(|d| Arc::try_unwrap(d).ok())
             .unwrap_or_else(|| UpdateBatch::empty(input));
-        data.refill(input, a_n, &inputs)
+        data.refill(input, a_n, p.chunk, &inputs)
             .map_err(crate::Error::Message)?;
         // GAE per sequence, then advantages normalised over every real step.
         let mut advantages: Vec<Vec<f32>> = Vec::with_capacity(order.len());
@@ -493,6 +495,8 @@ impl Learner {
         };
 
         let mut stats = UpdateStats::default();
+        lock(&self.actor_work)?.pass_seconds = 0.0;
+        lock(&self.critic_work)?.pass_seconds = 0.0;
         for _ in 0..p.update_epochs {
             let la = objective(
                 &self.actor.flat_parameters()?,
@@ -538,6 +542,17 @@ impl Learner {
         }
         self.update_data = Some(data);
         Ok(stats)
+    }
+
+    /// Of the last update: the wall time of the chunks' passes (the part its threads share),
+    /// both networks and every epoch, and each chunk's cells.
+    pub fn last_update_passes(&self) -> Result<(f64, Vec<usize>)> {
+        let seconds = lock(&self.actor_work)?.pass_seconds + lock(&self.critic_work)?.pass_seconds;
+        let cells = self
+            .update_data
+            .as_ref()
+            .map_or_else(Vec::new, |d| d.chunk_cells());
+        Ok((seconds, cells))
     }
 }
 

@@ -47,6 +47,9 @@ fn unknown_keys_and_wrong_types_are_named() {
     assert!(format!("{err:#}").contains("gamma"));
     let err = base.overlay("update_epochs = 0\n").unwrap_err();
     assert!(format!("{err:#}").contains("update_epochs"));
+    let err = base.overlay("update_chunk = 0\n").unwrap_err();
+    assert!(format!("{err:#}").contains("`update_chunk` must be at least 1"));
+    assert_eq!(base.overlay("update_chunk = 8\n").unwrap().update_chunk, 8);
     assert!(base.overlay("this is not toml").is_err());
 }
 
@@ -104,4 +107,21 @@ fn a_run_configuration_is_laid_from_its_layers_and_checked_once() {
     };
     assert!(host_trainer::config::ValidConfig::new(bad).is_err());
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A configuration written before `update_chunk` existed (every recorded run's) reads with
+/// the default partition, 32 sequences a chunk.
+#[test]
+fn a_configuration_without_update_chunk_reads_as_the_default() {
+    let preset = TrainConfig::preset(TaskName::M3);
+    let text = toml::to_string(&preset).unwrap();
+    let old: String = text
+        .lines()
+        .filter(|l| !l.starts_with("update_chunk"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    assert_ne!(old, text);
+    let back: TrainConfig = toml::from_str(&old).unwrap();
+    assert_eq!(back, preset);
+    assert_eq!(back.update_chunk, 32);
 }

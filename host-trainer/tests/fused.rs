@@ -116,7 +116,7 @@ fn fused_batch(seqs: &[Seq], n_actions: usize) -> Result<Arc<UpdateBatch>> {
     order.sort_by_key(|s| std::cmp::Reverse(s.actions.len()));
     let inputs: Vec<&[f32]> = order.iter().map(|s| s.inputs.as_slice()).collect();
     let mut data = UpdateBatch::empty(INPUT);
-    data.refill(INPUT, n_actions, &inputs)
+    data.refill(INPUT, n_actions, CHUNK_SEQUENCES, &inputs)
         .map_err(anyhow::Error::msg)?;
     for (k, s) in order.iter().enumerate() {
         for t in 0..s.actions.len() {

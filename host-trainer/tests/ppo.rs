@@ -176,6 +176,7 @@ fn params() -> host_trainer::ppo::PpoParams {
         ent_coef: 0.001,
         max_grad_norm: 10.0,
         update_epochs: 2,
+        chunk: 32,
         threads: 1,
     }
 }

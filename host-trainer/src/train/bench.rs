@@ -48,6 +48,16 @@ pub struct BenchReport {
     pub update_ms_by_threads: Vec<f64>,
     /// The first thread count's median update time over each one's (the first's is 1).
     pub speedup_by_threads: Vec<f64>,
+    /// Share of the update's time (on the first thread count) in the passes its threads share,
+    /// median: the parallel fraction `p` of Amdahl's law.
+    pub parallel_fraction: f64,
+    /// Valid cells of each chunk of the last update's batch (the units threads share).
+    pub chunk_cells: Vec<usize>,
+    /// The speed-up over one thread that `parallel_fraction` and the chunks allow on 2, 4,
+    /// 16 and 64 threads: `1 / ((1 - p) + p * heaviest / cells)`, where `heaviest` is the
+    /// cells of the busiest thread's chunks ([`crate::fused::deal`]). A bound from the
+    /// partition and the serial rest, not a measurement (memory bandwidth is not in it).
+    pub projected_speedup: Vec<(usize, f64)>,
     /// Env steps per second of a round, rollout batch plus update (on the first of `threads`).
     pub steps_per_second: f64,
 }
@@ -109,6 +119,7 @@ pub fn bench(
     trainee.new_episodes = 0;
     let (mut rollouts, mut sizes, mut cells) = (Vec::new(), Vec::new(), Vec::new());
     let mut updates: Vec<Vec<f64>> = vec![Vec::new(); threads.len()];
+    let mut fractions = Vec::new();
     for _ in 0..repeats {
         let t = Instant::now();
         let mut taken = 0;
@@ -122,7 +133,11 @@ pub fn bench(
             let ppo = PpoParams { threads: n, ..ppo };
             let t = Instant::now();
             trainee.update(&ppo)?;
-            updates[k].push(t.elapsed().as_secs_f64());
+            let seconds = t.elapsed().as_secs_f64();
+            updates[k].push(seconds);
+            if k == 0 {
+                fractions.push(trainee.learner.last_update_passes()?.0 / seconds);
+            }
         }
     }
     let round: Vec<f64> = rollouts
@@ -138,6 +153,21 @@ pub fn bench(
             .collect(),
     );
     let by_threads: Vec<f64> = updates.into_iter().map(median).collect();
+    let parallel_fraction = median(fractions);
+    let chunk_cells = trainee.learner.last_update_passes()?.1;
+    let total = chunk_cells.iter().sum::<usize>().max(1) as f64;
+    let projected_speedup = [2, 4, 16, 64]
+        .into_iter()
+        .map(|n| {
+            let mut load = vec![0usize; n];
+            for (c, lane) in chunk_cells.iter().zip(crate::fused::deal(&chunk_cells, n)) {
+                load[lane] += c;
+            }
+            let heaviest = load.into_iter().max().unwrap_or(0) as f64;
+            let p = parallel_fraction;
+            (n, 1.0 / ((1.0 - p) + p * heaviest / total))
+        })
+        .collect();
     let update_cells = median(cells) as usize;
     let flops = ppo.update_epochs as f64
         * update_cells as f64
@@ -156,6 +186,9 @@ pub fn bench(
         threads: threads.to_vec(),
         speedup_by_threads: by_threads.iter().map(|t| by_threads[0] / t).collect(),
         update_ms_by_threads: by_threads.iter().map(|t| t * 1e3).collect(),
+        parallel_fraction,
+        chunk_cells,
+        projected_speedup,
         steps_per_second,
     })
 }
