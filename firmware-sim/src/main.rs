@@ -3,8 +3,8 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::builder::{PossibleValuesParser, TypedValueParser};
 use clap::{Parser, Subcommand};
+use firmware_sim::cli::{policy_parser, task_parser};
 use firmware_sim::link::Faults;
 use firmware_sim::node::AnyFile;
 use firmware_sim::quantize::{agreement, quantize, HELD_OUT};
@@ -44,8 +44,7 @@ struct ScriptedArgs {
     #[arg(long, value_parser = task_parser(), default_value = "navigation")]
     task: TaskId,
     /// The policy: random, stand, attack-nearest, focus-fire (skirmish), greedy (grid).
-    #[arg(long, value_parser = PossibleValuesParser::new(ScriptedPolicy::ALL.map(ScriptedPolicy::name))
-        .map(|name| ScriptedPolicy::from_name(&name).unwrap_or(ScriptedPolicy::Random)))]
+    #[arg(long, value_parser = policy_parser())]
     policy: ScriptedPolicy,
     /// Episodes (at least 1).
     #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
@@ -108,12 +107,6 @@ struct TraceArgs {
     /// Output file.
     #[arg(long)]
     out: PathBuf,
-}
-
-/// `--task`: one of [`TaskId`]'s names (`navigation`, ..., `3m`, `2s_vs_1sc`).
-fn task_parser() -> impl TypedValueParser<Value = TaskId> {
-    PossibleValuesParser::new(TaskId::ALL.map(TaskId::name))
-        .map(|name| TaskId::from_name(&name).unwrap_or(TaskId::Navigation))
 }
 
 #[derive(clap::Args, Debug)]

@@ -7,18 +7,19 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use host_trainer::scope::{analyse, collect, ScopeConfig, Scoring};
-use host_trainer::task::{make_task, TaskName};
+use host_trainer::task::{make_task, TaskPresets};
+use isa_core::task::TaskId;
 
 fn scope_estimate(c: &mut Criterion) {
     let mut group = c.benchmark_group("scope");
     group.sample_size(10);
     for task in [
-        TaskName::Navigation,
-        TaskName::Unlock,
-        TaskName::Shooting,
-        TaskName::M3,
-        TaskName::S2Vs1Sc,
-        TaskName::M8,
+        TaskId::Navigation,
+        TaskId::Unlock,
+        TaskId::Shooting,
+        TaskId::M3,
+        TaskId::S2Vs1Sc,
+        TaskId::M8,
     ] {
         let preset = task.scope_preset();
         let cfg = ScopeConfig {

@@ -13,7 +13,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::ppo::PpoParams;
 use crate::scope::{ScopeConfig, Scoring};
-use crate::task::TaskName;
+use crate::task::TaskPresets;
+use isa_core::task::TaskId;
 
 /// Success states the goal buffer holds (the spec's 100).
 pub const GOAL_CAPACITY: usize = 100;
@@ -164,7 +165,7 @@ impl TrainConfig {
 
     /// The influence-scope phase's settings in a run of `task` with `agents` agents and
     /// `seed`.
-    pub fn scope_config(&self, task: TaskName, agents: usize, seed: u64) -> ScopeConfig {
+    pub fn scope_config(&self, task: TaskId, agents: usize, seed: u64) -> ScopeConfig {
         ScopeConfig {
             task,
             agents,
@@ -200,7 +201,7 @@ impl TrainConfig {
 
     /// The preset of `task` (the authors' configs, `hyperparameters.md`; 8m_vs_9m and
     /// 10m_vs_11m, which have none, take 8m's).
-    pub fn preset(task: TaskName) -> Self {
+    pub fn preset(task: TaskId) -> Self {
         let grid = TrainConfig {
             algo: Algo::Isa,
             ablation: Ablation::None,
@@ -253,17 +254,17 @@ impl TrainConfig {
             ..combat
         };
         match task {
-            TaskName::Navigation => TrainConfig {
+            TaskId::Navigation => TrainConfig {
                 alpha_1: 0.5,
                 ..grid
             },
-            TaskName::Unlock | TaskName::Shooting => grid,
-            TaskName::M3 | TaskName::S2Vs1Sc => TrainConfig {
+            TaskId::Unlock | TaskId::Shooting => grid,
+            TaskId::M3 | TaskId::S2Vs1Sc => TrainConfig {
                 hamming_lambda: 50.0,
                 team_reward_weight: 0.0,
                 ..combat
             },
-            TaskName::M8 | TaskName::M8Vs9M | TaskName::M10Vs11M => TrainConfig {
+            TaskId::M8 | TaskId::M8Vs9M | TaskId::M10Vs11M => TrainConfig {
                 hamming_lambda: 10.0,
                 team_reward_weight: 10.0,
                 learning_rate: 2e-4,
@@ -273,7 +274,7 @@ impl TrainConfig {
     }
 
     /// The preset of `task` with the keys of the TOML file `path` laid over it (checked).
-    pub fn from_file(task: TaskName, path: &Path) -> Result<Self> {
+    pub fn from_file(task: TaskId, path: &Path) -> Result<Self> {
         let cfg = Self::preset(task).merge_file(path)?;
         cfg.validate()
             .with_context(|| format!("in {}", path.display()))?;
@@ -438,8 +439,8 @@ pub struct Overrides {
 /// (`(its task, its configuration)`), else the task's preset; the keys of the TOML `file`
 /// (an unknown key or a wrong type is an error naming it); the `flags`.
 pub fn resolve(
-    task: TaskName,
-    checkpoint: Option<(TaskName, &TrainConfig)>,
+    task: TaskId,
+    checkpoint: Option<(TaskId, &TrainConfig)>,
     file: Option<&Path>,
     flags: &Overrides,
 ) -> Result<ValidConfig> {

@@ -18,10 +18,11 @@ use isa_core::policy::{encode, param_layout, PolicyHeader, PolicyKind, PAD};
 use serde_json::Value;
 
 use crate::config::Algo;
-use crate::task::{make_task, TaskName};
+use crate::task::make_task;
 use crate::train::{
     EXPLORE_BEST_POLICY, EXPLORE_POLICY, GOALS, GOALS_BEST, GOAL_BEST_POLICY, GOAL_POLICY,
 };
+use isa_core::task::TaskId;
 
 /// Which of a run's policies: the two at the end of their phases, or either at its best
 /// greedy test.
@@ -41,7 +42,7 @@ pub enum Which {
 #[derive(Debug, Clone)]
 pub struct RunScopes {
     /// The task.
-    pub task: TaskName,
+    pub task: TaskId,
     /// State length.
     pub state_dim: usize,
     /// D^c, ascending.
@@ -111,7 +112,7 @@ impl RunScopes {
             out.sort_unstable();
             Ok(out)
         };
-        let task = match v["config"]["task"].as_str().and_then(TaskName::from_name) {
+        let task = match v["config"]["task"].as_str().and_then(TaskId::from_name) {
             Some(task) => task,
             None => bail!(
                 "{}: unknown task {:?}",
@@ -360,7 +361,7 @@ pub fn export(run: &Path, which: Which) -> Result<(PolicyHeader, Vec<u8>)> {
     }
     let goals = read_goals(run, which, scopes.state_dim)?;
     let header = PolicyHeader {
-        task: scopes.task.id(),
+        task: scopes.task,
         kind,
         n_agents: n,
         n_actions: actions,

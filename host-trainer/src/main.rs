@@ -8,12 +8,14 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
+use firmware_sim::cli::task_parser;
 use host_trainer::config::{self, Ablation, Algo};
 use host_trainer::export;
 use host_trainer::scope::{self, ScopeConfig, Scoring};
-use host_trainer::task::{make_task, TaskName};
+use host_trainer::task::{make_task, TaskPresets};
 use host_trainer::train::{self, TrainOptions};
 use host_trainer::{heatmap, replay};
+use isa_core::task::TaskId;
 
 /// mimalloc keeps the trainer's many short-lived tensor buffers in process: with glibc's
 /// allocator each buffer above the mmap threshold costs fresh pages (about 15% of an update's
@@ -78,8 +80,8 @@ fn at_least_one() -> clap::builder::RangedU64ValueParser<usize> {
 #[derive(clap::Args, Debug)]
 struct RenderArgs {
     /// The skirmish scenario.
-    #[arg(long, value_enum, default_value_t = TaskName::M3)]
-    task: TaskName,
+    #[arg(long, value_parser = task_parser(), default_value_t = TaskId::M3)]
+    task: TaskId,
     /// A trained run whose saved policy plays (default: uniformly random available actions).
     #[arg(long)]
     run: Option<PathBuf>,
@@ -186,8 +188,8 @@ enum Quantize {
 #[derive(clap::Args, Debug)]
 struct BenchArgs {
     /// The task.
-    #[arg(long, value_enum, default_value_t = TaskName::Navigation)]
-    task: TaskName,
+    #[arg(long, value_parser = task_parser(), default_value_t = TaskId::Navigation)]
+    task: TaskId,
     /// Seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -209,8 +211,8 @@ struct BenchArgs {
 #[derive(clap::Args, Debug)]
 struct TrainArgs {
     /// The task [default: navigation; with --resume, the checkpoint's].
-    #[arg(long, value_enum)]
-    task: Option<TaskName>,
+    #[arg(long, value_parser = task_parser())]
+    task: Option<TaskId>,
     /// Seed of everything random in the run [default: 0; with --resume, the checkpoint's].
     #[arg(long, conflicts_with = "seeds")]
     seed: Option<u64>,
@@ -260,8 +262,8 @@ struct TrainArgs {
 #[derive(clap::Args, Debug)]
 struct ScopeArgs {
     /// The task.
-    #[arg(long, value_enum, default_value_t = TaskName::Navigation)]
-    task: TaskName,
+    #[arg(long, value_parser = task_parser(), default_value_t = TaskId::Navigation)]
+    task: TaskId,
     /// Number of agents (default: the paper's, 7 for navigation and unlock, 3 for shooting).
     #[arg(long)]
     agents: Option<usize>,
@@ -294,8 +296,8 @@ struct ScopeArgs {
 #[derive(clap::Args, Debug)]
 struct ReplayArgs {
     /// The task.
-    #[arg(long, value_enum)]
-    task: TaskName,
+    #[arg(long, value_parser = task_parser())]
+    task: TaskId,
     /// Number of agents (default: the paper's).
     #[arg(long)]
     agents: Option<usize>,
@@ -413,7 +415,7 @@ fn run_train(args: TrainArgs) -> Result<()> {
     let task = args
         .task
         .or(saved.as_ref().map(|s| s.task))
-        .unwrap_or(TaskName::Navigation);
+        .unwrap_or(TaskId::Navigation);
     let seed = args.seed.or(saved.as_ref().map(|s| s.seed)).unwrap_or(0);
     // A --config file is laid over the checkpoint's configuration when resuming (so that
     // keys agreeing with the checkpoint pass), else over the task's preset; the flags over

@@ -14,7 +14,7 @@ use crate::error::{bail, err, Context, Error, Result};
 use isa_core::env::MultiAgentEnv;
 use isa_core::rng::Rng;
 use isa_core::skirmish::{Skirmish, Unit};
-use isa_core::task::Task;
+use isa_core::task::{Task, TaskId};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use serde::Serialize;
@@ -23,13 +23,13 @@ use crate::eval::{greedy_actions, load};
 use crate::export::Which;
 use crate::heatmap::register_fonts;
 use crate::input::agent_input;
-use crate::task::{make_task, TaskName};
+use crate::task::make_task;
 
 /// What `isa render` is asked to draw.
 #[derive(Debug, Clone)]
 pub struct RenderOptions {
     /// The skirmish scenario.
-    pub task: TaskName,
+    pub task: TaskId,
     /// A trained run whose saved policy plays (random actions without one).
     pub run: Option<PathBuf>,
     /// Which of the run's policies.

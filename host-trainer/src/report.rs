@@ -34,8 +34,8 @@ use crate::config::TrainConfig;
 use crate::error::{bail, Context, Result};
 use crate::plot::{self, Curve};
 use crate::rliable::{self, Estimate, Scores, AGGREGATES};
-use crate::task::TaskName;
 use crate::tensorboard;
+use isa_core::task::TaskId;
 
 /// What `isa report` is asked.
 #[derive(Debug, Clone)]
@@ -58,7 +58,7 @@ pub struct ReportOptions {
 #[derive(Debug, Clone)]
 pub struct RunRecord {
     /// Its task (its folder's).
-    pub task: TaskName,
+    pub task: TaskId,
     /// Its method (its folder's: `isa`, `ippo`, `isa-no-eq4`, ...).
     pub method: String,
     /// Its seed.
@@ -105,7 +105,7 @@ pub fn read_sweep(dir: &Path) -> Result<Vec<RunRecord>> {
     let mut runs = Vec::new();
     let mut tasks_seen = 0;
     for task_dir in sorted_dirs(dir)? {
-        let Some(task) = file_name(&task_dir).and_then(|n| TaskName::from_name(&n)) else {
+        let Some(task) = file_name(&task_dir).and_then(|n| TaskId::from_name(&n)) else {
             continue;
         };
         tasks_seen += 1;
@@ -128,7 +128,7 @@ pub fn read_sweep(dir: &Path) -> Result<Vec<RunRecord>> {
         bail!(
             "{} holds no sweep: no folder named after a task ({}), each of METHOD/seed-S runs",
             dir.display(),
-            TaskName::ALL.map(|t| t.name()).join(", ")
+            TaskId::ALL.map(|t| t.name()).join(", ")
         );
     }
     runs.sort_by(|a, b| {
@@ -137,7 +137,7 @@ pub fn read_sweep(dir: &Path) -> Result<Vec<RunRecord>> {
     Ok(runs)
 }
 
-fn read_run(task: TaskName, method: &str, seed: u64, dir: &Path) -> Result<RunRecord> {
+fn read_run(task: TaskId, method: &str, seed: u64, dir: &Path) -> Result<RunRecord> {
     let rows = tensorboard::read_metrics(dir)?;
     let config = dir.join("config.toml");
     let budget = match fs::read_to_string(&config) {
@@ -205,7 +205,7 @@ pub struct Cell {
 #[derive(Debug, Clone)]
 pub struct Report {
     /// Per task (in name order), its methods' cells.
-    pub tasks: Vec<(TaskName, Vec<Cell>)>,
+    pub tasks: Vec<(TaskId, Vec<Cell>)>,
     /// Per method, the aggregate metrics over the tasks (rliable's order: median, IQM,
     /// mean, optimality gap), if they could be computed.
     pub aggregates: Vec<(String, Vec<Estimate>)>,
@@ -218,8 +218,7 @@ pub struct Report {
 /// Computes the report of `runs` (see the module's docs).
 pub fn analyse(runs: &[RunRecord], reps: usize, seed: u32) -> Result<Report> {
     let mut notes = Vec::new();
-    let mut by_task: BTreeMap<&str, (TaskName, BTreeMap<String, Vec<&RunRecord>>)> =
-        BTreeMap::new();
+    let mut by_task: BTreeMap<&str, (TaskId, BTreeMap<String, Vec<&RunRecord>>)> = BTreeMap::new();
     for r in runs {
         if let Some(t) = recorded_task(&r.dir).filter(|t| t != r.task.name()) {
             notes.push(format!(
@@ -313,13 +312,13 @@ type Aggregates = (
 /// rliable's aggregates over the tasks whose methods may be compared, when every method has
 /// the same tasks, the same number of finished runs on each, and one budget.
 fn aggregate(
-    tasks: &[(TaskName, Vec<Cell>)],
+    tasks: &[(TaskId, Vec<Cell>)],
     reps: usize,
     seed: u32,
     notes: &mut Vec<String>,
 ) -> Result<Aggregates> {
     // Tasks whose averaged cells share a budget.
-    let usable: Vec<&(TaskName, Vec<Cell>)> = tasks
+    let usable: Vec<&(TaskId, Vec<Cell>)> = tasks
         .iter()
         .filter(|(_, cells)| {
             let b: Vec<Option<usize>> = cells
@@ -587,7 +586,7 @@ pub fn marl_eval(runs: &[RunRecord]) -> Value {
 /// each test step, with the 95% bootstrap interval of the mean.
 fn curves(
     runs: &[RunRecord],
-    task: TaskName,
+    task: TaskId,
     cells: &[Cell],
     o: &ReportOptions,
 ) -> Result<Vec<plot::Band>> {

@@ -8,10 +8,11 @@
 use std::path::{Path, PathBuf};
 
 use isa_core::skirmish::{Scenario, Skirmish, SkirmishOptions};
-use isa_core::task::Task;
+use isa_core::task::{Task, TaskId};
 
 use crate::error::{bail, Context, Result};
-use crate::task::{make_task, TaskName};
+use crate::task::make_task;
+use firmware_sim::cli::task_parser;
 
 /// Reads and validates the scenario in `path`. An unreadable file is an error naming it; a
 /// bad text one naming the file and the line (`maps/duel.scn: line 3: unknown unit kind
@@ -27,8 +28,8 @@ pub fn read(path: &Path) -> Result<Scenario> {
 #[derive(clap::Args, Debug, Clone, Default, PartialEq)]
 pub struct TaskArgs {
     /// The task: a grid task or a built-in skirmish scenario.
-    #[arg(long, value_enum, conflicts_with = "scenario")]
-    pub task: Option<TaskName>,
+    #[arg(long, value_parser = task_parser(), conflicts_with = "scenario")]
+    pub task: Option<TaskId>,
     /// A skirmish scenario file (isa-core's text format, as `isa-core/scenarios/*.scn`)
     /// instead of a built-in task.
     #[arg(long, value_name = "FILE")]

@@ -17,7 +17,8 @@ use isa_core::rng::Rng;
 use isa_core::scope::{DimSet, Scopes};
 use serde::Serialize;
 
-use crate::task::{action_names, dim_names, make_task, TaskName};
+use crate::task::{action_names, dim_names, make_task};
+use isa_core::task::TaskId;
 
 /// Distinct contexts (fixed a_{-i} tuples) one agent's data may hold.
 pub const MAX_CONTEXTS: usize = 512;
@@ -82,7 +83,8 @@ pub use isa_core::mi::DEFAULT_MI_DELTA;
 #[derive(Clone, Debug, Serialize)]
 pub struct ScopeConfig {
     /// The task.
-    pub task: TaskName,
+    #[serde(serialize_with = "crate::task::serialize_name")]
+    pub task: TaskId,
     /// Number of agents.
     pub agents: usize,
     /// Seed of the random interaction.

@@ -13,11 +13,11 @@ use std::fmt::Write as _;
 use isa_core::env::MultiAgentEnv;
 use isa_core::scripted::{play_episode, Layout, ScriptedAgent, ScriptedPolicy};
 use isa_core::skirmish::Skirmish;
-use isa_core::task::Task;
+use isa_core::task::{Task, TaskId};
 use serde::Serialize;
 
 use crate::error::{bail, Result};
-use crate::task::{make_task, TaskName};
+use crate::task::make_task;
 
 /// The standard normal quantile of 0.975 (`scipy.stats.norm.ppf(0.975)`), the z of a
 /// two-sided 95% interval.
@@ -134,7 +134,7 @@ pub fn with_auto_acquire(task: Task, auto_acquire: Option<bool>) -> Result<Task>
 }
 
 /// The policies that play `task`, in [`ScriptedPolicy::ALL`]'s order.
-pub fn policies_for(task: TaskName) -> Vec<ScriptedPolicy> {
+pub fn policies_for(task: TaskId) -> Vec<ScriptedPolicy> {
     ScriptedPolicy::ALL
         .into_iter()
         .filter(|p| {
@@ -167,7 +167,7 @@ fn row(r: &ScriptedReport) -> String {
     )
 }
 
-/// The yardstick table (markdown): every built-in task, in [`TaskName::ALL`]'s order,
+/// The yardstick table (markdown): every built-in task, in [`TaskId::ALL`]'s order,
 /// against every policy that plays it, `episodes` episodes each from seed `seed`; a skirmish
 /// both with `auto_acquire` off (the presets') and on. What `isa scripted --all` prints.
 pub fn table(episodes: u64, seed: u64) -> Result<(String, Vec<ScriptedReport>)> {
@@ -178,7 +178,7 @@ pub fn table(episodes: u64, seed: u64) -> Result<(String, Vec<ScriptedReport>)> 
     );
     let _ = writeln!(out, "| --- | --- | --- | --- | --- | --- | --- |");
     let mut reports = Vec::new();
-    for task in TaskName::ALL {
+    for task in TaskId::ALL {
         let settings: &[Option<bool>] = if task.is_skirmish() {
             &[Some(false), Some(true)]
         } else {

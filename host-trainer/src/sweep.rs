@@ -34,8 +34,8 @@ use serde::{Deserialize, Serialize};
 use crate::config::{Ablation, Algo, TrainConfig, ValidConfig};
 use crate::error::{bail, err, Context, Result};
 use crate::seeds::{self, Job};
-use crate::task::TaskName;
 use crate::train::{self, Checkpoints, TrainOptions, CHECKPOINT, SUMMARY};
+use isa_core::task::TaskId;
 
 /// The copy of the sweep file in the sweep folder.
 pub const SWEEP_FILE: &str = "sweep.toml";
@@ -48,7 +48,7 @@ pub const KEYS: [&str; 6] = ["tasks", "algos", "ablations", "seeds", "steps", "c
 #[derive(Debug, Clone, PartialEq)]
 pub struct SweepRun {
     /// Its task.
-    pub task: TaskName,
+    pub task: TaskId,
     /// Its seed.
     pub seed: u64,
     /// Its resolved configuration (algorithm, ablation and budget included), checked.
@@ -114,10 +114,10 @@ impl Plan {
             .unwrap_or_else(|| vec!["navigation".into()])
             .iter()
             .map(|t| {
-                TaskName::from_name(t).with_context(|| {
+                TaskId::from_name(t).with_context(|| {
                     format!(
                         "`tasks`: unknown task `{t}` (tasks: {})",
-                        TaskName::ALL.map(|t| t.name()).join(", ")
+                        TaskId::ALL.map(|t| t.name()).join(", ")
                     )
                 })
             })
@@ -596,7 +596,7 @@ mod tests {
         let p = Plan::parse("").unwrap();
         assert_eq!(p.runs.len(), 1);
         assert_eq!(p.runs[0].name(), "navigation/isa/seed-0");
-        assert_eq!(*p.runs[0].config, TrainConfig::preset(TaskName::Navigation));
+        assert_eq!(*p.runs[0].config, TrainConfig::preset(TaskId::Navigation));
     }
 
     #[test]
@@ -619,7 +619,7 @@ mod tests {
         // Each task keeps its own preset under the overrides.
         assert_eq!(
             p.runs[6].config.gamma,
-            TrainConfig::preset(TaskName::M3).gamma
+            TrainConfig::preset(TaskId::M3).gamma
         );
     }
 

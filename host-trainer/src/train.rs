@@ -32,7 +32,8 @@ use crate::error::{bail, Context, Result};
 use crate::input::Features;
 use crate::ppo::PpoParams;
 use crate::scope::{self, ScopeReport, TeamScopes};
-use crate::task::{make_task, TaskName};
+use crate::task::make_task;
+use isa_core::task::TaskId;
 
 mod bench;
 pub mod checkpoint;
@@ -67,7 +68,7 @@ use trainee::{Trainee, TraineeRecord};
 #[derive(Debug, Clone)]
 pub struct TrainOptions {
     /// The task.
-    pub task: TaskName,
+    pub task: TaskId,
     /// The seed of everything random.
     pub seed: u64,
     /// The resolved configuration ([`crate::config::resolve`]).
@@ -532,9 +533,9 @@ mod tests {
     fn unscoped_sets_cover_the_state() {
         let cfg = TrainConfig {
             ablation: Ablation::NoScope,
-            ..TrainConfig::preset(TaskName::Navigation)
+            ..TrainConfig::preset(TaskId::Navigation)
         };
-        let scope_cfg = cfg.scope_config(TaskName::Navigation, 2, 0);
+        let scope_cfg = cfg.scope_config(TaskId::Navigation, 2, 0);
         let report = scope::unscoped(&scope_cfg, 3, 2).unwrap();
         let s = &report.scopes;
         assert_eq!(s.d_c().iter().collect::<Vec<_>>(), [0, 1, 2]);

@@ -7,17 +7,17 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use host_trainer::config::TrainConfig;
-use host_trainer::task::TaskName;
 use host_trainer::train::{
     train_with, Checkpoints, TrainOptions, CHECKPOINT, EXPLORE_BEST_POLICY, EXPLORE_POLICY,
     GOALS_BEST, GOAL_BEST_POLICY, GOAL_POLICY,
 };
+use isa_core::task::TaskId;
 
 mod common;
 
 /// A small run's settings: `common::tiny` with 4 environments, updates of 8 episodes in 2
 /// epochs, hidden size 8, a test every 500 env steps.
-fn small(task: TaskName, agents: usize, steps: usize) -> TrainConfig {
+fn small(task: TaskId, agents: usize, steps: usize) -> TrainConfig {
     let mut cfg = common::tiny(task, agents, steps);
     cfg.num_envs = 4;
     cfg.buffer_episodes = 8;
@@ -38,9 +38,9 @@ fn dir(tag: &str) -> PathBuf {
 /// 4,000-step budget holds both phases and the switch.
 fn navigation(out: &Path, steps: usize) -> TrainOptions {
     TrainOptions {
-        task: TaskName::Navigation,
+        task: TaskId::Navigation,
         seed: 5,
-        config: small(TaskName::Navigation, 1, steps).try_into().unwrap(),
+        config: small(TaskId::Navigation, 1, steps).try_into().unwrap(),
         out: out.to_path_buf(),
         progress: false,
         shared_bars: None,
@@ -52,9 +52,9 @@ fn navigation(out: &Path, steps: usize) -> TrainOptions {
 /// few thousand env steps.
 fn shooting(out: &Path, steps: usize) -> TrainOptions {
     TrainOptions {
-        task: TaskName::Shooting,
+        task: TaskId::Shooting,
         seed: 0,
-        config: small(TaskName::Shooting, 3, steps).try_into().unwrap(),
+        config: small(TaskId::Shooting, 3, steps).try_into().unwrap(),
         out: out.to_path_buf(),
         progress: false,
         shared_bars: None,
@@ -415,7 +415,7 @@ fn checkpoints_that_do_not_fit_are_refused() {
 
     // Another task.
     let mut o = shooting(&run, 1_500);
-    o.task = TaskName::Navigation;
+    o.task = TaskId::Navigation;
     check(
         o,
         "it is a checkpoint of task shooting (seed 0), this run is task navigation",

@@ -261,14 +261,14 @@ fn a_closed_pipe_is_not_a_panic() {
 #[test]
 fn an_ippo_run_is_evaluated_exported_and_drawn_by_default() {
     use host_trainer::config::Algo;
-    use host_trainer::task::TaskName;
     use host_trainer::train::{train, TrainOptions};
+    use isa_core::task::TaskId;
     let dir = scratch("ippo-run");
-    let mut config = common::tiny(TaskName::M3, 3, 600);
+    let mut config = common::tiny(TaskId::M3, 3, 600);
     config.algo = Algo::Ippo;
     config.test_interval = 500;
     train(&TrainOptions {
-        task: TaskName::M3,
+        task: TaskId::M3,
         seed: 0,
         config: config.try_into().unwrap(),
         out: dir.clone(),

@@ -1,11 +1,11 @@
 //! Presets and TOML overrides.
 
 use host_trainer::config::TrainConfig;
-use host_trainer::task::TaskName;
+use isa_core::task::TaskId;
 
 #[test]
 fn presets_follow_hyperparameters_md() {
-    let nav = TrainConfig::preset(TaskName::Navigation);
+    let nav = TrainConfig::preset(TaskId::Navigation);
     assert_eq!((nav.agents, nav.alpha_1, nav.hidden), (7, 0.5, 12));
     assert_eq!(
         (nav.gamma, nav.learning_rate, nav.total_steps),
@@ -15,14 +15,14 @@ fn presets_follow_hyperparameters_md() {
         (nav.buffer_episodes, nav.update_epochs, nav.num_envs),
         (32, 8, 8)
     );
-    let shoot = TrainConfig::preset(TaskName::Shooting);
+    let shoot = TrainConfig::preset(TaskId::Shooting);
     assert_eq!((shoot.agents, shoot.alpha_1, shoot.beta_1), (3, 0.2, 0.2));
-    assert_eq!(TrainConfig::preset(TaskName::Unlock).alpha_1, 0.2);
+    assert_eq!(TrainConfig::preset(TaskId::Unlock).alpha_1, 0.2);
 }
 
 #[test]
 fn overrides_replace_only_their_keys() {
-    let base = TrainConfig::preset(TaskName::Shooting);
+    let base = TrainConfig::preset(TaskId::Shooting);
     let cfg = base.overlay("hidden = 16\nlearning_rate = 1e-3\n").unwrap();
     assert_eq!(cfg.hidden, 16);
     assert_eq!(cfg.learning_rate, 1e-3);
@@ -31,7 +31,7 @@ fn overrides_replace_only_their_keys() {
 
 #[test]
 fn unknown_keys_and_wrong_types_are_named() {
-    let base = TrainConfig::preset(TaskName::Navigation);
+    let base = TrainConfig::preset(TaskId::Navigation);
     let err = base.overlay("hiden = 16\n").unwrap_err();
     assert!(
         format!("{err:#}").contains("unknown key `hiden`"),
@@ -62,7 +62,7 @@ fn a_run_configuration_is_laid_from_its_layers_and_checked_once() {
     std::fs::write(&file, "hidden = 16\ntotal_steps = 0\n").unwrap();
     let none = Overrides::default();
     // Preset, then file: the file's `total_steps = 0` is refused, naming the file and the key.
-    let err = resolve(TaskName::Shooting, None, Some(&file), &none).unwrap_err();
+    let err = resolve(TaskId::Shooting, None, Some(&file), &none).unwrap_err();
     let msg = format!("{err:#}");
     assert!(
         msg.contains("over.toml") && msg.contains("total_steps"),
@@ -74,8 +74,8 @@ fn a_run_configuration_is_laid_from_its_layers_and_checked_once() {
         algo: Some(Algo::Ippo),
         ..Overrides::default()
     };
-    let cfg = resolve(TaskName::Shooting, None, Some(&file), &flags).unwrap();
-    let preset = TrainConfig::preset(TaskName::Shooting);
+    let cfg = resolve(TaskId::Shooting, None, Some(&file), &flags).unwrap();
+    let preset = TrainConfig::preset(TaskId::Shooting);
     assert_eq!(
         (cfg.hidden, cfg.total_steps, cfg.algo),
         (16, 5_000, Algo::Ippo)
@@ -87,19 +87,19 @@ fn a_run_configuration_is_laid_from_its_layers_and_checked_once() {
         ..preset.clone()
     };
     let ours = resolve(
-        TaskName::Shooting,
-        Some((TaskName::Shooting, &saved)),
+        TaskId::Shooting,
+        Some((TaskId::Shooting, &saved)),
         None,
         &none,
     );
     assert_eq!(ours.unwrap().gamma, 0.5);
     let other = resolve(
-        TaskName::Unlock,
-        Some((TaskName::Shooting, &saved)),
+        TaskId::Unlock,
+        Some((TaskId::Shooting, &saved)),
         None,
         &none,
     );
-    assert_eq!(*other.unwrap(), TrainConfig::preset(TaskName::Unlock));
+    assert_eq!(*other.unwrap(), TrainConfig::preset(TaskId::Unlock));
     // A configuration is valid only once checked.
     let bad = TrainConfig {
         update_epochs: 0,

@@ -13,12 +13,12 @@ use firmware_sim::link::Faults;
 use firmware_sim::world::{run, RunConfig};
 use host_trainer::eval::eval;
 use host_trainer::export::{export, Which};
-use host_trainer::task::TaskName;
 use isa_core::policy::PolicyFile;
+use isa_core::task::TaskId;
 
 #[test]
 fn eval_refuses_a_missing_policy() {
-    let (dir, _) = run_dir(TaskName::Shooting, 3, "eval-missing");
+    let (dir, _) = run_dir(TaskId::Shooting, 3, "eval-missing");
     std::fs::remove_file(dir.join(host_trainer::train::GOAL_POLICY)).unwrap();
     let err = eval(&dir, Which::Goal, 1, 0).unwrap_err().to_string();
     assert!(err.contains("does not exist"), "{err}");
@@ -64,7 +64,7 @@ fn a_trained_run_evaluates_as_its_exported_policy_executes() {
         seed: 0,
         faults: Faults::NONE,
     };
-    let nodes = run(&file, TaskName::Navigation.id(), &cfg).unwrap();
+    let nodes = run(&file, TaskId::Navigation, &cfg).unwrap();
     assert_eq!(
         (central.successes, central.mean_return, central.mean_steps),
         (nodes.successes, nodes.mean_return, nodes.mean_steps)
@@ -73,12 +73,7 @@ fn a_trained_run_evaluates_as_its_exported_policy_executes() {
     let explore = eval(&dir, Which::Explore, 8, 0).unwrap();
     let (_, bytes) = export(&dir, Which::Explore).unwrap();
     let file = PolicyFile::parse(&bytes).unwrap();
-    let nodes = run(
-        &file,
-        TaskName::Navigation.id(),
-        &RunConfig { episodes: 8, ..cfg },
-    )
-    .unwrap();
+    let nodes = run(&file, TaskId::Navigation, &RunConfig { episodes: 8, ..cfg }).unwrap();
     assert_eq!(
         (explore.successes, explore.mean_return, explore.mean_steps),
         (nodes.successes, nodes.mean_return, nodes.mean_steps)
@@ -86,7 +81,7 @@ fn a_trained_run_evaluates_as_its_exported_policy_executes() {
 }
 
 /// `isa eval` and the fault-free executor on run `dir`'s `which` policy of `task`.
-fn same_episodes(dir: &std::path::Path, task: TaskName, which: Which, episodes: u64, seed: u64) {
+fn same_episodes(dir: &std::path::Path, task: TaskId, which: Which, episodes: u64, seed: u64) {
     let central = eval(dir, which, episodes, seed).unwrap();
     let (_, bytes) = export(dir, which).unwrap();
     let file = PolicyFile::parse(&bytes).unwrap();
@@ -95,7 +90,7 @@ fn same_episodes(dir: &std::path::Path, task: TaskName, which: Which, episodes: 
         seed,
         faults: Faults::NONE,
     };
-    let nodes = run(&file, task.id(), &cfg).unwrap();
+    let nodes = run(&file, task, &cfg).unwrap();
     assert_eq!(
         (central.successes, central.mean_return, central.mean_steps),
         (nodes.successes, nodes.mean_return, nodes.mean_steps),
@@ -107,17 +102,17 @@ fn same_episodes(dir: &std::path::Path, task: TaskName, which: Which, episodes: 
 #[test]
 fn a_trained_3m_run_evaluates_as_its_exported_policy_executes() {
     // Phase B of so short a run finds no win: the exploration policy is its only one.
-    let dir = trained_run(TaskName::M3, 8, 2_000, "eval-3m");
-    same_episodes(&dir, TaskName::M3, Which::Explore, 16, 0);
+    let dir = trained_run(TaskId::M3, 8, 2_000, "eval-3m");
+    same_episodes(&dir, TaskId::M3, Which::Explore, 16, 0);
     std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
 fn a_3m_run_at_hidden_64_evaluates_as_its_exported_policy_executes() {
-    let (dir, _) = run_dir_hidden(TaskName::M3, 3, 64, "eval-3m-64");
+    let (dir, _) = run_dir_hidden(TaskId::M3, 3, 64, "eval-3m-64");
     for seed in [0, 5] {
-        same_episodes(&dir, TaskName::M3, Which::Goal, 12, seed);
+        same_episodes(&dir, TaskId::M3, Which::Goal, 12, seed);
     }
-    same_episodes(&dir, TaskName::M3, Which::Explore, 12, 0);
+    same_episodes(&dir, TaskId::M3, Which::Explore, 12, 0);
     std::fs::remove_dir_all(&dir).ok();
 }

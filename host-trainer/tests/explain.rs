@@ -6,7 +6,7 @@ mod common;
 
 use common::run_dir;
 use host_trainer::explain::{draw_goal, explain};
-use host_trainer::task::TaskName;
+use isa_core::task::TaskId;
 
 fn check_log(e: &host_trainer::explain::Explanation, n: usize) {
     assert_eq!(e.steps.len(), n * e.team_rewards.len());
@@ -39,7 +39,7 @@ fn a_trained_navigation_episode_is_explained() {
 
 #[test]
 fn shooting_gates_the_common_part_on_the_shoot_action() {
-    let (dir, _) = run_dir(TaskName::Shooting, 3, "explain-shooting");
+    let (dir, _) = run_dir(TaskId::Shooting, 3, "explain-shooting");
     let e = explain(&dir, 1).unwrap();
     assert_eq!(e.d_c.len(), 1, "the shot counter is the common scope");
     check_log(&e, 3);

@@ -10,29 +10,30 @@ use candle_core::Tensor;
 use common::{run_dir, run_dir_hidden, trained_run};
 use host_trainer::export::{export, RunScopes, Which};
 use host_trainer::ppo::Learner;
-use host_trainer::task::{make_task, TaskName};
+use host_trainer::task::make_task;
 use host_trainer::train::{agent_input, GOAL_POLICY};
 use isa_core::env::MultiAgentEnv;
 use isa_core::policy::{param_count, AgentState, Policy, PolicyError, PolicyFile, PolicyKind};
 use isa_core::rng::Rng;
+use isa_core::task::TaskId;
 
 /// Up to 64 hidden units and 128 inputs (3m's goal-conditioned input is 42 + G, G <= 48).
 type CorePolicy = Policy<{ param_count(128, 64, 32) }, 64, 128>;
 
 /// Plays three greedy episodes of a random-network run of `task` with the core agents and
 /// checks the candle network on the same inputs at every step.
-fn check_parity(task: TaskName, n: usize, which: Which) {
+fn check_parity(task: TaskId, n: usize, which: Which) {
     let (dir, _) = run_dir(task, n, &format!("{task:?}-{which:?}"));
     check_parity_of(&dir, task, n, which);
     std::fs::remove_dir_all(&dir).ok();
 }
 
 /// [`check_parity`] on the run in `dir`.
-fn check_parity_of(dir: &std::path::Path, task: TaskName, n: usize, which: Which) {
+fn check_parity_of(dir: &std::path::Path, task: TaskId, n: usize, which: Which) {
     let (header, bytes) = export(dir, which).unwrap();
     let file = PolicyFile::parse(&bytes).unwrap();
     assert_eq!(*file.header(), header);
-    assert_eq!((header.task, file.version()), (task.id(), 2));
+    assert_eq!((header.task, file.version()), (task, 2));
     let core = Box::new(CorePolicy::load(&file).unwrap());
     // The trainer's network, loaded from the same safetensors.
     let width = header.input;
@@ -127,30 +128,30 @@ fn check_parity_of(dir: &std::path::Path, task: TaskName, n: usize, which: Which
 
 #[test]
 fn goal_policy_parity_on_navigation() {
-    check_parity(TaskName::Navigation, 7, Which::Goal);
+    check_parity(TaskId::Navigation, 7, Which::Goal);
 }
 
 #[test]
 fn exploration_policy_parity_on_shooting() {
-    check_parity(TaskName::Shooting, 3, Which::Explore);
+    check_parity(TaskId::Shooting, 3, Which::Explore);
 }
 
 #[test]
 fn goal_policy_parity_on_unlock() {
-    check_parity(TaskName::Unlock, 7, Which::Goal);
+    check_parity(TaskId::Unlock, 7, Which::Goal);
 }
 
 /// The skirmish 3m at its preset's hidden size 64, both policies.
 #[test]
 fn goal_policy_parity_on_3m_at_hidden_64() {
-    let (dir, _) = run_dir_hidden(TaskName::M3, 3, 64, "3m-64");
+    let (dir, _) = run_dir_hidden(TaskId::M3, 3, 64, "3m-64");
     let (header, _) = export(&dir, Which::Goal).unwrap();
     assert_eq!(
         (header.hidden, header.n_actions, header.obs_dim),
         (64, 9, 30)
     );
-    check_parity_of(&dir, TaskName::M3, 3, Which::Goal);
-    check_parity_of(&dir, TaskName::M3, 3, Which::Explore);
+    check_parity_of(&dir, TaskId::M3, 3, Which::Goal);
+    check_parity_of(&dir, TaskId::M3, 3, Which::Explore);
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -158,14 +159,14 @@ fn goal_policy_parity_on_3m_at_hidden_64() {
 /// win in so few steps, so it has no goal-conditioned policy yet).
 #[test]
 fn exploration_policy_parity_on_a_trained_3m_run() {
-    let dir = trained_run(TaskName::M3, 8, 2_000, "export-3m");
-    check_parity_of(&dir, TaskName::M3, 3, Which::Explore);
+    let dir = trained_run(TaskId::M3, 8, 2_000, "export-3m");
+    check_parity_of(&dir, TaskId::M3, 3, Which::Explore);
     std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
 fn goal_slots_follow_the_scopes() {
-    let (dir, g) = run_dir(TaskName::Navigation, 3, "slots");
+    let (dir, g) = run_dir(TaskId::Navigation, 3, "slots");
     let scopes = RunScopes::read(&dir).unwrap();
     assert_eq!(scopes.goal_len(), g);
     let idx = scopes.goal_indices();
@@ -185,7 +186,7 @@ fn goal_slots_follow_the_scopes() {
 
 #[test]
 fn export_refuses_a_run_without_the_policy() {
-    let (dir, _) = run_dir(TaskName::Shooting, 3, "missing");
+    let (dir, _) = run_dir(TaskId::Shooting, 3, "missing");
     std::fs::remove_file(dir.join(GOAL_POLICY)).unwrap();
     let err = export(&dir, Which::Goal).unwrap_err().to_string();
     assert!(err.contains("never reached phase C"), "{err}");

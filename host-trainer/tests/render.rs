@@ -4,9 +4,9 @@ use std::path::PathBuf;
 
 use host_trainer::export::Which;
 use host_trainer::render::{render, RenderOptions};
-use host_trainer::task::TaskName;
+use isa_core::task::TaskId;
 
-fn options(task: TaskName, out: &str, seed: u64) -> RenderOptions {
+fn options(task: TaskId, out: &str, seed: u64) -> RenderOptions {
     RenderOptions {
         task,
         run: None,
@@ -27,7 +27,7 @@ fn png_size(bytes: &[u8]) -> (u32, u32) {
 
 #[test]
 fn a_random_episode_is_drawn_frame_by_frame() {
-    let o = options(TaskName::M3, "ep.gif", 4);
+    let o = options(TaskId::M3, "ep.gif", 4);
     let r = render(&o).unwrap();
     assert!(r.steps > 0 && r.steps <= 60, "{r:?}");
     assert_eq!(r.frames, r.steps + 1, "the start and one frame per step");
@@ -56,7 +56,7 @@ fn a_random_episode_is_drawn_frame_by_frame() {
         r.frames
     );
     // The same seed draws the same episode.
-    let again = options(TaskName::M3, "again.gif", 4);
+    let again = options(TaskId::M3, "again.gif", 4);
     render(&again).unwrap();
     assert_eq!(std::fs::read(&again.out).unwrap(), gif);
     std::fs::remove_file(&o.out).ok();
@@ -65,7 +65,7 @@ fn a_random_episode_is_drawn_frame_by_frame() {
 
 #[test]
 fn a_strip_holds_the_asked_frames() {
-    let o = options(TaskName::S2Vs1Sc, "strip.png", 1);
+    let o = options(TaskId::S2Vs1Sc, "strip.png", 1);
     let r = render(&o).unwrap();
     assert_eq!(r.frames, 4);
     assert_eq!(
@@ -77,18 +77,18 @@ fn a_strip_holds_the_asked_frames() {
 
 #[test]
 fn grid_tasks_other_files_and_foreign_runs_are_refused() {
-    let err = render(&options(TaskName::Navigation, "nav.gif", 0)).unwrap_err();
+    let err = render(&options(TaskId::Navigation, "nav.gif", 0)).unwrap_err();
     assert!(
         err.to_string().contains("navigation is a grid task"),
         "{err}"
     );
-    let err = render(&options(TaskName::M3, "ep.bmp", 0)).unwrap_err();
+    let err = render(&options(TaskId::M3, "ep.bmp", 0)).unwrap_err();
     assert!(err.to_string().contains("name a .gif"), "{err}");
     // The committed navigation run is not a run of 3m.
     let run = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/navigation-run");
     let o = RenderOptions {
         run: Some(run),
-        ..options(TaskName::M3, "foreign.gif", 0)
+        ..options(TaskId::M3, "foreign.gif", 0)
     };
     let err = format!("{:#}", render(&o).unwrap_err());
     assert!(err.contains("is a run of navigation, not of 3m"), "{err}");

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use host_trainer::config::TrainConfig;
 use host_trainer::report::{self, ReportOptions};
 use host_trainer::rliable::{self, Scores, AGGREGATES};
-use host_trainer::task::TaskName;
+use isa_core::task::TaskId;
 
 const HEADER: &str = "env_step,phase,test_success_rate,test_return,test_length,\
                       train_success_rate,policy_loss,value_loss,entropy,sps,goals";
@@ -23,7 +23,7 @@ fn folder(tag: &str) -> PathBuf {
 /// env steps, with budget `budget`; `finished`: it wrote its summary.
 fn run(
     dir: &Path,
-    task: TaskName,
+    task: TaskId,
     method: &str,
     seed: u64,
     rates: &[f64],
@@ -74,10 +74,10 @@ fn options(dir: &Path) -> ReportOptions {
 /// 0.875; ippo 0.5, 0.0, 0.125.
 fn two_tasks_two_methods(dir: &Path) {
     let finals = [
-        (TaskName::Navigation, "isa", [1.0, 0.75, 0.5]),
-        (TaskName::Navigation, "ippo", [0.0, 0.25, 0.0]),
-        (TaskName::Shooting, "isa", [0.875, 1.0, 0.875]),
-        (TaskName::Shooting, "ippo", [0.5, 0.0, 0.125]),
+        (TaskId::Navigation, "isa", [1.0, 0.75, 0.5]),
+        (TaskId::Navigation, "ippo", [0.0, 0.25, 0.0]),
+        (TaskId::Shooting, "isa", [0.875, 1.0, 0.875]),
+        (TaskId::Shooting, "ippo", [0.5, 0.0, 0.125]),
     ];
     for (task, method, f) in finals {
         for (seed, last) in f.iter().enumerate() {
@@ -102,7 +102,7 @@ fn the_report_holds_rliables_figures_of_the_final_success_rates() {
     assert!(r.notes.is_empty(), "{:?}", r.notes);
     // The table's cell: the mean over seeds and its bootstrap interval of one task.
     let (task, cells) = &r.tasks[0];
-    assert_eq!(*task, TaskName::Navigation);
+    assert_eq!(*task, TaskId::Navigation);
     let isa = cells.iter().find(|c| c.method == "isa").unwrap();
     let want = rliable::bootstrap(
         &Scores::one_task(&[1.0, 0.75, 0.5]).unwrap(),
@@ -164,18 +164,10 @@ fn marl_eval_json_has_its_layout() {
 #[test]
 fn seeds_of_different_budgets_are_not_averaged() {
     let dir = folder("budgets");
+    run(&dir, TaskId::Navigation, "isa", 0, &[0.5, 1.0], 2000, true);
     run(
         &dir,
-        TaskName::Navigation,
-        "isa",
-        0,
-        &[0.5, 1.0],
-        2000,
-        true,
-    );
-    run(
-        &dir,
-        TaskName::Navigation,
+        TaskId::Navigation,
         "isa",
         1,
         &[0.5, 1.0, 1.0],
@@ -201,8 +193,8 @@ fn seeds_of_different_budgets_are_not_averaged() {
 fn methods_of_different_budgets_are_not_compared() {
     let dir = folder("methods");
     for s in 0..2 {
-        run(&dir, TaskName::Navigation, "isa", s, &[1.0], 2000, true);
-        run(&dir, TaskName::Navigation, "ippo", s, &[0.0], 4000, true);
+        run(&dir, TaskId::Navigation, "isa", s, &[1.0], 2000, true);
+        run(&dir, TaskId::Navigation, "ippo", s, &[0.0], 4000, true);
     }
     let r = report::report(&options(&dir)).unwrap();
     assert!(r.aggregates.is_empty() && r.improvements.is_empty());
@@ -219,9 +211,9 @@ fn methods_of_different_budgets_are_not_compared() {
 fn methods_on_different_tasks_get_no_aggregate() {
     let dir = folder("tasks");
     for s in 0..2 {
-        run(&dir, TaskName::Navigation, "isa", s, &[1.0], 2000, true);
-        run(&dir, TaskName::Navigation, "ippo", s, &[0.0], 2000, true);
-        run(&dir, TaskName::Shooting, "isa", s, &[1.0], 2000, true);
+        run(&dir, TaskId::Navigation, "isa", s, &[1.0], 2000, true);
+        run(&dir, TaskId::Navigation, "ippo", s, &[0.0], 2000, true);
+        run(&dir, TaskId::Shooting, "isa", s, &[1.0], 2000, true);
     }
     let r = report::report(&options(&dir)).unwrap();
     assert!(r.aggregates.is_empty());
@@ -237,9 +229,9 @@ fn methods_on_different_tasks_get_no_aggregate() {
 #[test]
 fn a_run_of_another_task_and_unfinished_runs_are_left_out() {
     let dir = folder("others");
-    run(&dir, TaskName::Navigation, "isa", 0, &[1.0], 2000, true);
-    run(&dir, TaskName::Navigation, "isa", 1, &[0.0], 2000, true);
-    run(&dir, TaskName::Navigation, "isa", 2, &[0.25], 2000, false);
+    run(&dir, TaskId::Navigation, "isa", 0, &[1.0], 2000, true);
+    run(&dir, TaskId::Navigation, "isa", 1, &[0.0], 2000, true);
+    run(&dir, TaskId::Navigation, "isa", 2, &[0.25], 2000, false);
     // Seed 1's own scope report says it is a shooting run.
     let s1 = dir.join("navigation/isa/seed-1");
     fs::write(s1.join("scope.json"), r#"{"config": {"task": "shooting"}}"#).unwrap();
@@ -266,15 +258,7 @@ fn a_folder_without_a_sweep_is_refused() {
 #[test]
 fn each_run_gets_an_event_file_of_its_scalars() {
     let dir = folder("events");
-    run(
-        &dir,
-        TaskName::Navigation,
-        "isa",
-        0,
-        &[0.25, 0.5],
-        2000,
-        true,
-    );
+    run(&dir, TaskId::Navigation, "isa", 0, &[0.25, 0.5], 2000, true);
     report::report(&options(&dir)).unwrap();
     let f = dir
         .join("report/tensorboard/navigation/isa/seed-0")

@@ -1,13 +1,14 @@
 //! The influence-scope phase against the table at the end of `grid-tasks.md`.
 
 use host_trainer::scope::{collect_agent, estimate, ScopeConfig, ScopeReport, Scoring};
-use host_trainer::task::TaskName;
+use host_trainer::task::TaskPresets;
 use isa_core::env::{ActionMask, MultiAgentEnv, StepError, StepOutcome};
 use isa_core::mi::NO_ACTION;
 use isa_core::rng::Rng;
+use isa_core::task::TaskId;
 use isa_core::LenMismatch;
 
-fn config(task: TaskName, agents: usize, seed: u64, scoring: Scoring) -> ScopeConfig {
+fn config(task: TaskId, agents: usize, seed: u64, scoring: Scoring) -> ScopeConfig {
     ScopeConfig {
         task,
         agents,
@@ -22,16 +23,16 @@ fn config(task: TaskName, agents: usize, seed: u64, scoring: Scoring) -> ScopeCo
 }
 
 /// D(a) of the spec's table for agent `i` of `n`.
-fn expected_d_action(task: TaskName, n: usize, i: usize, a: usize) -> Vec<usize> {
+fn expected_d_action(task: TaskId, n: usize, i: usize, a: usize) -> Vec<usize> {
     match a {
         1 | 2 => vec![2 * i + 1],
         3 | 4 => vec![2 * i],
-        5 if task == TaskName::Shooting => vec![2 * n],
+        5 if task == TaskId::Shooting => vec![2 * n],
         _ => vec![],
     }
 }
 
-fn assert_table(report: &ScopeReport, task: TaskName, n: usize) {
+fn assert_table(report: &ScopeReport, task: TaskId, n: usize) {
     let seed = report.config.seed;
     for i in 0..n {
         for a in 0..report.n_actions {
@@ -43,13 +44,13 @@ fn assert_table(report: &ScopeReport, task: TaskName, n: usize) {
             );
         }
         let mut d_i = vec![2 * i, 2 * i + 1];
-        if task == TaskName::Shooting {
+        if task == TaskId::Shooting {
             d_i.push(2 * n);
         }
         assert_eq!(report.d_i[i], d_i, "{} seed {seed}: D_{i}", task.name());
         assert_eq!(report.d_special[i], vec![2 * i, 2 * i + 1]);
     }
-    let d_c = if task == TaskName::Shooting {
+    let d_c = if task == TaskId::Shooting {
         vec![2 * n]
     } else {
         vec![]
@@ -59,7 +60,7 @@ fn assert_table(report: &ScopeReport, task: TaskName, n: usize) {
 }
 
 /// Smallest score inside the sets and largest outside, over the report.
-fn margins(report: &ScopeReport, task: TaskName, n: usize) -> (f32, f32) {
+fn margins(report: &ScopeReport, task: TaskId, n: usize) -> (f32, f32) {
     let mut inside = f32::INFINITY;
     let mut outside = f32::NEG_INFINITY;
     for i in 0..n {
@@ -80,9 +81,9 @@ fn margins(report: &ScopeReport, task: TaskName, n: usize) -> (f32, f32) {
 #[test]
 fn conditioned_scores_find_the_table_for_every_seed() {
     for (task, n) in [
-        (TaskName::Navigation, 7),
-        (TaskName::Unlock, 7),
-        (TaskName::Shooting, 3),
+        (TaskId::Navigation, 7),
+        (TaskId::Unlock, 7),
+        (TaskId::Shooting, 3),
     ] {
         let (mut inside, mut outside) = (f32::INFINITY, f32::NEG_INFINITY);
         for seed in 0..16 {
@@ -104,11 +105,11 @@ fn conditioned_scores_find_the_table_for_every_seed() {
 #[test]
 fn other_team_sizes_find_the_table() {
     for (task, n) in [
-        (TaskName::Navigation, 2),
-        (TaskName::Navigation, 3),
-        (TaskName::Unlock, 12),
-        (TaskName::Shooting, 2),
-        (TaskName::Shooting, 5),
+        (TaskId::Navigation, 2),
+        (TaskId::Navigation, 3),
+        (TaskId::Unlock, 12),
+        (TaskId::Shooting, 2),
+        (TaskId::Shooting, 5),
     ] {
         let report = estimate(&config(task, n, 7, Scoring::Conditioned)).unwrap();
         assert_table(&report, task, n);
@@ -119,8 +120,8 @@ fn other_team_sizes_find_the_table() {
 fn a_single_agent_has_its_whole_scope_in_common() {
     // With one agent D^c = D_0 (the intersection of one set), so D^(0-c) is empty.
     for (task, d_0) in [
-        (TaskName::Navigation, vec![0, 1]),
-        (TaskName::Shooting, vec![0, 1, 2]),
+        (TaskId::Navigation, vec![0, 1]),
+        (TaskId::Shooting, vec![0, 1, 2]),
     ] {
         let report = estimate(&config(task, 1, 7, Scoring::Conditioned)).unwrap();
         assert_eq!(report.d_i[0], d_0);
@@ -135,11 +136,11 @@ fn pooled_and_mi_scorings_find_the_table() {
     // Pooled NMI on navigation shares the thin "stay" margin of the README (2 of 200 seeds
     // fail at 2,000 transitions), so it is checked with 4,000.
     for (task, n, scoring, transitions) in [
-        (TaskName::Navigation, 7, Scoring::Pooled, 4_000),
-        (TaskName::Unlock, 7, Scoring::Pooled, 2_000),
-        (TaskName::Shooting, 3, Scoring::Pooled, 2_000),
-        (TaskName::Navigation, 7, Scoring::Mi, 2_000),
-        (TaskName::Unlock, 7, Scoring::Mi, 2_000),
+        (TaskId::Navigation, 7, Scoring::Pooled, 4_000),
+        (TaskId::Unlock, 7, Scoring::Pooled, 2_000),
+        (TaskId::Shooting, 3, Scoring::Pooled, 2_000),
+        (TaskId::Navigation, 7, Scoring::Mi, 2_000),
+        (TaskId::Unlock, 7, Scoring::Mi, 2_000),
     ] {
         for seed in 0..4 {
             let mut cfg = config(task, n, seed, scoring);
@@ -152,33 +153,33 @@ fn pooled_and_mi_scorings_find_the_table() {
 
 #[test]
 fn collection_protocol() {
-    let report = estimate(&config(TaskName::Navigation, 7, 0, Scoring::Conditioned)).unwrap();
+    let report = estimate(&config(TaskId::Navigation, 7, 0, Scoring::Conditioned)).unwrap();
     // Whole batches of 8 episodes of 60 steps until at least 2,000 transitions: 5 batches.
     assert!(report.transitions.iter().all(|&t| t == 2_400));
     // One draw a batch; at (0,0) each other agent has 3 available actions, so there are
     // 3^6 = 729 tuples and a repeat among 5 draws is rare.
     assert!(report.contexts.iter().all(|&c| (4..=5).contains(&c)));
     // Same seed, same report; another seed, other data.
-    let again = estimate(&config(TaskName::Navigation, 7, 0, Scoring::Conditioned)).unwrap();
+    let again = estimate(&config(TaskId::Navigation, 7, 0, Scoring::Conditioned)).unwrap();
     assert_eq!(report.scores_conditioned, again.scores_conditioned);
-    let other = estimate(&config(TaskName::Navigation, 7, 1, Scoring::Conditioned)).unwrap();
+    let other = estimate(&config(TaskId::Navigation, 7, 1, Scoring::Conditioned)).unwrap();
     assert_ne!(report.scores_conditioned, other.scores_conditioned);
 }
 
 #[test]
 fn bad_settings_are_errors() {
-    let mut cfg = config(TaskName::Navigation, 7, 0, Scoring::Conditioned);
+    let mut cfg = config(TaskId::Navigation, 7, 0, Scoring::Conditioned);
     cfg.delta = -0.1;
     assert!(estimate(&cfg).unwrap_err().to_string().contains("--delta"));
     cfg.delta = f32::NAN;
     assert!(estimate(&cfg).is_err());
-    let mut cfg = config(TaskName::Navigation, 7, 0, Scoring::Conditioned);
+    let mut cfg = config(TaskId::Navigation, 7, 0, Scoring::Conditioned);
     cfg.transitions = 0;
     assert!(estimate(&cfg)
         .unwrap_err()
         .to_string()
         .contains("--transitions"));
-    let cfg = config(TaskName::Shooting, 6, 0, Scoring::Conditioned);
+    let cfg = config(TaskId::Shooting, 6, 0, Scoring::Conditioned);
     let msg = estimate(&cfg).unwrap_err().to_string();
     assert!(msg.contains("takes at most 5 agents"), "{msg}");
 }
@@ -368,13 +369,7 @@ fn check_protocol(episodes_per_draw: usize) {
 #[test]
 fn larger_navigation_teams_keep_their_own_scopes() {
     for seed in 0..3 {
-        let report = estimate(&config(
-            TaskName::Navigation,
-            12,
-            seed,
-            Scoring::Conditioned,
-        ))
-        .unwrap();
+        let report = estimate(&config(TaskId::Navigation, 12, seed, Scoring::Conditioned)).unwrap();
         for i in 0..12 {
             assert_eq!(report.d_i[i], vec![2 * i, 2 * i + 1], "seed {seed}: D_{i}");
             assert!(report.d_action[i][0].is_empty(), "seed {seed}: D_{i}(stay)");
@@ -389,13 +384,10 @@ fn larger_navigation_teams_keep_their_own_scopes() {
 /// 2s_vs_1sc: w_bin 0.05 and the 2-step window), three seeds each.
 #[test]
 fn skirmish_scopes_find_the_enemy_health_as_the_common_scope() {
-    for (task, health) in [
-        (TaskName::M3, vec![39, 42, 45]),
-        (TaskName::S2Vs1Sc, vec![24]),
-    ] {
+    for (task, health) in [(TaskId::M3, vec![39, 42, 45]), (TaskId::S2Vs1Sc, vec![24])] {
         let preset = task.scope_preset();
         let n = task.default_agents();
-        let ally = if task == TaskName::M3 { 4 } else { 5 };
+        let ally = if task == TaskId::M3 { 4 } else { 5 };
         for seed in 0..3 {
             let cfg = ScopeConfig {
                 w_bin: preset.w_bin,
@@ -427,7 +419,7 @@ fn skirmish_scopes_find_the_enemy_health_as_the_common_scope() {
 /// every agent within range of every enemy, and D^c is an intersection).
 #[test]
 fn the_large_skirmish_scenarios_fit_the_histogram() {
-    for task in [TaskName::M8, TaskName::M8Vs9M, TaskName::M10Vs11M] {
+    for task in [TaskId::M8, TaskId::M8Vs9M, TaskId::M10Vs11M] {
         let preset = task.scope_preset();
         let cfg = ScopeConfig {
             w_bin: preset.w_bin,
@@ -448,7 +440,7 @@ fn the_large_skirmish_scenarios_fit_the_histogram() {
             task.name(),
             report.d_c
         );
-        if task == TaskName::M8 {
+        if task == TaskId::M8 {
             assert_eq!(report.d_c, health);
         }
     }

@@ -1,8 +1,9 @@
 //! `isa train` end to end on a tiny configuration: every phase runs and every file is written.
 
 use host_trainer::config::TrainConfig;
-use host_trainer::task::TaskName;
+use host_trainer::task::TaskPresets;
 use host_trainer::train::{train, TrainOptions};
+use isa_core::task::TaskId;
 
 mod common;
 
@@ -12,9 +13,9 @@ use common::tiny;
 fn a_short_run_writes_its_directory() {
     let dir = std::env::temp_dir().join(format!("isa-train-{}", std::process::id()));
     let opts = TrainOptions {
-        task: TaskName::Navigation,
+        task: TaskId::Navigation,
         seed: 1,
-        config: tiny(TaskName::Navigation, 2, 1_200).try_into().unwrap(),
+        config: tiny(TaskId::Navigation, 2, 1_200).try_into().unwrap(),
         out: dir.clone(),
         progress: false,
         shared_bars: None,
@@ -56,9 +57,9 @@ fn a_short_run_writes_its_directory() {
 fn a_budget_below_the_scope_phase_is_refused() {
     let dir = std::env::temp_dir().join(format!("isa-train-small-{}", std::process::id()));
     let opts = TrainOptions {
-        task: TaskName::Shooting,
+        task: TaskId::Shooting,
         seed: 0,
-        config: tiny(TaskName::Shooting, 3, 500).try_into().unwrap(),
+        config: tiny(TaskId::Shooting, 3, 500).try_into().unwrap(),
         out: dir.clone(),
         progress: false,
         shared_bars: None,
@@ -77,10 +78,10 @@ fn a_failing_run_leaves_its_metrics_goals_and_a_summary_naming_the_error() {
     let dir = std::env::temp_dir().join(format!("isa-train-fail-{}", std::process::id()));
     // A count scale this large overflows the counters' i32 quantisation at the first
     // exploration step.
-    let mut config = tiny(TaskName::Navigation, 2, 1_200);
+    let mut config = tiny(TaskId::Navigation, 2, 1_200);
     config.count_scale = 1e12;
     let opts = TrainOptions {
-        task: TaskName::Navigation,
+        task: TaskId::Navigation,
         seed: 0,
         config: config.try_into().unwrap(),
         out: dir.clone(),
@@ -101,9 +102,8 @@ fn a_failing_run_leaves_its_metrics_goals_and_a_summary_naming_the_error() {
 
 #[test]
 fn bench_times_a_rollout_batch_and_an_update() {
-    let cfg =
-        host_trainer::config::ValidConfig::new(tiny(TaskName::Navigation, 2, 100_000)).unwrap();
-    let r = host_trainer::train::bench(TaskName::Navigation, 0, &cfg, 3, &[1, 2]).unwrap();
+    let cfg = host_trainer::config::ValidConfig::new(tiny(TaskId::Navigation, 2, 100_000)).unwrap();
+    let r = host_trainer::train::bench(TaskId::Navigation, 0, &cfg, 3, &[1, 2]).unwrap();
     assert_eq!((r.task.as_str(), r.agents, r.repeats), ("navigation", 2, 3));
     assert_eq!(r.threads, [1, 2]);
     assert_eq!(r.update_ms_by_threads.len(), 2);
@@ -119,9 +119,9 @@ fn bench_times_a_rollout_batch_and_an_update() {
     );
     assert!(r.rollout_batch_seconds > 0.0 && r.update_seconds > 0.0);
     assert!(r.steps_per_second.is_finite() && r.steps_per_second > 0.0);
-    let err = host_trainer::train::bench(TaskName::Navigation, 0, &cfg, 0, &[1]).unwrap_err();
+    let err = host_trainer::train::bench(TaskId::Navigation, 0, &cfg, 0, &[1]).unwrap_err();
     assert!(err.to_string().contains("--repeats"), "{err}");
-    let err = host_trainer::train::bench(TaskName::Navigation, 0, &cfg, 1, &[0]).unwrap_err();
+    let err = host_trainer::train::bench(TaskId::Navigation, 0, &cfg, 1, &[0]).unwrap_err();
     assert!(err.to_string().contains("thread"), "{err}");
 }
 
@@ -135,11 +135,11 @@ fn the_ippo_baseline_and_the_unscoped_ablation_skip_the_scope_phase() {
             ablation.name(),
             std::process::id()
         ));
-        let mut config = tiny(TaskName::Navigation, 2, 900);
+        let mut config = tiny(TaskId::Navigation, 2, 900);
         config.algo = algo;
         config.ablation = ablation;
         let opts = TrainOptions {
-            task: TaskName::Navigation,
+            task: TaskId::Navigation,
             seed: 3,
             config: config.try_into().unwrap(),
             out: dir.clone(),
@@ -196,7 +196,7 @@ fn the_ippo_baseline_and_the_unscoped_ablation_skip_the_scope_phase() {
 
 #[test]
 fn an_ablation_of_the_baseline_is_refused() {
-    let mut config = tiny(TaskName::Navigation, 2, 900);
+    let mut config = tiny(TaskId::Navigation, 2, 900);
     config.algo = host_trainer::config::Algo::Ippo;
     config.ablation = host_trainer::config::Ablation::NoEq4;
     let err = config.validate().unwrap_err().to_string();
@@ -207,9 +207,9 @@ fn an_ablation_of_the_baseline_is_refused() {
 fn several_seeds_go_into_one_folder() {
     let dir = std::env::temp_dir().join(format!("isa-train-seeds-{}", std::process::id()));
     let opts = TrainOptions {
-        task: TaskName::Shooting,
+        task: TaskId::Shooting,
         seed: 0,
-        config: tiny(TaskName::Shooting, 3, 1_200).try_into().unwrap(),
+        config: tiny(TaskId::Shooting, 3, 1_200).try_into().unwrap(),
         out: dir.clone(),
         progress: false,
         shared_bars: None,
@@ -260,7 +260,7 @@ fn several_seeds_go_into_one_folder() {
 /// in its scope phase, and its visit counters filled later on).
 #[test]
 fn every_builtin_task_trains() {
-    for task in TaskName::ALL {
+    for task in TaskId::ALL {
         let dir = std::env::temp_dir().join(format!(
             "isa-train-every-{}-{}",
             task.name(),
@@ -288,7 +288,7 @@ fn every_builtin_task_trains() {
 /// bit on 1, 2 and 3 update threads, with update batches of several chunks.
 #[test]
 fn a_run_is_the_same_on_any_number_of_update_threads() {
-    let mut cfg = tiny(TaskName::Navigation, 4, 1_500);
+    let mut cfg = tiny(TaskId::Navigation, 4, 1_500);
     // 24 episodes of 4 agents: 96 sequences, three chunks of the update's partition.
     cfg.buffer_episodes = 24;
     cfg.episodes_per_update = 8;
@@ -302,7 +302,7 @@ fn a_run_is_the_same_on_any_number_of_update_threads() {
             std::process::id()
         ));
         let opts = TrainOptions {
-            task: TaskName::Navigation,
+            task: TaskId::Navigation,
             seed: 4,
             config: cfg.clone().try_into().unwrap(),
             out: dir.clone(),

@@ -120,6 +120,20 @@ impl TaskId {
         Self::ALL.into_iter().find(|t| t.name() == name)
     }
 
+    /// One line on what the task is (what the command lines' help prints beside the name).
+    pub const fn summary(self) -> &'static str {
+        match self {
+            TaskId::Navigation => "Navigation: n agents on a 20x20 grid occupy n landmarks",
+            TaskId::Unlock => "Unlock: each of n agents opens its own lock",
+            TaskId::Shooting => "Shooting: 3 agents take positions and fire more than 50 shots",
+            TaskId::M3 => "Skirmish 3m: 3 marines against 3",
+            TaskId::M8 => "Skirmish 8m: 8 marines against 8",
+            TaskId::M8Vs9M => "Skirmish 8m_vs_9m: 8 marines against 9",
+            TaskId::M10Vs11M => "Skirmish 10m_vs_11m: 10 marines against 11",
+            TaskId::S2Vs1Sc => "Skirmish 2s_vs_1sc: 2 stalkers against a spine crawler",
+        }
+    }
+
     /// The scenario, parsed from its text in [`BUILTIN`], if this is a skirmish.
     pub fn scenario(self) -> Option<Result<Scenario, ScenarioError>> {
         self.scenario_index().map(|k| Scenario::parse(BUILTIN[k].1))

@@ -16,7 +16,8 @@ use crate::error::{bail, Result};
 use crate::input::Features;
 use crate::ppo::PpoParams;
 use crate::scope;
-use crate::task::{make_task, TaskName};
+use crate::task::make_task;
+use isa_core::task::TaskId;
 
 /// What `isa bench` measured, medians over `repeats` rounds.
 #[derive(Debug, Clone, Serialize)]
@@ -77,7 +78,7 @@ fn median(mut xs: Vec<f64>) -> f64 {
 /// With several `threads`, each round updates once on each count, in turn, on the same
 /// buffer: their times are measured side by side, under the same load.
 pub fn bench(
-    task: TaskName,
+    task: TaskId,
     seed: u64,
     cfg: &ValidConfig,
     repeats: usize,

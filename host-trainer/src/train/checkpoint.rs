@@ -85,7 +85,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::TrainConfig;
 use crate::ppo::Sequence;
-use crate::task::TaskName;
+use isa_core::task::TaskId;
 
 /// The checkpoint's file name in the run directory.
 pub const CHECKPOINT: &str = "checkpoint.safetensors";
@@ -429,7 +429,7 @@ struct Header {
 #[derive(Debug, Clone)]
 pub struct RunOf {
     /// The task.
-    pub task: TaskName,
+    pub task: TaskId,
     /// The seed.
     pub seed: u64,
     /// The configuration.
@@ -441,7 +441,7 @@ impl RunOf {
     /// or of a task this build does not know).
     pub fn read(dir: &Path) -> Result<Self> {
         let saved = Saved::load(dir)?;
-        let task = TaskName::from_name(&saved.header.task).with_context(|| {
+        let task = TaskId::from_name(&saved.header.task).with_context(|| {
             format!(
                 "refusing {}: it is a checkpoint of task `{}`, which this build does not know",
                 saved.path.display(),
@@ -497,7 +497,7 @@ impl Saved {
 
     /// Reads the checkpoint in `dir` and refuses it unless it is whole and of the run of
     /// `task`, `seed` and `config`.
-    pub fn read(dir: &Path, task: TaskName, seed: u64, config: &TrainConfig) -> Result<Self> {
+    pub fn read(dir: &Path, task: TaskId, seed: u64, config: &TrainConfig) -> Result<Self> {
         let saved = Saved::load(dir)?;
         let (h, path) = (&saved.header, &saved.path);
         let theirs = format!("task {} (seed {})", h.task, h.seed);

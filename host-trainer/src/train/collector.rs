@@ -6,7 +6,7 @@ use std::time::Instant;
 use candle_core::Tensor;
 use isa_core::env::MultiAgentEnv;
 use isa_core::rng::Rng;
-use isa_core::task::Task;
+use isa_core::task::{Task, TaskId};
 use serde::{Deserialize, Serialize};
 
 use super::checkpoint::{Reader, Tensors};
@@ -19,7 +19,7 @@ use crate::error::{bail, Context, Result};
 use crate::input::Features;
 use crate::kernel::MASKED_LOGIT;
 use crate::ppo::{Learner, Sequence};
-use crate::task::{make_task, TaskName};
+use crate::task::make_task;
 
 /// One environment with its in-flight episode.
 struct Slot {
@@ -51,7 +51,7 @@ pub(super) struct Collector {
 impl Collector {
     /// `num_envs` fresh environments of `task` with `n` agents, in phase B (no goals).
     pub(super) fn new(
-        task: TaskName,
+        task: TaskId,
         n: usize,
         n_actions: usize,
         num_envs: usize,
@@ -309,7 +309,7 @@ pub(super) fn evaluate(
     trainee: &Trainee,
     isa: &Isa<'_>,
     features: &Features,
-    task: TaskName,
+    task: TaskId,
     cfg: &TrainConfig,
     rng: &mut Rng,
 ) -> Result<(f32, f32, f32)> {
@@ -413,7 +413,7 @@ impl Collector {
         &mut self,
         r: &Reader<'_>,
         records: &[SlotRecord],
-        task: TaskName,
+        task: TaskId,
         features: &Features,
         learner: &Learner,
     ) -> Result<()> {

@@ -272,7 +272,7 @@ impl EpisodeGoal {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::task::TaskName;
+    use isa_core::task::TaskId;
 
     /// Two agents, three dims: D^c = {0}, D^(0-c) = {1}, D^(1-c) = {2}. Agent 0's action 1
     /// moves dims 0 and 1 (it touches D^c), its action 0 only dim 1; agent 1's action 0 moves
@@ -294,7 +294,7 @@ mod tests {
             beta_1: 0.2,
             team_reward_weight: 1.0,
             hamming_lambda: 0.0,
-            ..TrainConfig::preset(TaskName::Navigation)
+            ..TrainConfig::preset(TaskId::Navigation)
         }
     }
 

@@ -4,20 +4,21 @@ use std::path::PathBuf;
 
 use host_trainer::ppo::Learner;
 use host_trainer::scope::{self, ScopeConfig, Scoring};
-use host_trainer::task::{make_task, TaskName};
+use host_trainer::task::{make_task, TaskPresets};
 use host_trainer::train::{EXPLORE_POLICY, GOAL_POLICY};
 use isa_core::env::MultiAgentEnv;
 use isa_core::rng::Rng;
+use isa_core::task::TaskId;
 
 /// A run directory as `isa train` leaves it: scopes, goals, and (random) networks of hidden
 /// size 12 (the grid presets') for both policies.
 #[allow(dead_code)] // not every test file that includes this module uses each helper
-pub fn run_dir(task: TaskName, n: usize, tag: &str) -> (PathBuf, usize) {
+pub fn run_dir(task: TaskId, n: usize, tag: &str) -> (PathBuf, usize) {
     run_dir_hidden(task, n, 12, tag)
 }
 
 /// [`run_dir`] with networks of `hidden` units (64: the skirmish presets').
-pub fn run_dir_hidden(task: TaskName, n: usize, hidden: usize, tag: &str) -> (PathBuf, usize) {
+pub fn run_dir_hidden(task: TaskId, n: usize, hidden: usize, tag: &str) -> (PathBuf, usize) {
     let dir = std::env::temp_dir().join(format!("isa-export-{tag}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let cfg = ScopeConfig {
@@ -88,7 +89,7 @@ pub fn run_dir_hidden(task: TaskName, n: usize, hidden: usize, tag: &str) -> (Pa
 /// of 4 episodes in 1 epoch, hidden size 4, 300 scope transitions, a 2-episode test every 300
 /// steps.
 #[allow(dead_code)]
-pub fn tiny(task: TaskName, agents: usize, steps: usize) -> host_trainer::config::TrainConfig {
+pub fn tiny(task: TaskId, agents: usize, steps: usize) -> host_trainer::config::TrainConfig {
     let mut cfg = host_trainer::config::TrainConfig::preset(task);
     cfg.agents = agents;
     cfg.scope_transitions = 300;
@@ -105,7 +106,7 @@ pub fn tiny(task: TaskName, agents: usize, steps: usize) -> host_trainer::config
 }
 
 #[allow(dead_code)]
-pub fn trained_run(task: TaskName, hidden: usize, steps: usize, tag: &str) -> PathBuf {
+pub fn trained_run(task: TaskId, hidden: usize, steps: usize, tag: &str) -> PathBuf {
     use host_trainer::train::{train, TrainOptions};
     let dir = std::env::temp_dir().join(format!("isa-trained-{tag}-{}", std::process::id()));
     let mut cfg = tiny(task, task.default_agents(), steps);
