@@ -123,7 +123,6 @@ pub fn eval(run: &Path, which: Which, episodes: u64, seed: u64) -> Result<EvalRe
         width,
     } = load(run, which)?;
     let n = scopes.d_special.len();
-    let a_n = env.n_actions();
     let mut rng = Rng::new(seed);
     let (mut successes, mut ret, mut steps) = (0u64, 0.0f64, 0u64);
     for episode in 0..episodes {
@@ -134,7 +133,7 @@ pub fn eval(run: &Path, which: Which, episodes: u64, seed: u64) -> Result<EvalRe
         } else {
             vec![Vec::new(); n]
         };
-        let mut prev = vec![a_n; n];
+        let mut prev = vec![None; n];
         let mut h = learner.actor.zero_hidden(n)?;
         while !env.is_done() {
             let mut x = Vec::with_capacity(n * width);
@@ -147,7 +146,7 @@ pub fn eval(run: &Path, which: Which, episodes: u64, seed: u64) -> Result<EvalRe
             h = h_new;
             let acts = greedy_actions(&env, &logits.to_vec2::<f32>()?);
             for (p, &a) in prev.iter_mut().zip(&acts) {
-                *p = a as usize;
+                *p = Some(a);
             }
             let out = env.step(&acts)?;
             ret += out.reward as f64;

@@ -114,7 +114,7 @@ pub fn explain(run: &Path, seed: u64) -> Result<Explanation> {
     env.reset(0);
     let a_n = env.n_actions();
     let names = action_names(scopes.task, a_n);
-    let mut prev = vec![a_n; n];
+    let mut prev = vec![None; n];
     let mut h = learner.actor.zero_hidden(n)?;
     let (mut state, mut next) = (vec![0.0; env.state_dim()], vec![0.0; env.state_dim()]);
     let (mut steps, mut team_rewards) = (Vec::new(), Vec::new());
@@ -133,8 +133,8 @@ pub fn explain(run: &Path, seed: u64) -> Result<Explanation> {
         let out = env.step(&acts)?;
         env.write_state(&mut next)?;
         for i in 0..n {
+            prev[i] = Some(acts[i]);
             let a = acts[i] as usize;
-            prev[i] = a;
             let touches = d_action[i].get(a).is_some_and(|d| d.intersects(&d_c));
             let r = if scopes.d_i[i].is_empty() {
                 None // a dummy agent earns no credit

@@ -37,12 +37,12 @@ impl Features {
     }
 
     /// Every agent's input of one environment into `x` (agent-major), and, when asked, its
-    /// availability (0/1 per action) into `avail`. `prevs` holds each agent's previous action,
-    /// `goals` (phase C) each agent's padded individual goal.
+    /// availability (0/1 per action) into `avail`. `prevs` holds each agent's previous action
+    /// (`None` before its first), `goals` (phase C) each agent's padded individual goal.
     pub fn write_env(
         &self,
         env: &Task,
-        prevs: &[usize],
+        prevs: &[Option<u8>],
         goals: Option<&[Vec<f32>]>,
         x: &mut Vec<f32>,
         avail: Option<&mut Vec<f32>>,
@@ -61,13 +61,14 @@ impl Features {
 }
 
 /// Appends agent `agent`'s network input `[obs_i, onehot(prev, A), onehot(agent, N), g_i]`
-/// to `out`: `prev` is its previous action (`A` or more before the first: an all-zero
-/// one-hot) and `goal` its padded individual goal (phase C only). The layout of
-/// [`isa_core::policy`]'s files, which the decentralised agents rebuild on their own.
+/// to `out`: `prev` is its previous action (`None` before the first: an all-zero one-hot, as
+/// the core's `PolicyState::prev_action`) and `goal` its padded individual goal (phase C
+/// only). The layout of [`isa_core::policy`]'s files, which the decentralised agents rebuild
+/// on their own.
 pub fn agent_input(
     env: &Task,
     agent: usize,
-    prev: usize,
+    prev: Option<u8>,
     goal: Option<&[f32]>,
     out: &mut Vec<f32>,
 ) -> Result<()> {
@@ -75,7 +76,7 @@ pub fn agent_input(
     out.resize(start + env.obs_dim(), 0.0);
     env.write_obs(agent, &mut out[start..])?;
     for a in 0..env.n_actions() {
-        out.push((a == prev) as u8 as f32);
+        out.push((prev.map(usize::from) == Some(a)) as u8 as f32);
     }
     for i in 0..env.n_agents() {
         out.push((i == agent) as u8 as f32);

@@ -147,7 +147,7 @@ fn play(opts: &RenderOptions) -> Result<(Vec<Frame>, String)> {
         step: 0,
         reward: 0.0,
     }];
-    let mut prev = vec![env.n_actions(); n];
+    let mut prev = vec![None; n];
     let mut hidden = match &policy {
         Some((loaded, _)) => Some(loaded.learner.actor.zero_hidden(n)?),
         None => None,
@@ -172,7 +172,7 @@ fn play(opts: &RenderOptions) -> Result<(Vec<Frame>, String)> {
         };
         let out = env.step(&actions).context("stepping the episode")?;
         for (p, &a) in prev.iter_mut().zip(&actions) {
-            *p = a as usize;
+            *p = Some(a);
         }
         frames.push(Frame {
             battle: skirmish(&env)?.clone(),

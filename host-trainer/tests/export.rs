@@ -54,7 +54,7 @@ fn check_parity_of(dir: &std::path::Path, task: TaskId, n: usize, which: Which) 
     for episode in 0..3 {
         env.reset(episode);
         let mut states = vec![AgentState::<64>::default(); n];
-        let mut prevs = vec![a_n; n];
+        let mut prevs = vec![None; n];
         let goals: Vec<Vec<f32>> = (0..n)
             .map(|i| {
                 let mut g = vec![0.0; header.goal_len];
@@ -74,6 +74,11 @@ fn check_parity_of(dir: &std::path::Path, task: TaskId, n: usize, which: Which) 
             let mut core_logits = Vec::new();
             for i in 0..n {
                 let goal = (header.kind == PolicyKind::GoalConditioned).then_some(&goals[i][..]);
+                // The trainer and the core say "no previous action yet" alike.
+                assert_eq!(
+                    prevs[i], states[i].prev_action,
+                    "agent {i}'s previous action"
+                );
                 agent_input(&env, i, prevs[i], goal, &mut trainer_x).unwrap();
                 let mut obs = vec![0.0; env.obs_dim()];
                 env.write_obs(i, &mut obs).unwrap();
@@ -111,7 +116,7 @@ fn check_parity_of(dir: &std::path::Path, task: TaskId, n: usize, which: Which) 
                     .max_by(|&x, &y| logits[i][x].total_cmp(&logits[i][y]).then(y.cmp(&x)))
                     .unwrap_or(0);
                 assert_eq!(acts[i] as usize, greedy, "agent {i}'s greedy action");
-                prevs[i] = acts[i] as usize;
+                prevs[i] = Some(acts[i]);
                 distinct.insert(acts[i]);
             }
             env.step(&acts).unwrap();

@@ -15,7 +15,7 @@ use super::phase::Phase;
 use super::summary::{Rolling, TimeShares};
 use super::trainee::Trainee;
 use crate::config::TrainConfig;
-use crate::error::{bail, Context, Result};
+use crate::error::{bail, err, Context, Result};
 use crate::input::Features;
 use crate::kernel::MASKED_LOGIT;
 use crate::ppo::{Learner, Sequence};
@@ -26,8 +26,8 @@ struct Slot {
     env: Task,
     /// Each agent's sequence so far.
     seqs: Vec<Sequence>,
-    /// Previous action of each agent (for the input), `n_actions` = none yet.
-    prev: Vec<usize>,
+    /// Previous action of each agent (for the input), `None` before its first.
+    prev: Vec<Option<u8>>,
     /// The global goal of this episode (phase C) and each agent's individual goal and segments.
     goal: Option<EpisodeGoal>,
     /// The seed of this episode's reset (a checkpoint replays the episode from it).
@@ -63,7 +63,7 @@ impl Collector {
                 Ok(Slot {
                     env: make_task(task, Some(n))?,
                     seqs: vec![Sequence::default(); n],
-                    prev: vec![n_actions; n],
+                    prev: vec![None; n],
                     goal: None,
                     seed: 0,
                 })
@@ -101,7 +101,7 @@ impl Collector {
             s.seed = rng.next_u64();
             s.env.reset(s.seed);
             s.seqs = vec![Sequence::default(); self.n];
-            s.prev.fill(self.n_actions);
+            s.prev.fill(None);
             s.goal = Some(isa.draw_goal(rng, features.goal_len)?);
         }
         self.h_actor = trainee.learner.actor.zero_hidden(self.rows)?;
@@ -178,7 +178,7 @@ impl Collector {
             )?;
             time.credit_assignment += t.elapsed().as_secs_f64();
 
-            for (i, &a) in acts_usize.iter().enumerate() {
+            for (i, (&a, &act)) in acts_usize.iter().zip(&acts).enumerate() {
                 let r = e * n + i;
                 let seq = &mut s.seqs[i];
                 seq.inputs.extend_from_slice(&x[r * width..(r + 1) * width]);
@@ -188,7 +188,7 @@ impl Collector {
                 seq.log_probs.push(log_probs[r]);
                 seq.values.push(values[r]);
                 seq.rewards.push(self.rewards[i]);
-                s.prev[i] = a;
+                s.prev[i] = Some(act);
             }
             if out.done {
                 if out.success {
@@ -238,7 +238,7 @@ impl Collector {
             trainee.push(episode, isa.cfg);
             s.seed = rng.next_u64();
             s.env.reset(s.seed);
-            s.prev.fill(n_actions);
+            s.prev.fill(None);
             s.goal = if phase == Phase::Goal {
                 Some(isa.draw_goal(rng, features.goal_len)?)
             } else {
@@ -333,7 +333,7 @@ pub(super) fn evaluate(
                 }
             })
             .collect::<Result<_>>()?;
-        let mut prev = vec![a_n; batch * n];
+        let mut prev = vec![None; batch * n];
         let mut h = learner.actor.zero_hidden(batch * n)?;
         let mut finished = vec![false; batch];
         while finished.iter().any(|f| !f) {
@@ -357,7 +357,9 @@ pub(super) fn evaluate(
                     .map(|&a| a as u8)
                     .collect();
                 let out = env.step(&acts)?;
-                prev[e * n..(e + 1) * n].copy_from_slice(&actions[e * n..(e + 1) * n]);
+                for (p, &a) in prev[e * n..(e + 1) * n].iter_mut().zip(&acts) {
+                    *p = Some(a);
+                }
                 total_return += out.reward;
                 if out.done {
                     finished[e] = true;
@@ -399,7 +401,11 @@ impl Collector {
             .slots
             .iter()
             .map(|s| SlotRecord {
-                prev: s.prev.clone(),
+                prev: s
+                    .prev
+                    .iter()
+                    .map(|p| p.map_or(self.n_actions, usize::from))
+                    .collect(),
                 goal: s.goal.is_some(),
                 seed: s.seed,
             })
@@ -438,7 +444,18 @@ impl Collector {
                     rec.prev.len()
                 );
             }
-            slot.prev = rec.prev.clone();
+            slot.prev = rec
+                .prev
+                .iter()
+                .map(|&p| match u8::try_from(p) {
+                    _ if p == self.n_actions => Ok(None),
+                    Ok(a) if p < self.n_actions => Ok(Some(a)),
+                    _ => Err(err!(
+                        "environment {e}: previous action {p} of {} actions",
+                        self.n_actions
+                    )),
+                })
+                .collect::<Result<_>>()?;
             let mut env = make_task(task, Some(n))?;
             env.reset(rec.seed);
             slot.seed = rec.seed;
@@ -487,7 +504,8 @@ impl Collector {
 /// A checkpoint's record of one environment beside its tensors.
 #[derive(Debug, Serialize, Deserialize)]
 pub(super) struct SlotRecord {
-    /// Each agent's previous action.
+    /// Each agent's previous action, `n_actions` before its first (the checkpoint format's
+    /// encoding of the run's `None`).
     prev: Vec<usize>,
     /// Whether the episode has a goal (phase C).
     goal: bool,
