@@ -34,7 +34,7 @@ impl Faults {
     };
 
     /// Checks every probability is in `[0, 1]` and a delay has somewhere to go.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), FaultError> {
         for (name, p) in [
             ("drop", self.drop),
             ("delay", self.delay),
@@ -42,15 +42,45 @@ impl Faults {
             ("restart", self.restart),
         ] {
             if !(0.0..=1.0).contains(&p) {
-                return Err(format!("fault probability {name} = {p} is not in [0, 1]"));
+                return Err(FaultError::NotAProbability { name, value: p });
             }
         }
         if self.delay > 0.0 && self.max_delay == 0 {
-            return Err("a delay probability needs --max-delay of at least 1".into());
+            return Err(FaultError::DelayWithoutMaxDelay);
         }
         Ok(())
     }
 }
+
+/// Why [`Faults::validate`] refused a set of faults.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub enum FaultError {
+    /// A fault's probability is outside `[0, 1]` (or not a number).
+    NotAProbability {
+        /// The fault: `drop`, `delay`, `duplicate` or `restart`.
+        name: &'static str,
+        /// Its probability as given.
+        value: f32,
+    },
+    /// Messages may be delayed, but by at most 0 steps.
+    DelayWithoutMaxDelay,
+}
+
+impl core::fmt::Display for FaultError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            FaultError::NotAProbability { name, value } => {
+                write!(f, "fault probability {name} = {value} is not in [0, 1]")
+            }
+            FaultError::DelayWithoutMaxDelay => {
+                f.write_str("a delay probability needs --max-delay of at least 1")
+            }
+        }
+    }
+}
+
+impl std::error::Error for FaultError {}
 
 /// The faults in force, as a reader wants them: `none`, or the non-zero ones
 /// (`drop 0.1, delay 0.05 (1 to 3 steps)`), each rate as given.

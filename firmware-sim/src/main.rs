@@ -1,6 +1,6 @@
 //! `firmware-sim`: run an exported policy decentralised, one node per agent.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
@@ -8,8 +8,8 @@ use firmware_sim::cli::{policy_parser, task_parser};
 use firmware_sim::link::Faults;
 use firmware_sim::node::AnyFile;
 use firmware_sim::quantize::{agreement, quantize, HELD_OUT};
-use firmware_sim::world::{centralised, run, run_scripted, Report, RunConfig};
-use isa_core::policy::PolicyFile;
+use firmware_sim::world::{centralised, run, run_scripted, Report, RunConfig, RunError};
+use isa_core::policy::{PolicyError, PolicyFile};
 use isa_core::scripted::{play_episode, Layout, ScriptedAgent, ScriptedPolicy};
 use isa_core::task::TaskId;
 
@@ -187,8 +187,72 @@ macro_rules! say {
     }};
 }
 
-fn read(path: &PathBuf) -> Result<Vec<u8>, String> {
-    std::fs::read(path).map_err(|e| format!("reading {}: {e}", path.display()))
+/// What a command failed on: a file, or the run (whose errors hold the core's).
+#[derive(Debug)]
+enum CliError {
+    /// Reading (`action` "reading") or writing a file.
+    Io {
+        action: &'static str,
+        path: PathBuf,
+        error: std::io::Error,
+    },
+    /// A policy file does not parse.
+    Parse { path: PathBuf, error: PolicyError },
+    /// The run, the calibration, the trace or the agreement check.
+    Run(RunError),
+}
+
+impl std::fmt::Display for CliError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            CliError::Io {
+                action,
+                path,
+                error,
+            } => write!(f, "{action} {}: {error}", path.display()),
+            CliError::Parse { path, error } => write!(f, "{}: {error}", path.display()),
+            CliError::Run(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl std::error::Error for CliError {}
+
+impl<E> From<E> for CliError
+where
+    RunError: From<E>,
+{
+    fn from(e: E) -> Self {
+        CliError::Run(RunError::from(e))
+    }
+}
+
+fn read(path: &Path) -> Result<Vec<u8>, CliError> {
+    std::fs::read(path).map_err(|error| CliError::Io {
+        action: "reading",
+        path: path.to_path_buf(),
+        error,
+    })
+}
+
+fn write(path: &Path, bytes: &[u8]) -> Result<(), CliError> {
+    std::fs::write(path, bytes).map_err(|error| CliError::Io {
+        action: "writing",
+        path: path.to_path_buf(),
+        error,
+    })
+}
+
+/// `parse` of the file at `path`, an error naming the file.
+fn parse<'a, T>(
+    path: &Path,
+    bytes: &'a [u8],
+    parse: impl FnOnce(&'a [u8]) -> Result<T, PolicyError>,
+) -> Result<T, CliError> {
+    parse(bytes).map_err(|error| CliError::Parse {
+        path: path.to_path_buf(),
+        error,
+    })
 }
 
 fn print_report(out: &mut String, r: &Report) {
@@ -231,7 +295,7 @@ fn print_report(out: &mut String, r: &Report) {
     }
 }
 
-fn main_inner(out: &mut String) -> Result<(), String> {
+fn main_inner(out: &mut String) -> Result<(), CliError> {
     match Cli::parse().command {
         Command::Scripted(a) => {
             let faults = a.faults.faults();
@@ -240,7 +304,7 @@ fn main_inner(out: &mut String) -> Result<(), String> {
                 seed: a.seed,
                 faults,
             };
-            let r = run_scripted(a.task, a.policy, &cfg).map_err(|e| e.to_string())?;
+            let r = run_scripted(a.task, a.policy, &cfg)?;
             say!(
                 out,
                 "scripted {} team on {}, {} nodes, faults: {}:",
@@ -251,16 +315,14 @@ fn main_inner(out: &mut String) -> Result<(), String> {
             );
             print_report(out, &r);
             // The same episodes with every decision made directly.
-            let mut env = a.task.build(r.nodes.len()).map_err(|e| e.to_string())?;
+            let mut env = a.task.build(r.nodes.len())?;
             let layout = Layout::of_task(&env);
             let mut team = (0..r.nodes.len())
                 .map(|i| ScriptedAgent::new(a.policy, layout, i))
-                .collect::<Result<Vec<_>, _>>()
-                .map_err(|e| e.to_string())?;
+                .collect::<Result<Vec<_>, _>>()?;
             let (mut wins, mut ret, mut len) = (0u64, 0.0f64, 0u64);
             for k in 0..a.episodes {
-                let o = play_episode(&mut env, &mut team, a.seed.wrapping_add(k))
-                    .map_err(|e| e.to_string())?;
+                let o = play_episode(&mut env, &mut team, a.seed.wrapping_add(k))?;
                 wins += o.won as u64;
                 ret += o.team_return as f64;
                 len += o.steps as u64;
@@ -276,15 +338,14 @@ fn main_inner(out: &mut String) -> Result<(), String> {
         }
         Command::Run(a) => {
             let bytes = read(&a.common.policy)?;
-            let file = AnyFile::parse(&bytes)
-                .map_err(|e| format!("{}: {e}", a.common.policy.display()))?;
+            let file = parse(&a.common.policy, &bytes, AnyFile::parse)?;
             let faults = a.faults.faults();
             let cfg = RunConfig {
                 episodes: a.common.episodes,
                 seed: a.common.seed,
                 faults,
             };
-            let r = run(file, a.common.task, &cfg).map_err(|e| e.to_string())?;
+            let r = run(file, a.common.task, &cfg)?;
             let h = file.header();
             say!(
                 out,
@@ -295,8 +356,7 @@ fn main_inner(out: &mut String) -> Result<(), String> {
                 faults
             );
             print_report(out, &r);
-            let (s, ret, len) = centralised(file, a.common.task, cfg.episodes, cfg.seed)
-                .map_err(|e| e.to_string())?;
+            let (s, ret, len) = centralised(file, a.common.task, cfg.episodes, cfg.seed)?;
             say!(out,
                 "  centralised reference: success rate {:.3}, mean return {ret:.2}, mean length {len:.1}",
                 s as f64 / cfg.episodes.max(1) as f64
@@ -304,24 +364,20 @@ fn main_inner(out: &mut String) -> Result<(), String> {
         }
         Command::Trace(a) => {
             let bytes = read(&a.common.policy)?;
-            let file = AnyFile::parse(&bytes)
-                .map_err(|e| format!("{}: {e}", a.common.policy.display()))?;
+            let file = parse(&a.common.policy, &bytes, AnyFile::parse)?;
             let trace = firmware_sim::trace::record(
                 file,
                 a.common.task,
                 a.agent,
                 a.common.episodes,
                 a.common.seed,
-            )
-            .map_err(|e| e.to_string())?;
-            std::fs::write(&a.out, &trace)
-                .map_err(|e| format!("writing {}: {e}", a.out.display()))?;
+            )?;
+            write(&a.out, &trace)?;
             say!(out, "{}: {} bytes", a.out.display(), trace.len());
         }
         Command::Sweep(a) => {
             let bytes = read(&a.common.policy)?;
-            let file = AnyFile::parse(&bytes)
-                .map_err(|e| format!("{}: {e}", a.common.policy.display()))?;
+            let file = parse(&a.common.policy, &bytes, AnyFile::parse)?;
             // Every rate is checked before the table starts.
             for &drop in &a.drops {
                 Faults {
@@ -344,7 +400,7 @@ fn main_inner(out: &mut String) -> Result<(), String> {
                         ..Faults::NONE
                     },
                 };
-                let r = run(file, a.common.task, &cfg).map_err(|e| e.to_string())?;
+                let r = run(file, a.common.task, &cfg)?;
                 say!(
                     out,
                     "| {drop:.2} | {:.3} | {:.2} | {:.1} | {:.1}% |",
@@ -357,10 +413,9 @@ fn main_inner(out: &mut String) -> Result<(), String> {
         }
         Command::Quantize(a) => {
             let bytes = read(&a.policy)?;
-            let file =
-                PolicyFile::parse(&bytes).map_err(|e| format!("{}: {e}", a.policy.display()))?;
-            let q = quantize(&file, a.task, a.calibration, a.seed).map_err(|e| e.to_string())?;
-            std::fs::write(&a.out, &q).map_err(|e| format!("writing {}: {e}", a.out.display()))?;
+            let file = parse(&a.policy, &bytes, PolicyFile::parse)?;
+            let q = quantize(&file, a.task, a.calibration, a.seed)?;
+            write(&a.out, &q)?;
             say!(
                 out,
                 "{}: int8 policy (format version 3), {} bytes (the f32 file: {}), calibrated on {} episodes",
@@ -372,10 +427,9 @@ fn main_inner(out: &mut String) -> Result<(), String> {
         }
         Command::Agree(a) => {
             let (pb, qb) = (read(&a.policy)?, read(&a.quantized)?);
-            let p = AnyFile::parse(&pb).map_err(|e| format!("{}: {e}", a.policy.display()))?;
-            let q = AnyFile::parse(&qb).map_err(|e| format!("{}: {e}", a.quantized.display()))?;
-            let r =
-                agreement(p, q, a.task, a.first, a.episodes, a.seed).map_err(|e| e.to_string())?;
+            let p = parse(&a.policy, &pb, AnyFile::parse)?;
+            let q = parse(&a.quantized, &qb, AnyFile::parse)?;
+            let r = agreement(p, q, a.task, a.first, a.episodes, a.seed)?;
             say!(
                 out,
                 "greedy actions agree on {} of {} decisions ({:.2}%), {} episodes from seed {}",

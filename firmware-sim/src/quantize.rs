@@ -65,9 +65,7 @@ pub fn calibrate(
     seed: u64,
 ) -> Result<Calibrated, RunError> {
     if episodes == 0 {
-        return Err(RunError::Config(
-            "calibration needs at least one episode".into(),
-        ));
+        return Err(RunError::NoCalibrationEpisodes);
     }
     let any = AnyFile::F32(*file);
     let mut env = make_env(&any, task)?;
@@ -94,8 +92,7 @@ pub fn calibrate(
         while !env.is_done() {
             let mut acts = Vec::with_capacity(h.n_agents);
             for (i, state) in states.iter_mut().enumerate() {
-                env.write_obs(i, &mut obs)
-                    .map_err(|e| RunError::Task(e.to_string()))?;
+                env.write_obs(i, &mut obs)?;
                 policy.write_input(i, state, &obs, &goals[i], &mut x)?;
                 for (((m, int), v), s) in x_max
                     .iter_mut()
@@ -125,7 +122,7 @@ pub fn calibrate(
                 }
                 decisions += 1;
             }
-            env.step(&acts).map_err(|e| RunError::Task(e.to_string()))?;
+            env.step(&acts)?;
         }
     }
     let input_scales = x_max
@@ -201,9 +198,7 @@ pub fn agreement<'a>(
 ) -> Result<Agreement, RunError> {
     let (reference, other) = (&reference.into(), &other.into());
     if reference.header() != other.header() {
-        return Err(RunError::Config(
-            "the two policy files have different headers (not the same policy)".into(),
-        ));
+        return Err(RunError::DifferentPolicies);
     }
     let mut env = make_env(reference, task)?;
     let h = *reference.header();
@@ -220,8 +215,7 @@ pub fn agreement<'a>(
         while !env.is_done() {
             let mut acts = Vec::with_capacity(n);
             for i in 0..n {
-                env.write_obs(i, &mut obs)
-                    .map_err(|e| RunError::Task(e.to_string()))?;
+                env.write_obs(i, &mut obs)?;
                 let avail = env.avail_actions(i);
                 let x = a[i].decide(i, &obs, &goals[i], avail)?;
                 let y = b[i].decide(i, &obs, &goals[i], avail)?;
@@ -230,7 +224,7 @@ pub fn agreement<'a>(
                 out.agreed += (x == y) as u64;
                 acts.push(x);
             }
-            env.step(&acts).map_err(|e| RunError::Task(e.to_string()))?;
+            env.step(&acts)?;
         }
         out.episodes += 1;
     }

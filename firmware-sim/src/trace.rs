@@ -31,7 +31,7 @@ pub fn record<'a>(
     let h = *file.header();
     let n = h.n_agents;
     if agent >= n {
-        return Err(RunError::Config(format!("agent {agent} of {n}")));
+        return Err(RunError::Agent { agent, n_agents: n });
     }
     let mut brains: Vec<Net> = (0..n).map(|_| Net::load(file)).collect::<Result<_, _>>()?;
     let mut rng = Rng::new(seed);
@@ -45,8 +45,7 @@ pub fn record<'a>(
         while !env.is_done() {
             let mut acts = Vec::with_capacity(n);
             for i in 0..n {
-                env.write_obs(i, &mut obs)
-                    .map_err(|e| RunError::Task(e.to_string()))?;
+                env.write_obs(i, &mut obs)?;
                 let avail = env.avail_actions(i);
                 let a = brains[i].decide(i, &obs, &goals[i], avail)?;
                 if i == agent {
@@ -61,7 +60,7 @@ pub fn record<'a>(
                 acts.push(a);
             }
             first = false;
-            env.step(&acts).map_err(|e| RunError::Task(e.to_string()))?;
+            env.step(&acts)?;
         }
     }
     let mut out = MAGIC.to_vec();

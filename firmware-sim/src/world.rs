@@ -20,13 +20,14 @@
 use std::sync::mpsc;
 use std::thread;
 
-use isa_core::env::MultiAgentEnv;
+use isa_core::env::{MultiAgentEnv, StepError};
 use isa_core::policy::{PolicyError, PolicyKind};
 use isa_core::rng::Rng;
-use isa_core::scripted::{Layout, ScriptedAgent, ScriptedPolicy};
-use isa_core::task::{Task, TaskId};
+use isa_core::scripted::{Layout, ScriptedAgent, ScriptedError, ScriptedPolicy};
+use isa_core::task::{BuildError, Task, TaskId};
+use isa_core::LenMismatch;
 
-use crate::link::{Faults, Link, LinkStats};
+use crate::link::{FaultError, Faults, Link, LinkStats};
 use crate::node::{AnyFile, Down, Net, Node, Up};
 
 /// A run's settings.
@@ -91,15 +92,39 @@ impl Report {
     }
 }
 
-/// Why a run could not be made.
+/// Why a run (or a calibration, a trace, an agreement check) could not be made. The core's
+/// errors are held as they are; `Display` prints them after a word on where they came from
+/// (so `source()` is `None`: a chain printer shows each cause once).
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum RunError {
     /// The policy file, or a node's decision.
     Policy(PolicyError),
-    /// The task could not be built, or refused a step.
-    Task(String),
-    /// Bad settings.
-    Config(String),
+    /// The task could not be built (its agent count, or a built-in scenario's text).
+    Build(BuildError),
+    /// The task refused a step.
+    Step(StepError),
+    /// The task's observation did not fit the policy's buffer.
+    Obs(LenMismatch),
+    /// A scripted policy does not play the task.
+    Scripted(ScriptedError),
+    /// The faults asked for are not possible.
+    Faults(FaultError),
+    /// A run of no episode.
+    NoEpisodes,
+    /// A calibration on no episode.
+    NoCalibrationEpisodes,
+    /// A goal-conditioned policy file holds no goal to draw.
+    NoGoals,
+    /// The agent asked for is not one of the policy's.
+    Agent {
+        /// The agent asked for.
+        agent: usize,
+        /// The policy's agents.
+        n_agents: usize,
+    },
+    /// Two policy files compared are not files of the same policy (their headers differ).
+    DifferentPolicies,
     /// A node's thread died, or panicked on a message.
     Node(usize),
     /// The nodes' reply channel closed.
@@ -110,8 +135,22 @@ impl std::fmt::Display for RunError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             RunError::Policy(e) => write!(f, "{e}"),
-            RunError::Task(e) => write!(f, "task: {e}"),
-            RunError::Config(e) => write!(f, "{e}"),
+            RunError::Build(e) => write!(f, "task: {e}"),
+            RunError::Step(e) => write!(f, "task: {e}"),
+            RunError::Obs(e) => write!(f, "task: {e}"),
+            RunError::Scripted(e) => write!(f, "{e}"),
+            RunError::Faults(e) => write!(f, "{e}"),
+            RunError::NoEpisodes => f.write_str("a run needs at least one episode"),
+            RunError::NoCalibrationEpisodes => {
+                f.write_str("calibration needs at least one episode")
+            }
+            RunError::NoGoals => {
+                f.write_str("the goal-conditioned policy file stores no goal to draw")
+            }
+            RunError::Agent { agent, n_agents } => write!(f, "agent {agent} of {n_agents}"),
+            RunError::DifferentPolicies => {
+                f.write_str("the two policy files have different headers (not the same policy)")
+            }
             RunError::Node(i) => write!(f, "agent {i}'s node stopped"),
             RunError::NodesGone => write!(f, "the nodes stopped answering"),
         }
@@ -120,11 +159,24 @@ impl std::fmt::Display for RunError {
 
 impl std::error::Error for RunError {}
 
-impl From<PolicyError> for RunError {
-    fn from(e: PolicyError) -> Self {
-        RunError::Policy(e)
-    }
+macro_rules! from_errors {
+    ($($variant:ident($ty:ty)),* $(,)?) => {$(
+        impl From<$ty> for RunError {
+            fn from(e: $ty) -> Self {
+                RunError::$variant(e)
+            }
+        }
+    )*};
 }
+
+from_errors!(
+    Policy(PolicyError),
+    Build(BuildError),
+    Step(StepError),
+    Obs(LenMismatch),
+    Scripted(ScriptedError),
+    Faults(FaultError),
+);
 
 /// The task of `file`, with its agents, checked against `task`.
 pub(crate) fn make_env(file: &AnyFile<'_>, task: TaskId) -> Result<Task, RunError> {
@@ -136,9 +188,7 @@ pub(crate) fn make_env(file: &AnyFile<'_>, task: TaskId) -> Result<Task, RunErro
         }
         .into());
     }
-    let env = task
-        .build(h.n_agents)
-        .map_err(|e| RunError::Task(e.to_string()))?;
+    let env = task.build(h.n_agents)?;
     if env.obs_dim() != h.obs_dim
         || env.n_actions() != h.n_actions
         || env.state_dim() != h.state_dim
@@ -157,9 +207,7 @@ pub(crate) fn draw_goals(file: &AnyFile<'_>, rng: &mut Rng) -> Result<Vec<Vec<f3
         return Ok(vec![Vec::new(); n]);
     }
     if h.n_goals == 0 {
-        return Err(RunError::Config(
-            "the goal-conditioned policy file stores no goal to draw".into(),
-        ));
+        return Err(RunError::NoGoals);
     }
     let mut state = vec![0.0; h.state_dim];
     file.goal(rng.below(h.n_goals as u32) as usize, &mut state)?;
@@ -182,7 +230,7 @@ pub fn centralised<'a>(
 ) -> Result<(u64, f64, f64), RunError> {
     let file = &file.into();
     if episodes == 0 {
-        return Err(RunError::Config("a run needs at least one episode".into()));
+        return Err(RunError::NoEpisodes);
     }
     let mut env = make_env(file, task)?;
     let n = env.n_agents();
@@ -198,11 +246,10 @@ pub fn centralised<'a>(
         while !env.is_done() {
             let mut acts = Vec::with_capacity(n);
             for (i, b) in brains.iter_mut().enumerate() {
-                env.write_obs(i, &mut obs)
-                    .map_err(|e| RunError::Task(e.to_string()))?;
+                env.write_obs(i, &mut obs)?;
                 acts.push(b.decide(i, &obs, &goals[i], env.avail_actions(i))?);
             }
-            let out = env.step(&acts).map_err(|e| RunError::Task(e.to_string()))?;
+            let out = env.step(&acts)?;
             ret += out.reward as f64;
             steps += 1;
             if out.done {
@@ -252,24 +299,20 @@ pub fn run_scripted(
     cfg: &RunConfig,
 ) -> Result<Report, RunError> {
     check(cfg)?;
-    let n = match task.grid_kind() {
-        Some(kind) => kind.default_agents(),
-        None => match task.scenario() {
-            Some(Ok(s)) => s.n_agents(),
-            _ => {
-                return Err(RunError::Task(format!(
-                    "the scenario {task} does not parse"
-                )))
-            }
-        },
+    let n = match (task.grid_kind(), task.scenario()) {
+        (Some(kind), _) => kind.default_agents(),
+        (None, Some(Ok(s))) => s.n_agents(),
+        (None, Some(Err(e))) => return Err(BuildError::Scenario(e).into()),
+        // Not reached (every task that is not a grid task is a scenario); `build` refuses it.
+        (None, None) => 0,
     };
-    let env = task.build(n).map_err(|e| RunError::Task(e.to_string()))?;
+    let env = task.build(n)?;
     let layout = Layout::of_task(&env);
     let nodes = (0..n)
         .map(|i| {
             ScriptedAgent::new(policy, layout, i)
                 .map(|a| Node::scripted(a, cfg.seed))
-                .map_err(|e| RunError::Config(e.to_string()))
+                .map_err(RunError::from)
         })
         .collect::<Result<Vec<_>, _>>()?;
     let seed = cfg.seed;
@@ -284,9 +327,9 @@ pub fn run_scripted(
 
 /// Refuses bad faults and a run of no episode.
 fn check(cfg: &RunConfig) -> Result<(), RunError> {
-    cfg.faults.validate().map_err(RunError::Config)?;
+    cfg.faults.validate()?;
     if cfg.episodes == 0 {
-        return Err(RunError::Config("a run needs at least one episode".into()));
+        return Err(RunError::NoEpisodes);
     }
     Ok(())
 }
@@ -374,8 +417,7 @@ fn drive(
                 if cfg.faults.restart > 0.0 && fault_rng.next_f32() < cfg.faults.restart {
                     send(i, ToNode::Restart)?;
                 }
-                env.write_obs(i, &mut obs)
-                    .map_err(|e| RunError::Task(e.to_string()))?;
+                env.write_obs(i, &mut obs)?;
                 link.send(
                     now,
                     Down::Obs {
@@ -411,7 +453,7 @@ fn drive(
                 }
             }
             report.agent_steps += n as u64;
-            let out = env.step(&acts).map_err(|e| RunError::Task(e.to_string()))?;
+            let out = env.step(&acts)?;
             total_return += out.reward as f64;
             total_steps += 1;
             if out.done {

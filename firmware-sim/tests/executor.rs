@@ -5,7 +5,7 @@
 //! The fixture `navigation-goal.isa` is the goal-conditioned policy of a full 2.1M-step
 //! navigation run (`isa train --task navigation --seed 0`, then `isa export`).
 
-use firmware_sim::link::{Faults, Link};
+use firmware_sim::link::{FaultError, Faults, Link};
 use firmware_sim::node::{Down, Node};
 use firmware_sim::world::{centralised, run, run_scripted, RunConfig, RunError};
 use isa_core::env::MultiAgentEnv;
@@ -127,18 +127,25 @@ fn the_link_drops_delays_duplicates_and_reorders() {
         arrivals.windows(2).any(|w| w[0] > w[1]),
         "variable delays reorder"
     );
-    assert!(Faults {
-        drop: 1.5,
-        ..Faults::NONE
-    }
-    .validate()
-    .is_err());
-    assert!(Faults {
-        delay: 0.5,
-        ..Faults::NONE
-    }
-    .validate()
-    .is_err());
+    assert_eq!(
+        Faults {
+            drop: 1.5,
+            ..Faults::NONE
+        }
+        .validate(),
+        Err(FaultError::NotAProbability {
+            name: "drop",
+            value: 1.5
+        })
+    );
+    assert_eq!(
+        Faults {
+            delay: 0.5,
+            ..Faults::NONE
+        }
+        .validate(),
+        Err(FaultError::DelayWithoutMaxDelay)
+    );
 }
 
 fn obs(episode: u64, step: u64) -> Down {
@@ -440,6 +447,7 @@ fn scripted_nodes_under_faults_are_reproducible_and_refuse_a_wrong_task() {
         &cfg(1, 0, Faults::NONE),
     )
     .unwrap_err();
+    assert!(matches!(err, RunError::Scripted(_)), "{err:?}");
     assert!(
         err.to_string().contains("does not play a grid task"),
         "{err}"

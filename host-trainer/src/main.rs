@@ -746,13 +746,10 @@ fn quantize_int8(
     episodes: u64,
 ) -> Result<(Vec<u8>, firmware_sim::quantize::Agreement)> {
     use firmware_sim::quantize::{agreement, quantize, HELD_OUT};
-    let file = isa_core::policy::PolicyFile::parse(bytes)
-        .map_err(|e| anyhow::anyhow!("the exported file: {e}"))?;
-    let q = quantize(&file, h.task, episodes, 0).map_err(|e| anyhow::anyhow!("quantising: {e}"))?;
-    let qf = isa_core::policy::quant::QuantFile::parse(&q)
-        .map_err(|e| anyhow::anyhow!("the quantised file: {e}"))?;
-    let a = agreement(&file, &qf, h.task, HELD_OUT, 256, 0)
-        .map_err(|e| anyhow::anyhow!("the agreement check: {e}"))?;
+    let file = isa_core::policy::PolicyFile::parse(bytes).context("the exported file")?;
+    let q = quantize(&file, h.task, episodes, 0).context("quantising")?;
+    let qf = isa_core::policy::quant::QuantFile::parse(&q).context("the quantised file")?;
+    let a = agreement(&file, &qf, h.task, HELD_OUT, 256, 0).context("the agreement check")?;
     Ok((q, a))
 }
 
