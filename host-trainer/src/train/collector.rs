@@ -122,16 +122,29 @@ impl Collector {
         time: &mut TimeShares,
         train_success: &mut Rolling,
     ) -> Result<usize> {
-        let (n, n_actions, rows) = (self.n, self.n_actions, self.rows);
-        let mut taken = 0;
-        // Act in every environment at once.
         let t = Instant::now();
-        let mut x = Vec::with_capacity(rows * features.width(trainee.with_goal));
+        let acted = self.act(trainee, features, rng)?;
+        time.data_collection += t.elapsed().as_secs_f64();
+        let (taken, timeouts) = self.step_envs(&acted, isa, time, train_success)?;
+        if !timeouts.is_empty() {
+            let t = Instant::now();
+            self.bootstrap(trainee, features, &timeouts, acted.width)?;
+            time.data_collection += t.elapsed().as_secs_f64();
+        }
+        self.start_finished(trainee, isa, features, phase, rng)?;
+        Ok(taken)
+    }
+
+    /// Every agent's input, action, log-probability and value in every environment at once
+    /// (the actor and critic step, their recurrent states carried forward, detached).
+    fn act(&mut self, trainee: &Trainee, features: &Features, rng: &mut Rng) -> Result<Acted> {
+        let (rows, n_actions) = (self.rows, self.n_actions);
+        let width = features.width(trainee.with_goal);
+        let mut x = Vec::with_capacity(rows * width);
         let mut avail = Vec::with_capacity(rows * n_actions);
         for s in &self.slots {
             features.write_env(&s.env, &s.prev, s.goals(), &mut x, Some(&mut avail))?;
         }
-        let width = features.width(trainee.with_goal);
         let xt = Tensor::from_slice(&x, (rows, width), trainee.learner.device())?;
         let (logits, h_a) = trainee.learner.actor.step(&xt, &self.h_actor)?;
         let (values, h_c) = trainee.learner.critic.step(&xt, &self.h_critic)?;
@@ -150,16 +163,33 @@ impl Collector {
         // the chain is finally dropped).
         self.h_actor = h_a.detach();
         self.h_critic = h_c.detach();
-        time.data_collection += t.elapsed().as_secs_f64();
+        Ok(Acted {
+            x,
+            avail,
+            width,
+            values,
+            actions,
+            log_probs,
+        })
+    }
 
-        let mut keep = vec![1.0f32; rows];
+    /// Steps every environment with `acted`'s actions, rewards its agents (`isa`), appends
+    /// the step to their sequences and ends the episodes that are done (a success's state
+    /// into the goal buffer). Returns the env steps taken and the environments that timed out.
+    fn step_envs(
+        &mut self,
+        acted: &Acted,
+        isa: &mut Isa<'_>,
+        time: &mut TimeShares,
+        train_success: &mut Rolling,
+    ) -> Result<(usize, Vec<usize>)> {
+        let (n, n_actions, width) = (self.n, self.n_actions, acted.width);
+        let mut taken = 0;
         let mut timeouts: Vec<usize> = Vec::new();
         for (e, s) in self.slots.iter_mut().enumerate() {
             let t = Instant::now();
-            let acts: Vec<u8> = actions[e * n..(e + 1) * n]
-                .iter()
-                .map(|&a| a as u8)
-                .collect();
+            let acts_usize = &acted.actions[e * n..(e + 1) * n];
+            let acts: Vec<u8> = acts_usize.iter().map(|&a| a as u8).collect();
             s.env.write_state(&mut self.state)?;
             let out = s.env.step(&acts)?;
             s.env.write_state(&mut self.next_state)?;
@@ -167,7 +197,6 @@ impl Collector {
             time.data_collection += t.elapsed().as_secs_f64();
 
             let t = Instant::now();
-            let acts_usize = &actions[e * n..(e + 1) * n];
             isa.rewards(
                 &self.state,
                 &self.next_state,
@@ -181,12 +210,13 @@ impl Collector {
             for (i, (&a, &act)) in acts_usize.iter().zip(&acts).enumerate() {
                 let r = e * n + i;
                 let seq = &mut s.seqs[i];
-                seq.inputs.extend_from_slice(&x[r * width..(r + 1) * width]);
+                seq.inputs
+                    .extend_from_slice(&acted.x[r * width..(r + 1) * width]);
                 seq.actions.push(a as u32);
                 seq.avail
-                    .extend_from_slice(&avail[r * n_actions..(r + 1) * n_actions]);
-                seq.log_probs.push(log_probs[r]);
-                seq.values.push(values[r]);
+                    .extend_from_slice(&acted.avail[r * n_actions..(r + 1) * n_actions]);
+                seq.log_probs.push(acted.log_probs[r]);
+                seq.values.push(acted.values[r]);
                 seq.rewards.push(self.rewards[i]);
                 s.prev[i] = Some(act);
             }
@@ -204,32 +234,54 @@ impl Collector {
                 }
             }
         }
-        // Time-outs bootstrap from the critic's value of the final state.
-        if !timeouts.is_empty() {
-            let t = Instant::now();
-            let mut xb = Vec::new();
-            for &e in &timeouts {
-                let s = &self.slots[e];
-                features.write_env(&s.env, &s.prev, s.goals(), &mut xb, None)?;
-            }
-            let idx: Vec<u32> = timeouts
-                .iter()
-                .flat_map(|&e| (0..n).map(move |i| (e * n + i) as u32))
-                .collect();
-            let idx = Tensor::new(idx.as_slice(), trainee.learner.device())?;
-            let hb = self.h_critic.index_select(&idx, 0)?;
-            let xb = Tensor::from_vec(xb, (timeouts.len() * n, width), trainee.learner.device())?;
-            let (vb, _) = trainee.learner.critic.step(&xb, &hb)?;
-            let vb = vb.flatten_all()?.to_vec1::<f32>()?;
-            let vn = trainee.learner.value_norm;
-            for (k, &e) in timeouts.iter().enumerate() {
-                for i in 0..n {
-                    self.slots[e].seqs[i].bootstrap = vn.denormalize(vb[k * n + i]);
-                }
-            }
-            time.data_collection += t.elapsed().as_secs_f64();
+        Ok((taken, timeouts))
+    }
+
+    /// The timed-out environments' sequences bootstrap from the critic's value of their
+    /// final state.
+    fn bootstrap(
+        &mut self,
+        trainee: &Trainee,
+        features: &Features,
+        timeouts: &[usize],
+        width: usize,
+    ) -> Result<()> {
+        let n = self.n;
+        let mut xb = Vec::new();
+        for &e in timeouts {
+            let s = &self.slots[e];
+            features.write_env(&s.env, &s.prev, s.goals(), &mut xb, None)?;
         }
-        // Finished episodes go to the buffer; their environments start anew.
+        let idx: Vec<u32> = timeouts
+            .iter()
+            .flat_map(|&e| (0..n).map(move |i| (e * n + i) as u32))
+            .collect();
+        let idx = Tensor::new(idx.as_slice(), trainee.learner.device())?;
+        let hb = self.h_critic.index_select(&idx, 0)?;
+        let xb = Tensor::from_vec(xb, (timeouts.len() * n, width), trainee.learner.device())?;
+        let (vb, _) = trainee.learner.critic.step(&xb, &hb)?;
+        let vb = vb.flatten_all()?.to_vec1::<f32>()?;
+        let vn = trainee.learner.value_norm;
+        for (k, &e) in timeouts.iter().enumerate() {
+            for i in 0..n {
+                self.slots[e].seqs[i].bootstrap = vn.denormalize(vb[k * n + i]);
+            }
+        }
+        Ok(())
+    }
+
+    /// Finished episodes go to `trainee`'s buffer; their environments start anew (a goal
+    /// drawn in phase C) with zero recurrent states.
+    fn start_finished(
+        &mut self,
+        trainee: &mut Trainee,
+        isa: &Isa<'_>,
+        features: &Features,
+        phase: Phase,
+        rng: &mut Rng,
+    ) -> Result<()> {
+        let n = self.n;
+        let mut keep = vec![1.0f32; self.rows];
         for (e, s) in self.slots.iter_mut().enumerate() {
             if !s.env.is_done() {
                 continue;
@@ -247,12 +299,28 @@ impl Collector {
             keep[e * n..(e + 1) * n].fill(0.0);
         }
         if keep.contains(&0.0) {
-            let keep = Tensor::from_vec(keep, (rows, 1), trainee.learner.device())?;
+            let keep = Tensor::from_vec(keep, (self.rows, 1), trainee.learner.device())?;
             self.h_actor = self.h_actor.broadcast_mul(&keep)?;
             self.h_critic = self.h_critic.broadcast_mul(&keep)?;
         }
-        Ok(taken)
+        Ok(())
     }
+}
+
+/// What [`Collector::act`] decided for every row (environment-major, agent-minor).
+struct Acted {
+    /// The network inputs, `width` values a row.
+    x: Vec<f32>,
+    /// The action availabilities, 0/1, `n_actions` a row.
+    avail: Vec<f32>,
+    /// Values of one row's input.
+    width: usize,
+    /// The critic's values, denormalised.
+    values: Vec<f32>,
+    /// The sampled actions.
+    actions: Vec<usize>,
+    /// Their log-probabilities.
+    log_probs: Vec<f32>,
 }
 
 /// Samples (or, greedy, takes the argmax of) the masked policy for every row.
