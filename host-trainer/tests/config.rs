@@ -113,7 +113,7 @@ fn a_run_configuration_is_laid_from_its_layers_and_checked_once() {
 /// the default partition, 32 sequences a chunk.
 #[test]
 fn a_configuration_without_update_chunk_reads_as_the_default() {
-    let preset = TrainConfig::preset(TaskName::M3);
+    let preset = TrainConfig::preset(TaskId::M3);
     let text = toml::to_string(&preset).unwrap();
     let old: String = text
         .lines()
