@@ -123,10 +123,15 @@ impl UpdateBatch {
         seqs: &[&[f32]],
     ) -> Result<(), String> {
         (self.input, self.n_actions, self.sequences, self.cells) = (input, n_actions, 0, 0);
-        // The whole batch is checked first, so that the chunks' own checks cannot fail.
-        Batch::check(input, seqs)?;
-        if per_chunk == 0 {
-            return Err("update batch: a chunk holds at least 1 sequence".into());
+        // The whole batch is checked first, so that the chunks' own checks cannot fail; a
+        // refused batch holds no chunk (none of an earlier batch is left to compute on).
+        let checked = Batch::check(input, seqs).and_then(|()| match per_chunk {
+            0 => Err("update batch: a chunk holds at least 1 sequence".to_string()),
+            _ => Ok(()),
+        });
+        if let Err(e) = checked {
+            self.chunks.clear();
+            return Err(e);
         }
         let cs = per_chunk;
         self.per_chunk = cs;
@@ -138,7 +143,7 @@ impl UpdateBatch {
                 targets: Targets::default(),
             });
         }
-        let mut mine: Vec<&[f32]> = Vec::with_capacity(cs);
+        let mut mine: Vec<&[f32]> = Vec::with_capacity(cs.min(seqs.len()));
         for (c, chunk) in self.chunks.iter_mut().enumerate() {
             mine.clear();
             mine.extend(seqs.iter().skip(c * cs).take(cs));
@@ -153,14 +158,21 @@ impl UpdateBatch {
     }
 
     /// Writes the targets of step `t` of sequence `k` (in the order given to
-    /// [`UpdateBatch::refill`]). Errors if there is no such cell or `cell.avail` is not one
-    /// value per action.
+    /// [`UpdateBatch::refill`]). Errors if there is no such cell, `cell.avail` is not one
+    /// value per action or the action is not one of them.
     pub fn set(&mut self, k: usize, t: usize, cell: CellTargets<'_>) -> Result<(), String> {
         let n_actions = self.n_actions;
-        if k >= self.sequences || cell.avail.len() != n_actions {
+        if k >= self.sequences {
             return Err(format!(
-                "update batch: no cell for sequence {k} of {} with {} availabilities ({n_actions} actions)",
-                self.sequences,
+                "update batch: no sequence {k} (the batch holds {})",
+                self.sequences
+            ));
+        }
+        if cell.avail.len() != n_actions || cell.action as usize >= n_actions {
+            return Err(format!(
+                "update batch: sequence {k} step {t} gives action {} and {} availabilities, \
+                 for {n_actions} actions",
+                cell.action,
                 cell.avail.len()
             ));
         }

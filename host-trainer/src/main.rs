@@ -593,9 +593,10 @@ fn run_bench(args: BenchArgs) -> Result<()> {
         );
     }
     say!(
-        "  {} chunks of {} sequences ({} cells); {:.1}% of the update in their passes: on 2 / 4 \
-         / 16 / 64 threads at most {}",
+        "  {} chunk{} of up to {} sequences ({} cells); {:.1}% of a one-thread update in their \
+         passes: projected on 2 / 4 / 16 / 64 threads {}",
         r.chunk_cells.len(),
+        if r.chunk_cells.len() == 1 { "" } else { "s" },
         config.update_chunk,
         r.update_cells,
         100.0 * r.parallel_fraction,

@@ -497,19 +497,22 @@ pub fn pending(plan: &Plan, dir: &Path, active: Option<&[String]>) -> (Vec<usize
 pub type Outcomes = Vec<(String, Result<train::Summary>)>;
 
 /// Trains the runs of `plan` that are not done, `jobs` at a time (each update on `threads`
-/// threads), in the sweep folder `dir`;
+/// threads; by default the machine's cores shared out among the runs training at once), in
+/// the sweep folder `dir`;
 /// returns each trained run's name and outcome, and the runs left to other processes (or
 /// to the sweep's Slurm jobs: a sweep that has submitted jobs needs `squeue` to run here).
 pub fn run_local(
     plan: &Plan,
     dir: &Path,
     jobs: usize,
-    threads: usize,
+    threads: Option<usize>,
     checkpoint_every: usize,
     progress: bool,
 ) -> Result<(Outcomes, Vec<String>)> {
     // Runs queued or running in the sweep's Slurm jobs are left to them.
     let (todo, notes) = slurm::to_train(plan, dir, true)?;
+    let threads =
+        threads.unwrap_or_else(|| train::default_threads(jobs.clamp(1, todo.len().max(1))));
     let runs: Vec<Job> = todo
         .iter()
         .map(|&k| job(&plan.runs[k], dir, checkpoint_every, progress, threads))

@@ -218,8 +218,7 @@ pub fn run_sweep(args: SweepArgs) -> Result<()> {
         &plan,
         &dir,
         args.jobs,
-        args.threads
-            .unwrap_or_else(|| train::default_threads(args.jobs)),
+        args.threads,
         args.checkpoint_every,
         !args.no_progress,
     )?;

@@ -788,18 +788,56 @@ fn an_update_batch_cuts_its_sequences_into_consecutive_chunks() -> Result<()> {
     let err = data.set(k, 7, cell).unwrap_err();
     assert!(err.contains("no step 7"), "{err}");
     let err = data.set(lens.len(), 0, cell).unwrap_err();
-    assert!(err.contains("no cell"), "{err}");
-    let err = data
-        .set(
-            0,
-            0,
-            CellTargets {
-                avail: &avail[..2],
-                ..cell
-            },
-        )
-        .unwrap_err();
+    assert!(err.contains("no sequence 35"), "{err}");
+    let two = CellTargets {
+        avail: &avail[..2],
+        ..cell
+    };
+    let err = data.set(0, 0, two).unwrap_err();
     assert!(err.contains("2 availabilities"), "{err}");
+    let err = data
+        .set(0, 0, CellTargets { action: 3, ..cell })
+        .unwrap_err();
+    assert!(err.contains("action 3"), "{err}");
+    // A refused refill leaves no chunk of the batch before it.
+    let long: Vec<f32> = vec![0.0; 2 * INPUT];
+    let err = data
+        .refill(INPUT, 3, CHUNK_SEQUENCES, &[&long[..INPUT], &long])
+        .unwrap_err();
+    assert!(err.contains("longer than the one before"), "{err}");
+    assert!(data.chunks().is_empty() && data.cells() == 0);
+    let err = data.refill(INPUT, 3, 0, &[&long]).unwrap_err();
+    assert!(err.contains("at least 1 sequence"), "{err}");
+    Ok(())
+}
+
+/// One workspace reused across batches of 4, 2 and 4 chunks on changing thread counts gives
+/// what a fresh one on one thread gives, bit for bit.
+#[test]
+fn a_reused_workspace_across_chunk_counts_and_threads_gives_the_same_bits() -> Result<()> {
+    let (varmap, net) = network(3, "actor", 26)?;
+    let mut rng = Rng::new(27);
+    let mut batch = |n: usize| -> Result<Arc<UpdateBatch>> {
+        let lens: Vec<usize> = (0..n).map(|_| 1 + rng.below(8) as usize).collect();
+        fused_batch(&sequences_of(&lens, 3, &mut rng), 3)
+    };
+    let (four, two) = (batch(3 * CHUNK_SEQUENCES + 1)?, batch(2 * CHUNK_SEQUENCES)?);
+    let loss = Loss::Actor {
+        n_actions: 3,
+        clip: 0.2,
+        ent_coef: 0.01,
+    };
+    let params = net.flat_parameters()?;
+    let reused = Arc::new(Mutex::new(Workspace::default()));
+    for (data, threads) in [(&four, 3), (&two, 1), (&four, 2), (&two, 4)] {
+        let a = objective(&params, net.dims(), loss, data, &reused, threads)?;
+        let b = objective(&params, net.dims(), loss, data, &Arc::default(), 1)?;
+        assert_eq!(
+            a.to_scalar::<f32>()?.to_bits(),
+            b.to_scalar::<f32>()?.to_bits()
+        );
+        assert!(gradient_bits(&varmap, &a.backward()?)? == gradient_bits(&varmap, &b.backward()?)?);
+    }
     Ok(())
 }
 

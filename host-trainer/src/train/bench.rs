@@ -49,15 +49,18 @@ pub struct BenchReport {
     pub update_ms_by_threads: Vec<f64>,
     /// The first thread count's median update time over each one's (the first's is 1).
     pub speedup_by_threads: Vec<f64>,
-    /// Share of the update's time (on the first thread count) in the passes its threads share,
-    /// median: the parallel fraction `p` of Amdahl's law.
+    /// Share of a one-thread update's time in the passes threads share, median: the parallel
+    /// fraction `p` of Amdahl's law. Measured when `threads` holds 1; otherwise from the first
+    /// count's share `p_n` as the model below has it, `r p_n / ((1 - p_n) + r p_n)` with `r`
+    /// the cells over the busiest thread's.
     pub parallel_fraction: f64,
     /// Valid cells of each chunk of the last update's batch (the units threads share).
     pub chunk_cells: Vec<usize>,
-    /// The speed-up over one thread that `parallel_fraction` and the chunks allow on 2, 4,
-    /// 16 and 64 threads: `1 / ((1 - p) + p * heaviest / cells)`, where `heaviest` is the
-    /// cells of the busiest thread's chunks ([`crate::fused::deal`]). A bound from the
-    /// partition and the serial rest, not a measurement (memory bandwidth is not in it).
+    /// The speed-up over one thread projected for 2, 4, 16 and 64 threads from
+    /// `parallel_fraction` and the chunks: `1 / ((1 - p) + p * heaviest / cells)`, where
+    /// `heaviest` is the cells of the busiest thread's chunks ([`crate::fused::deal`]). A
+    /// model, not a measurement: it takes a chunk's time as proportional to its cells and
+    /// leaves out thread start-up and memory bandwidth.
     pub projected_speedup: Vec<(usize, f64)>,
     /// Env steps per second of a round, rollout batch plus update (on the first of `threads`).
     pub steps_per_second: f64,
@@ -120,7 +123,7 @@ pub fn bench(
     trainee.new_episodes = 0;
     let (mut rollouts, mut sizes, mut cells) = (Vec::new(), Vec::new(), Vec::new());
     let mut updates: Vec<Vec<f64>> = vec![Vec::new(); threads.len()];
-    let mut fractions = Vec::new();
+    let mut fractions: Vec<Vec<f64>> = vec![Vec::new(); threads.len()];
     for _ in 0..repeats {
         let t = Instant::now();
         let mut taken = 0;
@@ -136,9 +139,7 @@ pub fn bench(
             trainee.update(&ppo)?;
             let seconds = t.elapsed().as_secs_f64();
             updates[k].push(seconds);
-            if k == 0 {
-                fractions.push(trainee.learner.last_update_passes()?.0 / seconds);
-            }
+            fractions[k].push(trainee.learner.last_update_passes()?.0 / seconds);
         }
     }
     let round: Vec<f64> = rollouts
@@ -154,19 +155,31 @@ pub fn bench(
             .collect(),
     );
     let by_threads: Vec<f64> = updates.into_iter().map(median).collect();
-    let parallel_fraction = median(fractions);
     let chunk_cells = trainee.learner.last_update_passes()?.1;
     let total = chunk_cells.iter().sum::<usize>().max(1) as f64;
+    // The cells of the busiest of `n` threads over all cells.
+    let busiest = |n: usize| {
+        let mut load = vec![0usize; n];
+        for (c, lane) in chunk_cells.iter().zip(crate::fused::deal(&chunk_cells, n)) {
+            load[lane] += c;
+        }
+        load.into_iter().max().unwrap_or(0) as f64 / total
+    };
+    let parallel_fraction = match threads.iter().position(|&n| n == 1) {
+        Some(k) => median(fractions.swap_remove(k)),
+        None => {
+            let (pn, r) = (
+                median(fractions.swap_remove(0)),
+                1.0 / busiest(threads[0]).max(1e-12),
+            );
+            r * pn / ((1.0 - pn) + r * pn)
+        }
+    };
     let projected_speedup = [2, 4, 16, 64]
         .into_iter()
         .map(|n| {
-            let mut load = vec![0usize; n];
-            for (c, lane) in chunk_cells.iter().zip(crate::fused::deal(&chunk_cells, n)) {
-                load[lane] += c;
-            }
-            let heaviest = load.into_iter().max().unwrap_or(0) as f64;
             let p = parallel_fraction;
-            (n, 1.0 / ((1.0 - p) + p * heaviest / total))
+            (n, 1.0 / ((1.0 - p) + p * busiest(n)))
         })
         .collect();
     let update_cells = median(cells) as usize;
