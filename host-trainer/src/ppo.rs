@@ -406,23 +406,8 @@ impl Learner {
         sequences: &[S],
         p: &PpoParams,
     ) -> Result<UpdateStats> {
-        let input = self.actor.shape().input;
+        self.check(sequences)?;
         let a_n = self.n_actions;
-        for (k, s) in sequences.iter().enumerate() {
-            let s = s.borrow();
-            let len = s.len();
-            if s.inputs.len() != len * input
-                || s.avail.len() != len * a_n
-                || s.log_probs.len() != len
-                || s.values.len() != len
-                || s.rewards.len() != len
-            {
-                bail!("update: sequence {k} has inconsistent lengths");
-            }
-            if let Some(&a) = s.actions.iter().find(|&&a| a as usize >= a_n) {
-                bail!("update: sequence {k} holds action {a}, the policy has {a_n}");
-            }
-        }
         // Longest first, empty sequences left out: the kernel's layout.
         let mut order: Vec<&Sequence> = sequences
             .iter()
@@ -433,58 +418,7 @@ impl Learner {
         if order.is_empty() {
             bail!("update: no steps to train on");
         }
-        let inputs: Vec<&[f32]> = order.iter().map(|s| s.inputs.as_slice()).collect();
-        // The previous update's buffers, refilled (the ops holding them are gone by now).
-        let mut data = self
-            .update_data
-            .take()
-            .and_then(|d| Arc::try_unwrap(d).ok())
-            .unwrap_or_else(|| UpdateBatch::empty(input));
-        data.refill(input, a_n, p.chunk, &inputs)
-            .map_err(crate::Error::Message)?;
-        // GAE per sequence, then advantages normalised over every real step.
-        let mut advantages: Vec<Vec<f32>> = Vec::with_capacity(order.len());
-        let mut returns: Vec<Vec<f32>> = Vec::with_capacity(order.len());
-        for s in &order {
-            let len = s.len();
-            let (mut adv, mut ret) = (vec![0.0f32; len], vec![0.0f32; len]);
-            let bootstrap = if s.terminal { 0.0 } else { s.bootstrap };
-            gae(
-                &s.rewards,
-                &s.values,
-                bootstrap,
-                p.gamma,
-                p.gae_lambda,
-                &mut adv,
-                &mut ret,
-            )?;
-            advantages.push(adv);
-            returns.push(ret);
-        }
-        let mut flat_adv: Vec<f32> = advantages.iter().flatten().copied().collect();
-        let all_real = vec![true; flat_adv.len()];
-        normalize_advantages(&mut flat_adv, &all_real)?;
-        let flat_ret: Vec<f32> = returns.iter().flatten().copied().collect();
-        self.value_norm.update(&flat_ret);
-
-        // Into the chunks' `[t][b]` layout; targets and the clip's reference values in the
-        // current normalised units.
-        let mut at = 0;
-        for (k, s) in order.iter().enumerate() {
-            for t in 0..s.len() {
-                let cell = CellTargets {
-                    action: s.actions[t],
-                    avail: &s.avail[t * a_n..(t + 1) * a_n],
-                    old_log_prob: s.log_probs[t],
-                    advantage: flat_adv[at],
-                    old_value: self.value_norm.normalize(s.values[t]),
-                    ret: self.value_norm.normalize(flat_ret[at]),
-                };
-                data.set(k, t, cell).map_err(crate::Error::Message)?;
-                at += 1;
-            }
-        }
-        let data = Arc::new(data);
+        let data = Arc::new(self.batch_of(&order, p)?);
         let actor_loss = Loss::Actor {
             n_actions: a_n,
             clip: p.clip_coef as f32,
@@ -542,6 +476,90 @@ impl Learner {
         }
         self.update_data = Some(data);
         Ok(stats)
+    }
+
+    /// Refuses sequences whose parts disagree in length or that hold an action the policy
+    /// does not have.
+    fn check<S: Borrow<Sequence>>(&self, sequences: &[S]) -> Result<()> {
+        let input = self.actor.shape().input;
+        let a_n = self.n_actions;
+        for (k, s) in sequences.iter().enumerate() {
+            let s = s.borrow();
+            let len = s.len();
+            if s.inputs.len() != len * input
+                || s.avail.len() != len * a_n
+                || s.log_probs.len() != len
+                || s.values.len() != len
+                || s.rewards.len() != len
+            {
+                bail!("update: sequence {k} has inconsistent lengths");
+            }
+            if let Some(&a) = s.actions.iter().find(|&&a| a as usize >= a_n) {
+                bail!("update: sequence {k} holds action {a}, the policy has {a_n}");
+            }
+        }
+        Ok(())
+    }
+
+    /// The update's batch of `order` (non-empty sequences, longest first) in the previous
+    /// update's buffers: GAE per sequence, advantages normalised over every real step, the
+    /// value normaliser updated with the returns, and every cell's targets in the current
+    /// normalised units.
+    fn batch_of(&mut self, order: &[&Sequence], p: &PpoParams) -> Result<UpdateBatch> {
+        let input = self.actor.shape().input;
+        let a_n = self.n_actions;
+        let inputs: Vec<&[f32]> = order.iter().map(|s| s.inputs.as_slice()).collect();
+        // The previous update's buffers, refilled (the ops holding them are gone by now).
+        let mut data = self
+            .update_data
+            .take()
+            .and_then(|d| Arc::try_unwrap(d).ok())
+            .unwrap_or_else(|| UpdateBatch::empty(input));
+        data.refill(input, a_n, p.chunk, &inputs)
+            .map_err(crate::Error::Message)?;
+        // GAE per sequence, then advantages normalised over every real step.
+        let mut advantages: Vec<Vec<f32>> = Vec::with_capacity(order.len());
+        let mut returns: Vec<Vec<f32>> = Vec::with_capacity(order.len());
+        for s in order {
+            let len = s.len();
+            let (mut adv, mut ret) = (vec![0.0f32; len], vec![0.0f32; len]);
+            let bootstrap = if s.terminal { 0.0 } else { s.bootstrap };
+            gae(
+                &s.rewards,
+                &s.values,
+                bootstrap,
+                p.gamma,
+                p.gae_lambda,
+                &mut adv,
+                &mut ret,
+            )?;
+            advantages.push(adv);
+            returns.push(ret);
+        }
+        let mut flat_adv: Vec<f32> = advantages.iter().flatten().copied().collect();
+        let all_real = vec![true; flat_adv.len()];
+        normalize_advantages(&mut flat_adv, &all_real)?;
+        let flat_ret: Vec<f32> = returns.iter().flatten().copied().collect();
+        self.value_norm.update(&flat_ret);
+
+        // Into the chunks' `[t][b]` layout; targets and the clip's reference values in the
+        // current normalised units.
+        let mut at = 0;
+        for (k, s) in order.iter().enumerate() {
+            for t in 0..s.len() {
+                let cell = CellTargets {
+                    action: s.actions[t],
+                    avail: &s.avail[t * a_n..(t + 1) * a_n],
+                    old_log_prob: s.log_probs[t],
+                    advantage: flat_adv[at],
+                    old_value: self.value_norm.normalize(s.values[t]),
+                    ret: self.value_norm.normalize(flat_ret[at]),
+                };
+                data.set(k, t, cell).map_err(crate::Error::Message)?;
+                at += 1;
+            }
+        }
+        Ok(data)
     }
 
     /// Of the last update: the wall time of the chunks' passes (the part its threads share),
