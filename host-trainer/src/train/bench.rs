@@ -156,32 +156,7 @@ pub fn bench(
     );
     let by_threads: Vec<f64> = updates.into_iter().map(median).collect();
     let chunk_cells = trainee.learner.last_update_passes()?.1;
-    let total = chunk_cells.iter().sum::<usize>().max(1) as f64;
-    // The cells of the busiest of `n` threads over all cells.
-    let busiest = |n: usize| {
-        let mut load = vec![0usize; n];
-        for (c, lane) in chunk_cells.iter().zip(crate::fused::deal(&chunk_cells, n)) {
-            load[lane] += c;
-        }
-        load.into_iter().max().unwrap_or(0) as f64 / total
-    };
-    let parallel_fraction = match threads.iter().position(|&n| n == 1) {
-        Some(k) => median(fractions.swap_remove(k)),
-        None => {
-            let (pn, r) = (
-                median(fractions.swap_remove(0)),
-                1.0 / busiest(threads[0]).max(1e-12),
-            );
-            r * pn / ((1.0 - pn) + r * pn)
-        }
-    };
-    let projected_speedup = [2, 4, 16, 64]
-        .into_iter()
-        .map(|n| {
-            let p = parallel_fraction;
-            (n, 1.0 / ((1.0 - p) + p * busiest(n)))
-        })
-        .collect();
+    let (parallel_fraction, projected_speedup) = scaling(&chunk_cells, threads, fractions);
     let update_cells = median(cells) as usize;
     let flops = ppo.update_epochs as f64
         * update_cells as f64
@@ -205,4 +180,37 @@ pub fn bench(
         projected_speedup,
         steps_per_second,
     })
+}
+
+/// The parallel fraction of a one-thread update (measured if `threads` holds 1, else derived
+/// from the first count's) and the speed-up it and the chunks project on 2, 4, 16 and 64
+/// threads (see [`BenchReport::projected_speedup`]). `fractions[k]`: each round's share of
+/// the update with `threads[k]` spent in the chunks' passes.
+fn scaling(
+    chunk_cells: &[usize],
+    threads: &[usize],
+    mut fractions: Vec<Vec<f64>>,
+) -> (f64, Vec<(usize, f64)>) {
+    let total = chunk_cells.iter().sum::<usize>().max(1) as f64;
+    // The cells of the busiest of `n` threads over all cells.
+    let busiest = |n: usize| {
+        let mut load = vec![0usize; n];
+        for (c, lane) in chunk_cells.iter().zip(crate::fused::deal(chunk_cells, n)) {
+            load[lane] += c;
+        }
+        load.into_iter().max().unwrap_or(0) as f64 / total
+    };
+    let p = match threads.iter().position(|&n| n == 1) {
+        Some(k) => median(fractions.swap_remove(k)),
+        None => {
+            let pn = median(fractions.swap_remove(0));
+            let r = 1.0 / busiest(threads[0]).max(1e-12);
+            r * pn / ((1.0 - pn) + r * pn)
+        }
+    };
+    let projected = [2, 4, 16, 64]
+        .into_iter()
+        .map(|n| (n, 1.0 / ((1.0 - p) + p * busiest(n))))
+        .collect();
+    (p, projected)
 }
