@@ -312,7 +312,7 @@ impl TrainConfig {
             .map_err(|e: toml::de::Error| err!("{}", e.to_string().trim()))
     }
 
-    /// Checks the values a user can get wrong.
+    /// Checks every key against its range ([`RANGES`]) and the keys that bound one another.
     pub fn validate(&self) -> Result<()> {
         if self.algo == Algo::Ippo && self.ablation != Ablation::None {
             bail!(
@@ -320,33 +320,8 @@ impl TrainConfig {
                 self.ablation.name()
             );
         }
-        let positive = [
-            ("agents", self.agents),
-            ("scope_transitions", self.scope_transitions),
-            ("scope_episodes_per_draw", self.scope_episodes_per_draw),
-            ("window", self.window),
-            ("goals_to_start", self.goals_to_start),
-            ("hidden", self.hidden),
-            ("num_envs", self.num_envs),
-            ("buffer_episodes", self.buffer_episodes),
-            ("episodes_per_update", self.episodes_per_update),
-            ("update_epochs", self.update_epochs),
-            ("update_chunk", self.update_chunk),
-            ("test_interval", self.test_interval),
-            ("test_episodes", self.test_episodes),
-            ("total_steps", self.total_steps),
-        ];
-        for (key, v) in positive {
-            if v == 0 {
-                bail!("`{key}` must be at least 1");
-            }
-        }
-        if self.goals_to_start > GOAL_CAPACITY {
-            bail!(
-                "`goals_to_start` ({}) exceeds the goal buffer's capacity ({})",
-                self.goals_to_start,
-                GOAL_CAPACITY
-            );
+        for range in RANGES {
+            range.check((range.get)(self))?;
         }
         if self.episodes_per_update > self.buffer_episodes {
             bail!(
@@ -355,37 +330,309 @@ impl TrainConfig {
                 self.buffer_episodes
             );
         }
-        let finite = [
-            ("delta", self.delta as f64),
-            ("w_bin", self.w_bin as f64),
-            ("hamming_lambda", self.hamming_lambda as f64),
-            ("alpha_1", self.alpha_1 as f64),
-            ("beta_1", self.beta_1 as f64),
-            ("team_reward_weight", self.team_reward_weight as f64),
-            ("count_scale", self.count_scale as f64),
-            ("gamma", self.gamma as f64),
-            ("gae_lambda", self.gae_lambda as f64),
-            ("learning_rate", self.learning_rate),
-            ("adam_eps", self.adam_eps),
-            ("clip_coef", self.clip_coef),
-            ("vf_coef", self.vf_coef),
-            ("ent_coef", self.ent_coef),
-            ("max_grad_norm", self.max_grad_norm),
-        ];
-        for (key, v) in finite {
-            if !v.is_finite() {
-                bail!("`{key}` must be a finite number, got {v}");
-            }
-        }
-        if self.w_bin <= 0.0 || self.learning_rate <= 0.0 || self.max_grad_norm <= 0.0 {
-            bail!("`w_bin`, `learning_rate` and `max_grad_norm` must be positive");
-        }
-        if !(0.0..=1.0).contains(&self.gamma) || !(0.0..=1.0).contains(&self.gae_lambda) {
-            bail!("`gamma` and `gae_lambda` must lie in [0, 1]");
-        }
         Ok(())
     }
 }
+
+/// One end of a key's range.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum End {
+    /// The end itself is allowed.
+    Closed(f64),
+    /// Only values strictly inside are allowed.
+    Open(f64),
+}
+
+/// A value of a key, as read for its range check.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Value {
+    /// A count.
+    Int(usize),
+    /// A real number of an `f32` key.
+    Single(f32),
+    /// A real number of an `f64` key.
+    Real(f64),
+}
+
+impl std::fmt::Display for Value {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Value::Int(v) => write!(f, "{v}"),
+            Value::Single(v) => write!(f, "{v}"),
+            Value::Real(v) => write!(f, "{v}"),
+        }
+    }
+}
+
+/// The valid range of one [`TrainConfig`] key (a row of [`RANGES`]).
+#[derive(Debug, Clone, Copy)]
+pub struct KeyRange {
+    /// The key.
+    pub key: &'static str,
+    /// The lowest value.
+    pub min: End,
+    /// The highest value.
+    pub max: End,
+    /// Why the range is what it is.
+    pub why: &'static str,
+    /// The key's value in a configuration.
+    pub get: fn(&TrainConfig) -> Value,
+}
+
+impl KeyRange {
+    /// Whether `v` lies in the range (a NaN lies in none).
+    pub fn contains(&self, v: Value) -> bool {
+        let x = match v {
+            Value::Int(v) => v as f64,
+            Value::Single(v) => v as f64,
+            Value::Real(v) => v,
+        };
+        let above = match self.min {
+            End::Closed(m) => x >= m,
+            End::Open(m) => x > m,
+        };
+        let below = match self.max {
+            End::Closed(m) => x <= m,
+            End::Open(m) => x < m,
+        };
+        above && below
+    }
+
+    /// `v`, or an error naming the key, the value and the range.
+    pub fn check(&self, v: Value) -> Result<()> {
+        if self.contains(v) {
+            return Ok(());
+        }
+        bail!(
+            "`{}` = {v} is outside its range {} ({})",
+            self.key,
+            self.describe(),
+            self.why
+        )
+    }
+
+    /// The range as `[1, 1024]` or `(0, 1)` (a bracket: the end is allowed).
+    pub fn describe(&self) -> String {
+        let (lo, l) = match self.min {
+            End::Closed(m) => ('[', m),
+            End::Open(m) => ('(', m),
+        };
+        let (hi, h) = match self.max {
+            End::Closed(m) => (']', m),
+            End::Open(m) => (')', m),
+        };
+        format!("{lo}{l}, {h}{hi}")
+    }
+}
+
+/// The most env steps a run may be given (`total_steps`, `--steps`): 10^12, a thousand times
+/// the longest run of the paper, far below where counts would overflow.
+pub const MAX_TOTAL_STEPS: usize = 1_000_000_000_000;
+/// The largest hidden size H: the networks' weights and the update's tapes grow with H^2.
+pub const MAX_HIDDEN: usize = 1024;
+
+const fn int(
+    key: &'static str,
+    min: usize,
+    max: usize,
+    why: &'static str,
+    get: fn(&TrainConfig) -> Value,
+) -> KeyRange {
+    KeyRange {
+        key,
+        min: End::Closed(min as f64),
+        max: End::Closed(max as f64),
+        why,
+        get,
+    }
+}
+
+const fn real(
+    key: &'static str,
+    min: End,
+    max: End,
+    why: &'static str,
+    get: fn(&TrainConfig) -> Value,
+) -> KeyRange {
+    KeyRange {
+        key,
+        min,
+        max,
+        why,
+        get,
+    }
+}
+
+use End::{Closed, Open};
+
+/// The valid range of every [`TrainConfig`] key but `algo` and `ablation` (whose names are
+/// checked as they are read), checked by [`TrainConfig::validate`]; `host-trainer/README.md`
+/// gives the same table. `episodes_per_update` is also at most `buffer_episodes`.
+pub const RANGES: &[KeyRange] = &[
+    int(
+        "agents",
+        1,
+        crate::scope::MAX_AGENTS,
+        "agents of a team",
+        |c| Value::Int(c.agents),
+    ),
+    real(
+        "delta",
+        Closed(0.0),
+        Closed(1.0),
+        "a threshold on a normalised score",
+        |c| Value::Single(c.delta),
+    ),
+    int(
+        "scope_transitions",
+        1,
+        crate::scope::MAX_TRANSITIONS,
+        "the scope phase's rows are held in memory",
+        |c| Value::Int(c.scope_transitions),
+    ),
+    int(
+        "scope_episodes_per_draw",
+        1,
+        crate::scope::MAX_EPISODES_PER_DRAW,
+        "a whole batch is played before the transition count is checked",
+        |c| Value::Int(c.scope_episodes_per_draw),
+    ),
+    int(
+        "window",
+        1,
+        1_000,
+        "state changes over at most 1,000 steps",
+        |c| Value::Int(c.window),
+    ),
+    real("w_bin", Open(0.0), Closed(1e3), "a bin width", |c| {
+        Value::Single(c.w_bin)
+    }),
+    real(
+        "hamming_lambda",
+        Closed(0.0),
+        Closed(1e6),
+        "a weight",
+        |c| Value::Single(c.hamming_lambda),
+    ),
+    real("alpha_1", Closed(0.0), Closed(1e6), "a weight", |c| {
+        Value::Single(c.alpha_1)
+    }),
+    real("beta_1", Closed(0.0), Closed(1e6), "a weight", |c| {
+        Value::Single(c.beta_1)
+    }),
+    real(
+        "team_reward_weight",
+        Closed(0.0),
+        Closed(1e6),
+        "a weight",
+        |c| Value::Single(c.team_reward_weight),
+    ),
+    real(
+        "count_scale",
+        Closed(0.0),
+        Closed(1e6),
+        "a quantisation scale (value x scale is rounded to an i32)",
+        |c| Value::Single(c.count_scale),
+    ),
+    int(
+        "goals_to_start",
+        1,
+        GOAL_CAPACITY,
+        "the goal buffer holds 100 goals",
+        |c| Value::Int(c.goals_to_start),
+    ),
+    int(
+        "hidden",
+        1,
+        MAX_HIDDEN,
+        "weights and tapes grow with its square",
+        |c| Value::Int(c.hidden),
+    ),
+    int(
+        "num_envs",
+        1,
+        1_024,
+        "environments stepped in one process",
+        |c| Value::Int(c.num_envs),
+    ),
+    int(
+        "buffer_episodes",
+        1,
+        4_096,
+        "episodes held for an update",
+        |c| Value::Int(c.buffer_episodes),
+    ),
+    int(
+        "episodes_per_update",
+        1,
+        4_096,
+        "at most `buffer_episodes`",
+        |c| Value::Int(c.episodes_per_update),
+    ),
+    int("update_epochs", 1, 1_000, "passes over one batch", |c| {
+        Value::Int(c.update_epochs)
+    }),
+    int(
+        "update_chunk",
+        1,
+        4_096,
+        "sequences per chunk of the update",
+        |c| Value::Int(c.update_chunk),
+    ),
+    real("gamma", Closed(0.0), Closed(1.0), "a discount", |c| {
+        Value::Single(c.gamma)
+    }),
+    real(
+        "gae_lambda",
+        Closed(0.0),
+        Closed(1.0),
+        "GAE's lambda",
+        |c| Value::Single(c.gae_lambda),
+    ),
+    real(
+        "learning_rate",
+        Open(0.0),
+        Closed(1.0),
+        "Adam's step size",
+        |c| Value::Real(c.learning_rate),
+    ),
+    real(
+        "adam_eps",
+        Closed(0.0),
+        Closed(1.0),
+        "Adam's epsilon",
+        |c| Value::Real(c.adam_eps),
+    ),
+    real(
+        "clip_coef",
+        Open(0.0),
+        Open(1.0),
+        "PPO's ratio clip 1 +- eps",
+        |c| Value::Real(c.clip_coef),
+    ),
+    real("vf_coef", Closed(0.0), Closed(1e6), "a loss weight", |c| {
+        Value::Real(c.vf_coef)
+    }),
+    real("ent_coef", Closed(0.0), Closed(1e6), "a loss weight", |c| {
+        Value::Real(c.ent_coef)
+    }),
+    real("max_grad_norm", Open(0.0), Closed(1e9), "a norm", |c| {
+        Value::Real(c.max_grad_norm)
+    }),
+    int("test_interval", 1, MAX_TOTAL_STEPS, "env steps", |c| {
+        Value::Int(c.test_interval)
+    }),
+    int(
+        "test_episodes",
+        1,
+        100_000,
+        "greedy episodes per test",
+        |c| Value::Int(c.test_episodes),
+    ),
+    int("total_steps", 1, MAX_TOTAL_STEPS, "env steps", |c| {
+        Value::Int(c.total_steps)
+    }),
+];
 
 /// A [`TrainConfig`] that passed [`TrainConfig::validate`]: what the trainer
 /// ([`crate::train::TrainOptions`]) and the bench take, so that they never check again.

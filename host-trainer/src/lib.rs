@@ -41,6 +41,8 @@ pub mod fused;
 pub mod heatmap;
 pub mod input;
 pub mod kernel;
+pub mod lock;
+pub mod memory;
 pub mod net;
 pub mod plot;
 pub mod ppo;

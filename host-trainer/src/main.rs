@@ -77,6 +77,12 @@ fn at_least_one() -> clap::builder::RangedU64ValueParser<usize> {
     clap::builder::RangedU64ValueParser::new().range(1..=65_536)
 }
 
+/// The parser of an env-step budget (`--steps`): 1 to [`config::MAX_TOTAL_STEPS`], the range
+/// of `total_steps`, so that a budget out of it is an error naming the flag.
+fn steps_range() -> clap::builder::RangedU64ValueParser<usize> {
+    clap::builder::RangedU64ValueParser::new().range(1..=config::MAX_TOTAL_STEPS as u64)
+}
+
 #[derive(clap::Args, Debug)]
 struct RenderArgs {
     /// The skirmish scenario.
@@ -232,8 +238,8 @@ struct TrainArgs {
     /// An ablation of ISA (the spec's section 6).
     #[arg(long, value_enum)]
     ablation: Option<Ablation>,
-    /// Env-step budget (default: the preset's 2,100,000), every phase counted.
-    #[arg(long)]
+    /// Env-step budget (default: the preset's 2,100,000), every phase counted; 1 to 10^12.
+    #[arg(long, value_parser = steps_range())]
     steps: Option<usize>,
     /// TOML file whose keys override the task's preset (an unknown key is an error).
     #[arg(long)]
@@ -254,6 +260,11 @@ struct TrainArgs {
     /// metrics of the uninterrupted run.
     #[arg(long, value_name = "DIR", conflicts_with = "out")]
     resume: Option<PathBuf>,
+    /// The memory the run may take: a configuration whose estimate (networks, episode
+    /// buffer, update tapes, scope phase) is larger is refused before it starts [default: this
+    /// machine's memory]. Bytes, or with K, M, G or T (binary): `8G`, `512M`.
+    #[arg(long, value_name = "SIZE", value_parser = host_trainer::memory::parse_size)]
+    max_memory: Option<u64>,
     /// For tests: stop with an error at the first loop boundary at or after this env step.
     #[arg(long, hide = true)]
     stop_at: Option<usize>,
@@ -427,6 +438,8 @@ fn run_train(args: TrainArgs) -> Result<()> {
     };
     let checkpoint = saved.as_ref().map(|s| (s.task, &s.config));
     let config = config::resolve(task, checkpoint, args.config.as_deref(), &flags)?;
+    let at_once = seeds.as_ref().map_or(1, |s| args.jobs.clamp(1, s.len()));
+    host_trainer::memory::check(task, &config, at_once, args.max_memory)?;
     let method = config.method();
     let seed_name = match &args.seeds {
         Some(_) => "seeds".to_string(),
@@ -553,6 +566,7 @@ fn print_summary(s: &train::Summary, algo: Algo) -> Result<()> {
 fn run_bench(args: BenchArgs) -> Result<()> {
     let flags = config::Overrides::default();
     let config = config::resolve(args.task, None, args.config.as_deref(), &flags)?;
+    host_trainer::memory::check(args.task, &config, 1, None)?;
     let threads = match args.threads.is_empty() {
         true => vec![train::default_threads(1)],
         false => args.threads.clone(),

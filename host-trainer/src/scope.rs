@@ -32,6 +32,9 @@ pub const MAX_ACTIONS: usize = isa_core::env::ActionMask::CAPACITY;
 pub const MAX_AGENTS: usize = 64;
 /// Transitions collected per agent at most (the rows are held in memory).
 pub const MAX_TRANSITIONS: usize = 1_000_000;
+/// Episodes sharing one draw at most: a whole batch is played before the transition count is
+/// checked, so the batch must stay bounded (the reference plays 8).
+pub const MAX_EPISODES_PER_DRAW: usize = 1_024;
 
 /// The histogram type used for every score.
 pub type Histogram = JointHistogram<MAX_CONTEXTS, MAX_BINS, MAX_ACTIONS>;
@@ -126,6 +129,13 @@ impl ScopeConfig {
         }
         if self.episodes_per_draw == 0 {
             bail!("--episodes-per-draw 0: each draw of the other agents' actions needs an episode");
+        }
+        if self.episodes_per_draw > MAX_EPISODES_PER_DRAW {
+            bail!(
+                "--episodes-per-draw {}: at most {MAX_EPISODES_PER_DRAW} (a whole batch is \
+                 played before the transition count is checked)",
+                self.episodes_per_draw
+            );
         }
         if self.windows == 0 {
             bail!("window 0: the window W must be at least 1");

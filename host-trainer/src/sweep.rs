@@ -21,15 +21,14 @@
 //! checkpoint resume from it, the others start), and a DIR that holds another sweep, or
 //! anything but a sweep, is refused rather than overwritten.
 //!
-//! While a run trains, its directory holds `running.json` (host, process id, Slurm job),
-//! which `isa sweep status` reads to tell a running run from one that died.
+//! While a run trains, its directory holds `running.json` (host, process id, Slurm job), the
+//! lock file by which `isa train` owns a run folder ([`crate::lock`]), which `isa sweep
+//! status` reads to tell a running run from one that died.
 
 pub mod slurm;
 
 use std::fs;
 use std::path::{Path, PathBuf};
-
-use serde::{Deserialize, Serialize};
 
 use crate::config::{Ablation, Algo, TrainConfig, ValidConfig};
 use crate::error::{bail, err, Context, Result};
@@ -39,8 +38,8 @@ use isa_core::task::TaskId;
 
 /// The copy of the sweep file in the sweep folder.
 pub const SWEEP_FILE: &str = "sweep.toml";
-/// The marker of a run being trained.
-pub const RUNNING: &str = "running.json";
+/// The marker of a run being trained (its owner's lock file, [`crate::lock`]).
+pub use crate::lock::RUNNING;
 /// The keys a sweep file may hold.
 pub const KEYS: [&str; 6] = ["tasks", "algos", "ablations", "seeds", "steps", "config"];
 
@@ -344,59 +343,7 @@ pub enum RunState {
     },
 }
 
-/// Who trains a run: written to `RUN/running.json` while it trains.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Runner {
-    /// The host name.
-    pub host: String,
-    /// The process id.
-    pub pid: u32,
-    /// `SLURM_ARRAY_JOB_ID_SLURM_ARRAY_TASK_ID` of a Slurm element.
-    pub slurm_job: Option<String>,
-}
-
-impl Runner {
-    /// This process.
-    pub fn this() -> Self {
-        let job = match (
-            std::env::var("SLURM_ARRAY_JOB_ID"),
-            std::env::var("SLURM_ARRAY_TASK_ID"),
-        ) {
-            (Ok(j), Ok(t)) => Some(format!("{j}_{t}")),
-            _ => std::env::var("SLURM_JOB_ID").ok(),
-        };
-        Runner {
-            host: hostname(),
-            pid: std::process::id(),
-            slurm_job: job,
-        }
-    }
-
-    /// Whether it is alive: on this host, its process exists; elsewhere, `squeue` (when
-    /// `active` is given, the Slurm jobs it lists as pending or running) decides, and
-    /// without it the marker is believed.
-    fn alive(&self, active: Option<&[String]>) -> bool {
-        match (&self.slurm_job, active) {
-            (Some(job), Some(active)) => active.iter().any(|a| a == job),
-            _ if self.host == hostname() => Path::new(&format!("/proc/{}", self.pid)).exists(),
-            _ => true,
-        }
-    }
-
-    fn describe(&self) -> String {
-        match &self.slurm_job {
-            Some(j) => format!("Slurm job {j} on {}", self.host),
-            None => format!("{} pid {}", self.host, self.pid),
-        }
-    }
-}
-
-/// This machine's host name (Linux's `/proc/sys/kernel/hostname`).
-pub fn hostname() -> String {
-    fs::read_to_string("/proc/sys/kernel/hostname")
-        .map(|h| h.trim().to_string())
-        .unwrap_or_else(|_| "localhost".into())
-}
+pub use crate::lock::{hostname, Runner};
 
 /// The state of the run in `dir`; `active` is the Slurm array elements `squeue` lists as
 /// pending or running, when it could be asked.
@@ -465,17 +412,6 @@ fn job(run: &SweepRun, dir: &Path, checkpoint_every: usize, progress: bool, thre
     }
 }
 
-/// Trains `opts` with `RUN/running.json` in place while it runs.
-fn train_marked(opts: &TrainOptions, ck: &Checkpoints) -> Result<train::Summary> {
-    fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
-    let marker = opts.out.join(RUNNING);
-    fs::write(&marker, serde_json::to_string(&Runner::this())?)
-        .with_context(|| format!("writing {}", marker.display()))?;
-    let outcome = train::train_with(opts, ck);
-    fs::remove_file(&marker).ok();
-    outcome
-}
-
 /// The runs of `plan` still to train in `dir` (not done, not running), with their indices.
 /// A run another process trains is left out and named in the returned notes.
 pub fn pending(plan: &Plan, dir: &Path, active: Option<&[String]>) -> (Vec<usize>, Vec<String>) {
@@ -522,7 +458,7 @@ pub fn run_local(
         dir.join(SWEEP_FILE).display(),
         dir.display()
     );
-    let outcomes = seeds::run_jobs(&runs, jobs, &hint, train_marked);
+    let outcomes = seeds::run_jobs(&runs, jobs, &hint, train::train_with);
     Ok((
         runs.iter().map(|j| j.label.clone()).zip(outcomes).collect(),
         notes,
@@ -561,7 +497,8 @@ pub fn run_element(
     } else {
         println!("{}: starting in {}", run.name(), out.display());
     }
-    train_marked(&j.opts, &j.ck).with_context(|| format!("{} ({})", run.name(), out.display()))?;
+    train::train_with(&j.opts, &j.ck)
+        .with_context(|| format!("{} ({})", run.name(), out.display()))?;
     Ok((run.name(), run_state(&out, None)))
 }
 
@@ -638,7 +575,7 @@ mod tests {
         assert!(e("steps = 0").contains("`steps` must be a positive"));
         assert!(e("[config]\nhiden = 3").contains("unknown key `hiden`"));
         assert!(e("[config]\ntotal_steps = 3").contains("`config.total_steps`"));
-        assert!(e("[config]\nhidden = 0").contains("`hidden` must be at least 1"));
+        assert!(e("[config]\nhidden = 0").contains("`hidden` = 0 is outside its range [1, 1024]"));
         assert!(e("tasks = []").contains("`tasks` is empty"));
         assert!(e("steps = 1000").contains("does not cover the influence-scope phase"));
     }

@@ -111,6 +111,8 @@ pub fn train_with(opts: &TrainOptions, ck: &Checkpoints) -> Result<Summary> {
         .as_ref()
         .map(Saved::state::<RunRecord>)
         .transpose()?;
+    // The folder is this process's until the run ends (a second writer fails here, at once).
+    let _owner = crate::lock::RunLock::take(&opts.out)?;
     let start = record.as_ref().map_or_else(Instant::now, |r| {
         let before = Duration::try_from_secs_f64(r.summary.wall_seconds).unwrap_or_default();
         Instant::now()

@@ -151,6 +151,22 @@ fn bad_flags_are_clear_errors() {
             "creating /nonexistent/dir/e.gif: No such file or directory",
         ),
         (vec!["train", "--threads", "0"], "0 is not in 1..=65536"),
+        (
+            vec!["train", "--steps", "9223372036854775808"],
+            "invalid value '9223372036854775808' for '--steps <STEPS>'",
+        ),
+        (
+            vec!["train", "--steps", "0"],
+            "invalid value '0' for '--steps <STEPS>'",
+        ),
+        (
+            vec!["train", "--seeds", "0..2", "--jobs", "0"],
+            "invalid value '0' for '--jobs <JOBS>'",
+        ),
+        (
+            vec!["scope", "--episodes-per-draw", "1000000000"],
+            "--episodes-per-draw 1000000000: at most 1024",
+        ),
         (vec!["bench", "--threads", "1,0"], "0 is not in 1..=65536"),
         (
             vec!["train", "--resume", "/nonexistent/run"],
@@ -163,6 +179,52 @@ fn bad_flags_are_clear_errors() {
         assert!(err.contains(needle), "{args:?}: {err}");
         assert!(!err.contains("panicked"), "{err}");
     }
+}
+
+/// A configuration key out of its range is refused before anything runs, by `isa train` and
+/// `isa bench` alike, with the file, the key, the value and the range.
+#[test]
+fn a_config_key_out_of_its_range_is_named() {
+    let dir = scratch("bad-config");
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "clip_coef = -0.2\n").unwrap();
+    let out_dir = dir.join("run");
+    let cases = [
+        vec![
+            "train",
+            "--task",
+            "shooting",
+            "--no-progress",
+            "--config",
+            bad.to_str().unwrap(),
+            "--out",
+            out_dir.to_str().unwrap(),
+        ],
+        vec![
+            "bench",
+            "--task",
+            "shooting",
+            "--config",
+            bad.to_str().unwrap(),
+        ],
+    ];
+    for args in cases {
+        let out = isa(&args, "");
+        assert!(!out.status.success(), "{args:?} was accepted");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("bad.toml")
+                && err.contains("`clip_coef` = -0.2 is outside its range (0, 1)"),
+            "{args:?}: {err}"
+        );
+        assert!(!err.contains("panicked"), "{err}");
+    }
+    assert!(
+        !out_dir.exists(),
+        "a refused run wrote {}",
+        out_dir.display()
+    );
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -344,5 +406,128 @@ fn an_ippo_run_is_evaluated_exported_and_drawn_by_default() {
         text.contains("is an IPPO baseline run: it has no goal-conditioned policy"),
         "{text}"
     );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Two `isa train --out D` at once: the second fails at once, naming the first (its pid),
+/// and leaves D's files alone; once the first is killed (its lock dies with it), the folder's
+/// stale `running.json` is taken over by the next run.
+#[test]
+fn a_run_folder_has_one_writer() {
+    use std::process::{Command, Stdio};
+    let dir = scratch("one-writer");
+    let out = dir.join("run");
+    let train = |steps: &str| {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_isa"));
+        cmd.args([
+            "train",
+            "--task",
+            "shooting",
+            "--algo",
+            "ippo",
+            "--no-progress",
+        ])
+        .args(["--steps", steps])
+        .arg("--out")
+        .arg(&out)
+        .env("RAYON_NUM_THREADS", "1")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+        cmd
+    };
+    let mut first = train("100000000").spawn().unwrap();
+    let marker = out.join("running.json");
+    let pid = first.id().to_string();
+    let t0 = std::time::Instant::now();
+    while !std::fs::read_to_string(&marker).is_ok_and(|t| t.contains(&pid)) {
+        assert!(
+            t0.elapsed().as_secs() < 120,
+            "the first run never took the folder"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let second = train("2000").output().unwrap();
+    let err = String::from_utf8_lossy(&second.stderr);
+    assert!(!second.status.success(), "the second writer ran: {err}");
+    assert!(
+        err.contains("is in use") && err.contains(&format!("pid {pid}")),
+        "{err}"
+    );
+    assert!(first.try_wait().unwrap().is_none(), "the first run stopped");
+    first.kill().unwrap();
+    first.wait().unwrap();
+    // Killed: its file stays, stale; the next run takes the folder over and finishes.
+    assert!(marker.exists());
+    let third = train("3000").output().unwrap();
+    assert!(
+        third.status.success(),
+        "{}",
+        String::from_utf8_lossy(&third.stderr)
+    );
+    assert!(!marker.exists(), "the lock outlived its run");
+    assert!(out.join("summary.json").exists());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A configuration inside every range but beyond the machine's memory (or `--max-memory`) is
+/// refused before anything runs or is written, with its estimate.
+#[test]
+fn a_configuration_beyond_the_memory_is_refused_at_once() {
+    let dir = scratch("memory");
+    let big = dir.join("big.toml");
+    std::fs::write(&big, "hidden = 1024\nbuffer_episodes = 4096\n").unwrap();
+    let out_dir = dir.join("run");
+    let out = out_dir.to_str().unwrap();
+    let big = big.to_str().unwrap();
+    for (args, needle) in [
+        (
+            vec![
+                "train",
+                "--task",
+                "10m_vs_11m",
+                "--config",
+                big,
+                "--out",
+                out,
+            ],
+            "more than this machine's memory",
+        ),
+        (
+            vec!["bench", "--task", "10m_vs_11m", "--config", big],
+            "more than this machine's memory",
+        ),
+        (
+            vec![
+                "train",
+                "--task",
+                "shooting",
+                "--max-memory",
+                "1M",
+                "--out",
+                out,
+            ],
+            "more than the --max-memory (1.0 MiB)",
+        ),
+        (
+            vec!["train", "--max-memory", "lots", "--out", out],
+            "invalid value 'lots' for '--max-memory <SIZE>'",
+        ),
+    ] {
+        let t = std::time::Instant::now();
+        let run = isa(&args, "");
+        let err = String::from_utf8_lossy(&run.stderr);
+        assert!(!run.status.success(), "{args:?} was accepted");
+        assert!(
+            err.contains(needle)
+                && (needle.starts_with("invalid") || err.contains("needs an estimated")),
+            "{args:?}: {err}"
+        );
+        assert!(
+            t.elapsed().as_secs() < 30,
+            "{args:?} took {:?}",
+            t.elapsed()
+        );
+        assert!(!out_dir.exists(), "a refused run wrote {out}");
+    }
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -48,7 +48,10 @@ fn unknown_keys_and_wrong_types_are_named() {
     let err = base.overlay("update_epochs = 0\n").unwrap_err();
     assert!(format!("{err:#}").contains("update_epochs"));
     let err = base.overlay("update_chunk = 0\n").unwrap_err();
-    assert!(format!("{err:#}").contains("`update_chunk` must be at least 1"));
+    assert!(
+        format!("{err:#}").contains("`update_chunk` = 0 is outside its range [1, 4096]"),
+        "{err:#}"
+    );
     assert_eq!(base.overlay("update_chunk = 8\n").unwrap().update_chunk, 8);
     assert!(base.overlay("this is not toml").is_err());
 }
@@ -124,4 +127,215 @@ fn a_configuration_without_update_chunk_reads_as_the_default() {
     let back: TrainConfig = toml::from_str(&old).unwrap();
     assert_eq!(back, preset);
     assert_eq!(back.update_chunk, 32);
+}
+
+/// Every key of `TrainConfig` but the two enums has a row in `RANGES`, and no row names a key
+/// it does not have.
+#[test]
+fn every_key_has_a_range() {
+    use host_trainer::config::RANGES;
+    let table = toml::Table::try_from(TrainConfig::preset(TaskId::M3)).unwrap();
+    let mut keys: Vec<&str> = table
+        .keys()
+        .map(String::as_str)
+        .filter(|k| *k != "algo" && *k != "ablation")
+        .collect();
+    let mut ranged: Vec<&str> = RANGES.iter().map(|r| r.key).collect();
+    keys.sort_unstable();
+    ranged.sort_unstable();
+    assert_eq!(keys, ranged);
+}
+
+/// Every preset lies inside every range.
+#[test]
+fn every_preset_is_valid() {
+    for task in &TaskId::ALL {
+        TrainConfig::preset(*task).validate().unwrap();
+    }
+}
+
+/// Both ends of every range, through the TOML layer as a user writes them: an allowed end
+/// passes, a refused end and a value just beyond either end fail naming the key, the value and
+/// the range.
+#[test]
+fn each_range_is_checked_at_both_ends() {
+    use host_trainer::config::{End, Value, RANGES};
+    // Room for `episodes_per_update` and `buffer_episodes` to reach either end alone.
+    let base = TrainConfig {
+        episodes_per_update: 1,
+        buffer_episodes: 4_096,
+        ..TrainConfig::preset(TaskId::Shooting)
+    };
+    let is_int = |r: &host_trainer::config::KeyRange| matches!((r.get)(&base), Value::Int(_));
+    for r in RANGES {
+        let int = is_int(r);
+        let lit = |x: f64| {
+            if int {
+                format!("{}", x as i64)
+            } else {
+                format!("{x:?}")
+            }
+        };
+        let step = |x: f64| if int { 1.0 } else { (x.abs() * 0.01).max(0.01) };
+        let mut cases = Vec::new();
+        for (end, down) in [(r.min, true), (r.max, false)] {
+            let (x, allowed) = match end {
+                End::Closed(x) => (x, true),
+                End::Open(x) => (x, false),
+            };
+            let beyond = if down { x - step(x) } else { x + step(x) };
+            cases.push((x, allowed));
+            cases.push((beyond, false));
+        }
+        for (x, allowed) in cases {
+            if int && x < 0.0 {
+                continue; // a negative count is refused by its type already
+            }
+            let text = format!("{} = {}\n", r.key, lit(x));
+            let got = base.overlay(&text);
+            match (allowed, got) {
+                (true, Ok(cfg)) => assert!(r.contains((r.get)(&cfg)), "{text}"),
+                (true, Err(e)) => panic!("{text} refused: {e:#}"),
+                (false, Ok(_)) => panic!("{text} accepted, range {}", r.describe()),
+                (false, Err(e)) => {
+                    let msg = format!("{e:#}");
+                    assert!(
+                        msg.contains(&format!("`{}` = ", r.key))
+                            && msg.contains(&format!("is outside its range {}", r.describe())),
+                        "{text}: {msg}"
+                    );
+                }
+            }
+        }
+    }
+}
+
+/// The message of the case, and the same refusal when the value comes from a
+/// checkpoint's configuration (the base layer of a resumed run).
+#[test]
+fn a_negative_clip_coef_is_a_clean_error_from_any_layer() {
+    use host_trainer::config::{resolve, Overrides};
+    let base = TrainConfig::preset(TaskId::Shooting);
+    let err = base.overlay("clip_coef = -0.2\n").unwrap_err();
+    assert!(
+        format!("{err:#}").contains("`clip_coef` = -0.2 is outside its range (0, 1)"),
+        "{err:#}"
+    );
+    let saved = TrainConfig {
+        clip_coef: -0.2,
+        ..base
+    };
+    let err = resolve(
+        TaskId::Shooting,
+        Some((TaskId::Shooting, &saved)),
+        None,
+        &Overrides::default(),
+    )
+    .unwrap_err();
+    assert!(
+        format!("{err:#}").contains("`clip_coef` = -0.2 is outside its range (0, 1)"),
+        "{err:#}"
+    );
+    for text in [
+        "delta = -0.1\n",
+        "adam_eps = -1e-5\n",
+        "vf_coef = -0.5\n",
+        "count_scale = -1.0\n",
+        "hamming_lambda = -10.0\n",
+        "hidden = 100000\n",
+        "scope_episodes_per_draw = 1000000000\n",
+        "gamma = nan\n",
+    ] {
+        let key = text.split(' ').next().unwrap();
+        let err = base.overlay(text).unwrap_err();
+        assert!(
+            format!("{err:#}").contains(&format!("`{key}` = ")),
+            "{text}: {err:#}"
+        );
+    }
+}
+
+/// The estimate's networks are four of the parameter count a real network of the
+/// goal-conditioned input width has, four copies each (weights, gradient, Adam's moments).
+#[test]
+fn the_memory_estimate_counts_the_networks_parameters() {
+    use host_trainer::memory::estimate;
+    use host_trainer::net::{NetShape, RecurrentNet};
+    use isa_core::env::MultiAgentEnv;
+    let cfg = TrainConfig::preset(TaskId::Shooting);
+    let env = host_trainer::task::make_task(TaskId::Shooting, Some(cfg.agents)).unwrap();
+    let input = env.obs_dim() + env.n_actions() + env.n_agents() + env.state_dim();
+    let mut varmap = candle_nn::VarMap::new();
+    let shape = NetShape {
+        input,
+        hidden: cfg.hidden,
+        output: env.n_actions(),
+    };
+    let rng = &mut isa_core::rng::Rng::new(1);
+    RecurrentNet::new(&mut varmap, "a", shape, 1.0, rng, &candle_core::Device::Cpu).unwrap();
+    let params: usize = varmap.all_vars().iter().map(|v| v.elem_count()).sum();
+    let est = estimate(TaskId::Shooting, &cfg).unwrap();
+    assert_eq!(est.networks, (4 * 4 * params * 4) as u64);
+    // The buffer and the tapes grow with the episodes held, the tapes with H.
+    let twice = TrainConfig {
+        buffer_episodes: 2 * cfg.buffer_episodes,
+        ..cfg.clone()
+    };
+    let est2 = estimate(TaskId::Shooting, &twice).unwrap();
+    assert_eq!(
+        (est2.buffer, est2.tapes, est2.networks),
+        (2 * est.buffer, 2 * est.tapes, est.networks)
+    );
+}
+
+/// Every preset fits in 2 GiB and on this machine; a configuration inside every range but
+/// beyond the memory given is refused at once, with the estimate in the message.
+#[test]
+fn a_configuration_beyond_the_memory_is_refused_with_its_estimate() {
+    use host_trainer::memory::check;
+    for task in &TaskId::ALL {
+        let cfg = TrainConfig::preset(*task);
+        let est = check(*task, &cfg, 1, Some(2 << 30)).unwrap();
+        assert!(est.total() > 32 << 20, "{task:?}: {est:?}"); // the histogram at least
+        check(*task, &cfg, 1, None).unwrap();
+    }
+    let huge = TrainConfig {
+        hidden: 1024,
+        buffer_episodes: 4096,
+        ..TrainConfig::preset(TaskId::M10Vs11M)
+    };
+    huge.validate().unwrap();
+    let t = std::time::Instant::now();
+    let err = check(TaskId::M10Vs11M, &huge, 1, None).unwrap_err();
+    assert!(t.elapsed().as_secs() < 5);
+    let msg = format!("{err:#}");
+    assert!(
+        msg.contains("needs an estimated")
+            && msg.contains("GiB")
+            && msg.contains("update tapes")
+            && msg.contains("more than this machine's memory"),
+        "{msg}"
+    );
+    let shooting = TrainConfig::preset(TaskId::Shooting);
+    let one = check(TaskId::Shooting, &shooting, 1, None).unwrap().total();
+    // Runs side by side add up.
+    let err = check(TaskId::Shooting, &shooting, 4, Some(3 * one)).unwrap_err();
+    assert!(format!("{err:#}").contains("x 4 runs at once"), "{err:#}");
+    let err = check(TaskId::Shooting, &shooting, 1, Some(1 << 20));
+    assert!(
+        format!("{:#}", err.unwrap_err()).contains("more than the --max-memory (1.0 MiB)"),
+        "too small a --max-memory passed"
+    );
+}
+
+#[test]
+fn memory_sizes_parse_with_binary_units() {
+    use host_trainer::memory::parse_size;
+    assert_eq!(parse_size("1000"), Ok(1000));
+    assert_eq!(parse_size("8G"), Ok(8 << 30));
+    assert_eq!(parse_size("512MiB"), Ok(512 << 20));
+    assert_eq!(parse_size("1.5k"), Ok(1536));
+    assert!(parse_size("0").is_err());
+    assert!(parse_size("8Q").is_err());
+    assert!(parse_size("lots").is_err());
 }

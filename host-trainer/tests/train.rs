@@ -76,10 +76,10 @@ fn a_budget_below_the_scope_phase_is_refused() {
 #[test]
 fn a_failing_run_leaves_its_metrics_goals_and_a_summary_naming_the_error() {
     let dir = std::env::temp_dir().join(format!("isa-train-fail-{}", std::process::id()));
-    // A count scale this large overflows the counters' i32 quantisation at the first
-    // exploration step.
-    let mut config = tiny(TaskId::Navigation, 2, 1_200);
-    config.count_scale = 1e12;
+    // The run fails in phase B, after its first greedy test (a count scale that overflowed
+    // the counters' i32 quantisation did this before `count_scale` had a range; the test hook
+    // `stop_at` fails it through the same path).
+    let config = tiny(TaskId::Navigation, 2, 1_500);
     let opts = TrainOptions {
         task: TaskId::Navigation,
         seed: 0,
@@ -89,11 +89,22 @@ fn a_failing_run_leaves_its_metrics_goals_and_a_summary_naming_the_error() {
         shared_bars: None,
         threads: 1,
     };
-    let err = format!("{:#}", train(&opts).unwrap_err());
-    assert!(err.contains("visit counter"), "{err}");
+    let ck = host_trainer::train::Checkpoints {
+        every: 0,
+        resume: false,
+        stop_at: Some(1_000),
+    };
+    let err = format!(
+        "{:#}",
+        host_trainer::train::train_with(&opts, &ck).unwrap_err()
+    );
+    assert!(err.contains("stopped at env step"), "{err}");
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
-    assert!(summary["error"].as_str().unwrap().contains("visit counter"));
+    assert!(summary["error"]
+        .as_str()
+        .unwrap()
+        .contains("stopped at env step"));
     assert!(dir.join("goals.json").exists());
     let csv = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
     assert!(csv.lines().count() >= 2, "the first test row stays: {csv}");
