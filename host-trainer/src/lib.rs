@@ -32,6 +32,7 @@
 //! - [`report`]: a sweep's tables, curves, aggregate metrics and marl-eval JSON.
 
 pub mod adam;
+pub mod atomic;
 pub mod config;
 pub mod error;
 pub mod eval;

@@ -1,7 +1,6 @@
 //! `isa`: the command-line front end of the ISA implementation.
 
-use std::fs;
-use std::io::{self, BufWriter, Write};
+use std::io::{self, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
@@ -349,12 +348,7 @@ fn run_scope(args: ScopeArgs) -> Result<()> {
         (t2 - t1).as_secs_f64() * 1e3
     )?;
     if let Some(path) = &args.json {
-        let file =
-            fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-        let mut w = BufWriter::new(file);
-        serde_json::to_writer_pretty(&mut w, &report)?;
-        w.flush()
-            .with_context(|| format!("writing {}", path.display()))?;
+        host_trainer::atomic::write_json(path, &report)?;
         writeln!(out, "report written to {}", path.display())?;
     }
     if let Some(path) = &args.heatmap {

@@ -384,16 +384,10 @@ impl Learner {
                 tensors.insert(name.clone(), var.as_tensor().clone());
             }
         }
-        let tmp = path.with_extension("safetensors.tmp");
-        candle_core::safetensors::save(&tensors, &tmp)
-            .with_context(|| format!("writing {}", tmp.display()))?;
-        // On disk before the rename, so that not even a power loss leaves a torn file.
-        std::fs::File::open(&tmp)
-            .and_then(|f| f.sync_all())
-            .with_context(|| format!("syncing {}", tmp.display()))?;
-        std::fs::rename(&tmp, path)
-            .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
-        Ok(())
+        crate::atomic::write_with(path, |tmp| {
+            candle_core::safetensors::save(&tensors, tmp)
+                .with_context(|| format!("writing {}", path.display()))
+        })
     }
 
     /// One PPO update on `sequences` (each one agent's episode): GAE on the stored values,

@@ -404,16 +404,16 @@ impl<'a> Run<'a> {
             EXPLORE_POLICY
         };
         let saved = self.trainee.learner.save(&out.join(last));
-        self.isa.write_goals(&out.join(GOALS))?;
+        let goals = self.isa.write_goals(&out.join(GOALS));
         self.summary.env_steps = self.steps;
         self.summary.wall_seconds = self.start.elapsed().as_secs_f64();
-        let outcome = outcome.and(saved.context("saving the final policy"));
+        // The first failure is the one named (a checkpoint the disk could not hold, not the
+        // goals written after it); the summary is written whatever failed before it.
+        let outcome = outcome
+            .and(saved.context("saving the final policy"))
+            .and(goals);
         self.summary.error = outcome.as_ref().err().map(|e| format!("{e:#}"));
-        std::fs::write(
-            out.join(SUMMARY),
-            serde_json::to_string_pretty(&self.summary)?,
-        )
-        .context("writing summary.json")?;
+        crate::atomic::write_json(&out.join(SUMMARY), &self.summary)?;
         outcome?;
         Ok(self.summary)
     }

@@ -293,6 +293,27 @@ fn scope_refuses_an_unwritable_output() {
     assert!(err.contains("/nonexistent-dir/x.json"), "{err}");
 }
 
+/// `isa scope --json FILE` writes FILE.tmp and renames it: a write that fails (here FILE.tmp
+/// cannot be created, a folder of that name is in the way) names FILE and leaves the good
+/// FILE of an earlier run whole, where it used to be truncated first.
+#[test]
+fn scope_json_never_replaces_a_good_file_by_a_partial_one() {
+    let dir = scratch("atomic-scope");
+    let json = dir.join("scope.json");
+    let json_s = json.to_str().unwrap();
+    let ok = isa(&["scope", "--task", "shooting", "--json", json_s], "");
+    assert!(ok.status.success());
+    let good = std::fs::read(&json).unwrap();
+    assert!(!dir.join("scope.json.tmp").exists());
+    std::fs::create_dir_all(dir.join("scope.json.tmp")).unwrap();
+    let out = isa(&["scope", "--task", "unlock", "--json", json_s], "");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains(&format!("writing {json_s}")), "{err}");
+    assert_eq!(std::fs::read(&json).unwrap(), good);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 /// A reader that goes away (`isa scope | head -1`) ends the program quietly, not in a panic.
 #[test]
 fn a_closed_pipe_is_not_a_panic() {

@@ -73,7 +73,6 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -400,20 +399,7 @@ pub(super) fn write(dir: &Path, state: &impl Serialize, t: &Tensors) -> Result<(
             .collect::<Result<Vec<_>, safetensors::SafeTensorError>>()?;
     let bytes = safetensors::serialize(views, Some(metadata))?;
 
-    let path = dir.join(CHECKPOINT);
-    let tmp = dir.join(format!("{CHECKPOINT}.tmp"));
-    let mut f = fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-    f.write_all(&bytes)
-        .and_then(|()| f.sync_all())
-        .with_context(|| format!("writing {}", tmp.display()))?;
-    drop(f);
-    fs::rename(&tmp, &path)
-        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
-    // The rename itself on disk.
-    fs::File::open(dir)
-        .and_then(|d| d.sync_all())
-        .with_context(|| format!("syncing {}", dir.display()))?;
-    Ok(())
+    crate::atomic::write(&dir.join(CHECKPOINT), &bytes)
 }
 
 /// The part of the state that says which run a checkpoint is of.

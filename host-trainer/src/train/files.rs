@@ -195,8 +195,7 @@ impl RunFiles {
         fs::create_dir_all(dir)
             .with_context(|| format!("creating the run directory {}", dir.display()))?;
         let resolved = toml::to_string_pretty(cfg)?;
-        fs::write(dir.join(CONFIG), resolved)
-            .with_context(|| format!("writing {}", dir.join(CONFIG).display()))?;
+        crate::atomic::write(&dir.join(CONFIG), resolved.as_bytes())?;
         let files = match resumed_rows {
             Some(rows) => RunFiles::reopen(dir, rows)?,
             None => {
@@ -213,10 +212,7 @@ impl RunFiles {
                 RunFiles::create(dir)?
             }
         };
-        serde_json::to_writer_pretty(
-            fs::File::create(dir.join(SCOPE)).context("creating scope.json")?,
-            report,
-        )?;
+        crate::atomic::write_json(&dir.join(SCOPE), report)?;
         Ok(files)
     }
 }

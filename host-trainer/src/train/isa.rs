@@ -1,7 +1,6 @@
 //! ISA's state across the phases: the visit counters and the goal buffer, and the rewards
 //! they give (Equation (5)'s count bonus in phase B, Equation (4)'s credit in phase C).
 
-use std::fs;
 use std::path::Path;
 
 use isa_core::goal::{exploration_bonus, goal_reward, individual_goal, segment_distance};
@@ -199,8 +198,7 @@ impl<'a> Isa<'a> {
     /// Writes the goal buffer, oldest first, as JSON (one array of state values per goal).
     pub(super) fn write_goals(&self, path: &Path) -> Result<()> {
         let goals: Vec<Vec<f32>> = self.goals.iter().map(|g| g.to_vec()).collect();
-        fs::write(path, serde_json::to_string_pretty(&goals)?)
-            .with_context(|| format!("writing {}", path.display()))
+        crate::atomic::write_json(path, &goals)
     }
 
     /// Puts the goal buffer (`goals`, `(len, state dims)`, oldest first) and the visit

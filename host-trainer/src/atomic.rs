@@ -1,0 +1,99 @@
+//! Whole-file writes that never leave a partial file: the new content goes to `FILE.tmp`
+//! beside it, is synced, and is renamed over `FILE` (then the folder is synced), so a crash
+//! or a full disk leaves the previous file or the new one, whole; on any failure the
+//! temporary file is removed (it would keep the space) and the error names the file and the
+//! operation that failed.
+
+use std::fs::{self, File};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use crate::error::{Context, Result};
+
+/// The temporary file of `path`: `FILE.tmp` in the same folder (a rename stays on one file
+/// system).
+pub fn tmp_path(path: &Path) -> PathBuf {
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(".tmp");
+    path.with_file_name(name)
+}
+
+/// Writes `path` through `write`, which writes the whole content to the temporary path it
+/// is given; then syncs, renames over `path` and syncs the folder. On failure the temporary
+/// file is removed and `path` is left as it was.
+pub fn write_with(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    let tmp = tmp_path(path);
+    let done = write(&tmp)
+        .and_then(|()| {
+            // On disk before the rename, so that not even a power loss leaves a torn file.
+            File::open(&tmp)
+                .and_then(|f| f.sync_all())
+                .with_context(|| format!("syncing {}", tmp.display()))
+        })
+        .and_then(|()| {
+            fs::rename(&tmp, path)
+                .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+        });
+    if done.is_err() {
+        fs::remove_file(&tmp).ok();
+    }
+    done?;
+    // The rename itself on disk.
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    File::open(dir)
+        .and_then(|d| d.sync_all())
+        .with_context(|| format!("syncing {}", dir.display()))
+}
+
+/// Writes `bytes` to `path` atomically ([`write_with`]).
+pub fn write(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_with(path, |tmp| {
+        File::create(tmp)
+            .and_then(|mut f| f.write_all(bytes))
+            .with_context(|| format!("writing {}", path.display()))
+    })
+}
+
+/// Writes `value` as pretty JSON to `path` atomically.
+pub fn write_json<T: serde::Serialize + ?Sized>(path: &Path, value: &T) -> Result<()> {
+    let text = serde_json::to_string_pretty(value)
+        .with_context(|| format!("serialising {}", path.display()))?;
+    write(path, text.as_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::error::bail;
+
+    #[test]
+    fn a_failed_write_keeps_the_old_file_and_leaves_no_temporary() {
+        let dir = std::env::temp_dir().join(format!("isa-atomic-{}", std::process::id()));
+        fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("out.json");
+        write(&path, b"good").unwrap();
+        assert_eq!(fs::read(&path).unwrap(), b"good");
+        // A writer failing half-way (as on a full disk): the old file stays whole.
+        let err = write_with(&path, |tmp| {
+            fs::write(tmp, b"par").unwrap();
+            bail!("writing {}: No space left on device", path.display())
+        })
+        .unwrap_err();
+        assert!(
+            format!("{err:#}").contains("out.json: No space left"),
+            "{err:#}"
+        );
+        assert_eq!(fs::read(&path).unwrap(), b"good");
+        assert!(!tmp_path(&path).exists());
+        write_json(&path, &[1, 2]).unwrap();
+        assert_eq!(fs::read_to_string(&path).unwrap(), "[\n  1,\n  2\n]");
+        assert!(!tmp_path(&path).exists());
+        // A folder that does not exist: the error names the file.
+        let err = write(&dir.join("no/such/f.json"), b"x").unwrap_err();
+        assert!(format!("{err:#}").contains("writing "), "{err:#}");
+        fs::remove_dir_all(&dir).ok();
+    }
+}
