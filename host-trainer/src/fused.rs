@@ -12,7 +12,8 @@
 //! 150+ tensor operations per time step and one op per epoch (`cargo bench -p host-trainer
 //! --bench ppo`); `tests/net.rs` checks that both give the same loss and gradients.
 
-use std::sync::{Arc, Mutex};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
 
 use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};
 use isa_core::env::ActionMask;
@@ -66,10 +67,10 @@ pub struct Chunk {
 /// that the sequences of a chunk have like lengths and few of its steps run on a handful of
 /// live sequences (chunks dealt out one sequence in `K` took about 1.5 times as long on one
 /// thread at 3m's shapes, each of them walking a long sequence's tail). The chunks' cells
-/// differ (the first holds the longest sequences): [`objective`] deals them out to threads
-/// by their cells. Each chunk's losses are means over the whole batch's cells, and every sum
-/// over chunks (the gradient, the losses' parts) runs in chunk order, so the result is the
-/// same, bit for bit, on any number of threads. A batch of at most `n` sequences is one
+/// differ (the first holds the longest sequences): in [`objective`] threads claim them
+/// as they come free, longest first. Each chunk's losses are means over the whole batch's
+/// cells, and every sum over chunks (the gradient, the losses' parts) runs in chunk order, so
+/// the result is the same, bit for bit, on any number of threads. A batch of at most `n` sequences is one
 /// chunk, computed as the whole batch always was.
 #[derive(Debug, Clone)]
 pub struct UpdateBatch {
@@ -245,78 +246,39 @@ pub struct Workspace {
     pub pass_seconds: f64,
 }
 
-/// The lane (thread) of each chunk, given each chunk's cells: with two threads the split of
-/// least imbalance (an exact subset sum: the heaviest half as light as it can be); with more,
-/// longest processing time first (each chunk, in order of decreasing cells, to the lane with
-/// the fewest cells so far). A pure function of the cells: the same batch is always dealt
-/// out the same way.
+/// The lane (thread) of each chunk under the model of [`for_each_chunk`]'s schedule: the
+/// chunks taken in order of decreasing cells (ties in chunk order), each by the lane that is
+/// free first, a chunk's time taken as proportional to its cells (longest processing time
+/// first). `isa bench` projects speed-ups with it; the threads themselves claim chunks as
+/// they come free, so the real split follows their real speeds.
 pub fn deal(cells: &[usize], threads: usize) -> Vec<usize> {
     let threads = threads.clamp(1, cells.len().max(1));
-    match threads {
-        1 => vec![0; cells.len()],
-        2 => best_halves(cells).into_iter().map(usize::from).collect(),
-        _ => {
-            let mut order: Vec<usize> = (0..cells.len()).collect();
-            // (Stable: chunks of equal cells keep their order.)
-            order.sort_by_key(|&k| std::cmp::Reverse(cells[k]));
-            let mut load = vec![0usize; threads];
-            let mut lane = vec![0usize; cells.len()];
-            for k in order {
-                let (least, _) = load
-                    .iter()
-                    .enumerate()
-                    .min_by_key(|&(j, l)| (*l, j))
-                    .unwrap_or((0, &0));
-                lane[k] = least;
-                load[least] += cells[k];
-            }
-            lane
-        }
+    let mut load = vec![0usize; threads];
+    let mut lane = vec![0usize; cells.len()];
+    for k in claim_order(cells) {
+        let (least, _) = load
+            .iter()
+            .enumerate()
+            .min_by_key(|&(j, l)| (*l, j))
+            .unwrap_or((0, &0));
+        lane[k] = least;
+        load[least] += cells[k];
     }
+    lane
 }
 
-/// The subset of `cells` whose sum is the largest not above half the total (`true`: in it),
-/// by a bitset of the sums each prefix of the chunks reaches.
-fn best_halves(cells: &[usize]) -> Vec<bool> {
-    let half = cells.iter().sum::<usize>() / 2;
-    let words = half / 64 + 1;
-    let bit = |set: &[u64], s: usize| set[s / 64] >> (s % 64) & 1 == 1;
-    // reach[i]: the sums (up to `half`) of subsets of the first i chunks.
-    let mut reach: Vec<Vec<u64>> = Vec::with_capacity(cells.len() + 1);
-    let mut first = vec![0u64; words];
-    first[0] = 1;
-    reach.push(first);
-    for &c in cells {
-        let cur = &reach[reach.len() - 1];
-        let mut next = cur.clone();
-        let (ws, bs) = (c / 64, c % 64);
-        for (w, out) in next.iter_mut().enumerate().skip(ws) {
-            let src = w - ws;
-            let mut v = cur[src] << bs;
-            if bs > 0 && src > 0 {
-                v |= cur[src - 1] >> (64 - bs);
-            }
-            *out |= v;
-        }
-        reach.push(next);
-    }
-    // (Bits above `half` in the last word are never read: a sum at or below it comes only
-    // from smaller ones.)
-    let last = &reach[cells.len()];
-    let mut s = (0..=half).rev().find(|&s| bit(last, s)).unwrap_or(0);
-    let mut chosen = vec![false; cells.len()];
-    for i in (0..cells.len()).rev() {
-        if !bit(&reach[i], s) {
-            chosen[i] = true;
-            s -= cells[i];
-        }
-    }
-    chosen
+/// The chunks in the order threads claim them: decreasing cells, ties in chunk order.
+fn claim_order(cells: &[usize]) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..cells.len()).collect();
+    order.sort_by_key(|&k| std::cmp::Reverse(cells[k]));
+    order
 }
 
 /// Runs `f` on every chunk and its buffers, on `threads` threads (this one and `threads - 1`
-/// scoped ones, never more than there are chunks), the chunks dealt out by their cells
-/// ([`deal`]). What each chunk computes does not depend on which thread runs it.
+/// scoped ones, never more than there are chunks). Each thread claims the next chunk in
+/// order of decreasing cells as soon as it is free, so a thread that runs slower (another
+/// program on its core) takes fewer. Which thread runs a chunk never changes what the chunk
+/// computes: each has its own buffers, and nothing is summed here.
 fn for_each_chunk<F>(threads: usize, chunks: &[Chunk], work: &mut [ChunkWork], f: F)
 where
     F: Fn(&Chunk, &mut ChunkWork) + Sync,
@@ -329,28 +291,23 @@ where
         return;
     }
     let cells: Vec<usize> = chunks.iter().map(|c| c.batch.cells()).collect();
-    let mut lanes: Vec<Vec<(&Chunk, &mut ChunkWork)>> = (0..threads).map(|_| Vec::new()).collect();
-    for ((c, w), lane) in chunks
-        .iter()
-        .zip(work.iter_mut())
-        .zip(deal(&cells, threads))
-    {
-        lanes[lane].push((c, w));
-    }
-    let f = &f;
+    let order = claim_order(&cells);
+    // One lock a chunk, each taken once a pass (never contended: a chunk is claimed once).
+    let slots: Vec<Mutex<&mut ChunkWork>> = work.iter_mut().map(Mutex::new).collect();
+    let next = AtomicUsize::new(0);
+    let run = || loop {
+        let i = next.fetch_add(1, Ordering::Relaxed);
+        let Some(&k) = order.get(i) else { break };
+        // A poisoned lock means a chunk's pass panicked on another thread: the scope re-raises
+        // that panic when it ends, so this one's buffers are still only this chunk's.
+        let mut w = slots[k].lock().unwrap_or_else(PoisonError::into_inner);
+        f(&chunks[k], &mut w);
+    };
     std::thread::scope(|s| {
-        let mut lanes = lanes.into_iter();
-        let first = lanes.next().unwrap_or_default();
-        for lane in lanes {
-            s.spawn(move || {
-                for (c, w) in lane {
-                    f(c, w);
-                }
-            });
+        for _ in 1..threads {
+            s.spawn(run);
         }
-        for (c, w) in first {
-            f(c, w);
-        }
+        run();
     });
 }
 

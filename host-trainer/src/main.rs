@@ -593,10 +593,13 @@ fn run_bench(args: BenchArgs) -> Result<()> {
             config.update_epochs,
             if *n == 1 { "" } else { "s" },
             r.update_ms_by_threads[k],
-            r.update_gflops * r.speedup_by_threads[k],
+            r.update_gflops * r.update_ms_by_threads[0] / r.update_ms_by_threads[k],
             match k {
                 0 => String::new(),
-                _ => format!(", {:.2}x the first", r.speedup_by_threads[k]),
+                _ => format!(
+                    ", {:.2}x the first (median of the rounds' ratios)",
+                    r.speedup_by_threads[k]
+                ),
             }
         );
     }

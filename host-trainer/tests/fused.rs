@@ -851,29 +851,42 @@ fn heaviest(cells: &[usize], lanes: &[usize], threads: usize) -> usize {
     load.into_iter().max().unwrap_or(0)
 }
 
-/// Two threads get the split of least imbalance (checked against every split of small
-/// random batches); more get every chunk a lane, longest first.
+/// The schedule's model: chunks by decreasing cells, each to the lane free first (longest
+/// processing time first), within Graham's 4/3 of the best split (checked against every split
+/// of small random batches on two and three lanes).
 #[test]
 fn chunks_are_dealt_out_by_their_cells() {
     use host_trainer::fused::deal;
-    // A 3m batch's chunks: longest-first-to-the-lightest gives 2882 / 2431; the best split
-    // is {1896, 697} against the rest, 2593 / 2720.
+    // A 3m batch's chunks: 1896, then 1184 + 697 + 550 on the other lane, then 506 and 480
+    // back on the first.
     let cells = [1896, 1184, 697, 550, 506, 480];
-    let lanes = deal(&cells, 2);
-    assert_eq!(heaviest(&cells, &lanes, 2), 2720);
-    assert_eq!(lanes[0], lanes[2]);
+    assert_eq!(deal(&cells, 2), [0, 1, 1, 1, 0, 0]);
+    assert_eq!(heaviest(&cells, &deal(&cells, 2), 2), 2882);
     let mut rng = Rng::new(25);
     for _ in 0..200 {
-        let k = 1 + rng.below(10) as usize;
+        let k = 1 + rng.below(8) as usize;
         let cells: Vec<usize> = (0..k).map(|_| rng.below(3000) as usize).collect();
-        let best = (0u32..1 << k)
-            .map(|mask| {
-                let lanes: Vec<usize> = (0..k).map(|i| (mask >> i & 1) as usize).collect();
-                heaviest(&cells, &lanes, 2)
-            })
-            .min()
-            .unwrap();
-        assert_eq!(heaviest(&cells, &deal(&cells, 2), 2), best, "{cells:?}");
+        for threads in [2usize, 3] {
+            let splits = threads.pow(k as u32);
+            let best = (0..splits)
+                .map(|mut code| {
+                    let lanes: Vec<usize> = (0..k)
+                        .map(|_| {
+                            let l = code % threads;
+                            code /= threads;
+                            l
+                        })
+                        .collect();
+                    heaviest(&cells, &lanes, threads)
+                })
+                .min()
+                .unwrap();
+            let got = heaviest(&cells, &deal(&cells, threads), threads);
+            assert!(
+                3 * got <= 4 * best,
+                "{cells:?} on {threads}: {got} against {best}"
+            );
+        }
     }
     let cells = [900, 100, 500, 500, 300];
     let lanes = deal(&cells, 3);

@@ -47,7 +47,9 @@ pub struct BenchReport {
     pub threads: Vec<usize>,
     /// The update's median time with each of `threads`, milliseconds.
     pub update_ms_by_threads: Vec<f64>,
-    /// The first thread count's median update time over each one's (the first's is 1).
+    /// The speed-up of each thread count over the first: the median over rounds of the
+    /// first's update time over its own in the same round (updates side by side, so that a
+    /// change in the machine's load between rounds cancels; the first's is 1).
     pub speedup_by_threads: Vec<f64>,
     /// Share of a one-thread update's time in the passes threads share, median: the parallel
     /// fraction `p` of Amdahl's law. Measured when `threads` holds 1; otherwise from the first
@@ -154,7 +156,7 @@ pub fn bench(
             .map(|(s, t)| s / t.max(1e-12))
             .collect(),
     );
-    let by_threads: Vec<f64> = updates.into_iter().map(median).collect();
+    let by_threads: Vec<f64> = updates.iter().cloned().map(median).collect();
     let chunk_cells = trainee.learner.last_update_passes()?.1;
     let (parallel_fraction, projected_speedup) = scaling(&chunk_cells, threads, fractions);
     let update_cells = median(cells) as usize;
@@ -173,7 +175,17 @@ pub fn bench(
         update_cells,
         update_gflops: flops / by_threads[0] / 1e9,
         threads: threads.to_vec(),
-        speedup_by_threads: by_threads.iter().map(|t| by_threads[0] / t).collect(),
+        speedup_by_threads: (0..threads.len())
+            .map(|k| {
+                median(
+                    updates[0]
+                        .iter()
+                        .zip(&updates[k])
+                        .map(|(a, b)| a / b)
+                        .collect(),
+                )
+            })
+            .collect(),
         update_ms_by_threads: by_threads.iter().map(|t| t * 1e3).collect(),
         parallel_fraction,
         chunk_cells,
