@@ -70,8 +70,8 @@ pub struct Chunk {
 /// differ (the first holds the longest sequences): in [`objective`] threads claim them
 /// as they come free, longest first. Each chunk's losses are means over the whole batch's
 /// cells, and every sum over chunks (the gradient, the losses' parts) runs in chunk order, so
-/// the result is the same, bit for bit, on any number of threads. A batch of at most `n` sequences is one
-/// chunk, computed as the whole batch always was.
+/// the result is the same, bit for bit, on any number of threads. A batch of at most `n`
+/// sequences is one chunk, computed as the whole batch always was.
 #[derive(Debug, Clone)]
 pub struct UpdateBatch {
     chunks: Vec<Chunk>,
@@ -246,7 +246,7 @@ pub struct Workspace {
     pub pass_seconds: f64,
 }
 
-/// The lane (thread) of each chunk under the model of [`for_each_chunk`]'s schedule: the
+/// The lane (thread) of each chunk under the model of the update's schedule: the
 /// chunks taken in order of decreasing cells (ties in chunk order), each by the lane that is
 /// free first, a chunk's time taken as proportional to its cells (longest processing time
 /// first). `isa bench` projects speed-ups with it; the threads themselves claim chunks as

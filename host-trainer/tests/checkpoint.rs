@@ -79,17 +79,7 @@ fn every(steps: usize) -> Checkpoints {
 
 /// The metrics rows of a run without the wall-clock column (`sps`): CSV lines and JSON lines.
 fn rows(run: &Path) -> (Vec<String>, Vec<String>) {
-    let csv = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
-    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
-    let sps = header.iter().position(|&h| h == "sps").unwrap();
-    let csv = csv
-        .lines()
-        .map(|l| {
-            let mut cells: Vec<&str> = l.split(',').collect();
-            cells.remove(sps);
-            cells.join(",")
-        })
-        .collect();
+    let csv = common::csv_rows_without_sps(run);
     let jsonl = std::fs::read_to_string(run.join("metrics.jsonl")).unwrap();
     let jsonl = jsonl
         .lines()

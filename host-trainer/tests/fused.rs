@@ -191,6 +191,32 @@ fn padded(seqs: &[Seq], n_actions: usize) -> Result<Padded> {
     })
 }
 
+/// The reference actor objective over `seqs` (candle's autograd through primitive steps):
+/// the loss, its gradients, the policy loss's parts and the mean entropy.
+fn reference_actor(
+    net: &RecurrentNet,
+    seqs: &[Seq],
+    n_actions: usize,
+    clip: f64,
+    ent_coef: f64,
+) -> Result<(
+    Tensor,
+    candle_core::backprop::GradStore,
+    reference::PolicyLoss,
+    Tensor,
+)> {
+    let p = padded(seqs, n_actions)?;
+    let cells = p.valid.elem_count();
+    let logits = net.unroll_stepwise(&p.x)?.reshape((cells, n_actions))?;
+    let log_probs = masked_log_softmax(&logits, &p.avail)?;
+    let new_logp = log_prob_of(&log_probs, &p.actions)?;
+    let ent = masked_mean(&entropy(&log_probs, &p.avail)?, &p.valid)?;
+    let pl = policy_loss(&new_logp, &p.old_logp, &p.adv, &p.valid, clip)?;
+    let loss = (&pl.loss - (&ent * ent_coef)?)?;
+    let grads = loss.backward()?;
+    Ok((loss, grads, pl, ent))
+}
+
 /// Every parameter's gradient from the reference and from the fused op agree.
 fn assert_same_gradients(
     varmap: &VarMap,
@@ -240,14 +266,7 @@ fn actor_objective_matches_autograd_through_steps() -> Result<()> {
             *old = current[k * t_max + t] + 0.8 * rng.next_f32() - 0.4;
         }
     }
-    let p = padded(&seqs, n_actions)?;
-    let logits = net.unroll_stepwise(&p.x)?.reshape((cells, n_actions))?;
-    let log_probs = masked_log_softmax(&logits, &p.avail)?;
-    let new_logp = log_prob_of(&log_probs, &p.actions)?;
-    let ent = masked_mean(&entropy(&log_probs, &p.avail)?, &p.valid)?;
-    let pl = policy_loss(&new_logp, &p.old_logp, &p.adv, &p.valid, clip)?;
-    let reference = (&pl.loss - (&ent * ent_coef)?)?;
-    let g_ref = reference.backward()?;
+    let (reference, g_ref, pl, ent) = reference_actor(&net, &seqs, n_actions, clip, ent_coef)?;
 
     let data = fused_batch(&seqs, n_actions)?;
     let work = Arc::new(Mutex::new(Workspace::default()));
@@ -684,15 +703,7 @@ fn a_batch_of_several_chunks_matches_autograd_on_any_number_of_threads() -> Resu
     assert_eq!(data.sequences(), lens.len());
     assert_eq!(data.cells(), lens.iter().sum::<usize>());
     let (clip, ent_coef) = (0.2, 0.05);
-    let p = padded(&seqs, n_actions)?;
-    let cells = p.valid.elem_count();
-    let logits = net.unroll_stepwise(&p.x)?.reshape((cells, n_actions))?;
-    let log_probs = masked_log_softmax(&logits, &p.avail)?;
-    let new_logp = log_prob_of(&log_probs, &p.actions)?;
-    let ent = masked_mean(&entropy(&log_probs, &p.avail)?, &p.valid)?;
-    let pl = policy_loss(&new_logp, &p.old_logp, &p.adv, &p.valid, clip)?;
-    let reference = (&pl.loss - (&ent * ent_coef)?)?;
-    let g_ref = reference.backward()?;
+    let (reference, g_ref, pl, ent) = reference_actor(&net, &seqs, n_actions, clip, ent_coef)?;
     let loss = Loss::Actor {
         n_actions,
         clip: clip as f32,

@@ -322,18 +322,8 @@ fn a_run_is_the_same_on_any_number_of_update_threads() {
             threads,
         };
         train(&opts).unwrap();
-        let csv = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
-        let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
-        let sps = header.iter().position(|h| *h == "sps").unwrap();
-        let rows: Vec<String> = csv
-            .lines()
-            .map(|l| {
-                let mut cells: Vec<&str> = l.split(',').collect();
-                cells.remove(sps);
-                cells.join(",")
-            })
-            .collect();
-        assert!(rows.len() >= 3, "{csv}");
+        let rows = common::csv_rows_without_sps(&dir);
+        assert!(rows.len() >= 3, "{rows:?}");
         let policy = std::fs::read(dir.join(host_trainer::train::EXPLORE_POLICY)).unwrap();
         let goals = std::fs::read(dir.join("goals.json")).unwrap();
         seen.push((threads, rows, policy, goals));

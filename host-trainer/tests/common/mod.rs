@@ -154,3 +154,19 @@ pub fn lines(out: &std::process::Output) -> Vec<serde_json::Value> {
         .map(|l| serde_json::from_str(l).expect("each output line is JSON"))
         .collect()
 }
+
+/// The CSV metrics rows of the run in `run` (header included) without the wall-clock column
+/// (`sps`).
+#[allow(dead_code)]
+pub fn csv_rows_without_sps(run: &std::path::Path) -> Vec<String> {
+    let csv = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let sps = header.iter().position(|&h| h == "sps").unwrap();
+    csv.lines()
+        .map(|l| {
+            let mut cells: Vec<&str> = l.split(',').collect();
+            cells.remove(sps);
+            cells.join(",")
+        })
+        .collect()
+}
