@@ -36,22 +36,6 @@ unsafe fn HardFault(_frame: &ExceptionFrame) -> ! {
     }
 }
 
-/// Marks the start of a decision (for the instruction count).
-#[no_mangle]
-#[inline(never)]
-pub extern "C" fn isa_decision_start() {
-    cortex_m::asm::nop();
-}
-
-/// Marks the end of a decision. (Two `nop`s: a body unlike the start marker's, so that the
-/// linker does not fold the two into one address.)
-#[no_mangle]
-#[inline(never)]
-pub extern "C" fn isa_decision_end() {
-    cortex_m::asm::nop();
-    cortex_m::asm::nop();
-}
-
 /// Everything the agent changes while it runs.
 struct Mutable {
     state: AgentState<H>,
@@ -61,12 +45,12 @@ struct Mutable {
 }
 
 fn fail(msg: &str) -> ! {
-    hprintln!("agent: {}", msg);
-    debug::exit(EXIT_FAILURE);
-    loop {
-        cortex_m::asm::wfi();
-    }
+    markers::fail("agent", msg)
 }
+
+#[path = "markers.rs"]
+mod markers;
+use markers::{isa_decision_end, isa_decision_start};
 
 #[entry]
 fn main() -> ! {

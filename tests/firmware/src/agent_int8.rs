@@ -32,29 +32,13 @@ unsafe fn HardFault(_frame: &ExceptionFrame) -> ! {
     fail("hard fault")
 }
 
-/// Marks the start of a decision (for the instruction count).
-#[no_mangle]
-#[inline(never)]
-pub extern "C" fn isa_decision_start() {
-    cortex_m::asm::nop();
-}
-
-/// Marks the end of a decision (a body unlike the start marker's, so that the linker does not
-/// fold the two into one address).
-#[no_mangle]
-#[inline(never)]
-pub extern "C" fn isa_decision_end() {
-    cortex_m::asm::nop();
-    cortex_m::asm::nop();
-}
-
 fn fail(msg: &str) -> ! {
-    hprintln!("agent-int8: {}", msg);
-    debug::exit(EXIT_FAILURE);
-    loop {
-        cortex_m::asm::wfi();
-    }
+    markers::fail("agent-int8", msg)
 }
+
+#[path = "markers.rs"]
+mod markers;
+use markers::{isa_decision_end, isa_decision_start};
 
 #[path = "stack.rs"]
 mod stack;
