@@ -480,6 +480,32 @@ fn portable_and_dispatched_passes_agree_at_hidden_64() -> Result<()> {
     Ok(())
 }
 
+/// Runs `loss` on each `(batch, threads)` in turn on one reused workspace and checks each
+/// against a fresh workspace on one thread: the same loss and gradient, bit for bit.
+fn reused_matches_fresh(
+    varmap: &VarMap,
+    net: &RecurrentNet,
+    loss: Loss,
+    runs: &[(&Arc<UpdateBatch>, usize)],
+) -> Result<()> {
+    let params = net.flat_parameters()?;
+    let reused = Arc::new(Mutex::new(Workspace::default()));
+    for &(data, threads) in runs {
+        let a = objective(&params, net.dims(), loss, data, &reused, threads)?;
+        let b = objective(&params, net.dims(), loss, data, &Arc::default(), 1)?;
+        assert_eq!(
+            a.to_scalar::<f32>()?.to_bits(),
+            b.to_scalar::<f32>()?.to_bits()
+        );
+        let (ga, gb) = (a.backward()?, b.backward()?);
+        assert!(
+            gradient_bits(varmap, &ga)? == gradient_bits(varmap, &gb)?,
+            "{threads} threads"
+        );
+    }
+    Ok(())
+}
+
 /// A workspace reused across batches (as the learner reuses it across updates) gives exactly
 /// what a fresh one gives: no value of an earlier, larger batch leaks into a later one.
 #[test]
@@ -494,30 +520,14 @@ fn a_reused_workspace_gives_what_a_fresh_one_gives() -> Result<()> {
         clip: 0.2,
         ent_coef: 0.01,
     };
-    let params = net.flat_parameters()?;
-    let reused = Arc::new(Mutex::new(Workspace::default()));
     // Small then large (the large batch's first rows overlap the small one's later steps),
     // then small again.
-    for data in [&small, &large, &small] {
-        let a = objective(&params, net.dims(), loss, data, &reused, 1)?;
-        let b = objective(&params, net.dims(), loss, data, &Arc::default(), 1)?;
-        assert_eq!(a.to_scalar::<f32>()?, b.to_scalar::<f32>()?);
-        let (ga, gb) = (a.backward()?, b.backward()?);
-        for (name, var) in varmap.data().lock().unwrap().iter() {
-            let x = ga
-                .get(var.as_tensor())
-                .unwrap()
-                .flatten_all()?
-                .to_vec1::<f32>()?;
-            let y = gb
-                .get(var.as_tensor())
-                .unwrap()
-                .flatten_all()?
-                .to_vec1::<f32>()?;
-            assert_eq!(x, y, "{name}");
-        }
-    }
-    Ok(())
+    reused_matches_fresh(
+        &varmap,
+        &net,
+        loss,
+        &[(&small, 1), (&large, 1), (&small, 1)],
+    )
 }
 
 /// A batch refilled after a larger one runs exactly as a fresh one.
@@ -838,18 +848,8 @@ fn a_reused_workspace_across_chunk_counts_and_threads_gives_the_same_bits() -> R
         clip: 0.2,
         ent_coef: 0.01,
     };
-    let params = net.flat_parameters()?;
-    let reused = Arc::new(Mutex::new(Workspace::default()));
-    for (data, threads) in [(&four, 3), (&two, 1), (&four, 2), (&two, 4)] {
-        let a = objective(&params, net.dims(), loss, data, &reused, threads)?;
-        let b = objective(&params, net.dims(), loss, data, &Arc::default(), 1)?;
-        assert_eq!(
-            a.to_scalar::<f32>()?.to_bits(),
-            b.to_scalar::<f32>()?.to_bits()
-        );
-        assert!(gradient_bits(&varmap, &a.backward()?)? == gradient_bits(&varmap, &b.backward()?)?);
-    }
-    Ok(())
+    let runs = [(&four, 3), (&two, 1), (&four, 2), (&two, 4)];
+    reused_matches_fresh(&varmap, &net, loss, &runs)
 }
 
 /// The heavier lane's cells under a dealing.
