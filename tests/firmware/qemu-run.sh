@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# Cargo runner: boots an image on QEMU's mps2-an386 (Cortex-M4F) with semihosting, so the
-# image's exit code becomes this script's, and the runner's arguments become the image's
-# argv (what `cargo test -- NAME --exact` and `cargo nextest run` pass). A hung image is
-# stopped after QEMU_TIMEOUT seconds (default 60; exit code 124).
+# Cargo runner: boots an image on QEMU's mps2-an386 (Cortex-M4F; QEMU_MACHINE=microbit: the
+# nRF51822's Cortex-M0, as qemu-run-m0.sh sets it) with semihosting, so the image's exit
+# code becomes this script's, and the runner's arguments become the image's argv (what
+# `cargo test -- NAME --exact` and `cargo nextest run` pass). A hung image is stopped after
+# QEMU_TIMEOUT seconds (default 60; exit code 124).
 set -uo pipefail
 elf="$1"
 shift
@@ -10,5 +11,10 @@ sh="enable=on,target=native,arg=$(basename "$elf")"
 for a in "$@"; do
     sh+=",arg=${a//,/,,}"
 done
-exec timeout "${QEMU_TIMEOUT:-60}" qemu-system-arm -machine mps2-an386 -cpu cortex-m4 \
+case "${QEMU_MACHINE:-mps2-an386}" in
+    mps2-an386) machine=(-machine mps2-an386 -cpu cortex-m4) ;;
+    microbit) machine=(-machine microbit) ;;
+    *) echo "qemu-run.sh: unknown QEMU_MACHINE ${QEMU_MACHINE}" >&2; exit 2 ;;
+esac
+exec timeout "${QEMU_TIMEOUT:-60}" qemu-system-arm "${machine[@]}" \
     -nographic -semihosting-config "$sh" -kernel "$elf"
