@@ -527,6 +527,12 @@ fn print_summary(s: &train::Summary, algo: Algo) -> Result<()> {
         at(s.first_step_at_0_5),
         at(s.first_step_at_0_9)
     );
+    if algo == Algo::Isa {
+        say!(
+            "  goal-conditioned phase (C) from env step {}",
+            at(s.goal_phase_step)
+        );
+    }
     // IPPO's one policy is stored as the exploration policy's.
     let explore = if algo == Algo::Ippo {
         "team-reward"

@@ -384,6 +384,7 @@ impl<'a> Run<'a> {
     /// counted).
     fn enter_goal_phase(&mut self) -> Result<()> {
         self.phase = Phase::Goal;
+        self.summary.goal_phase_step = Some(self.steps);
         self.trainee
             .learner
             .save(&self.opts.out.join(EXPLORE_POLICY))

@@ -238,6 +238,23 @@ fn each_policy_is_kept_as_it_was_at_its_best_test() {
         }
         best.unwrap()
     };
+    // Phase C's start falls after the last test of phase B and no later than the first of C.
+    let phase_steps = |phase: &str| -> Vec<u64> {
+        csv[1..]
+            .iter()
+            .map(|line| line.split(',').collect::<Vec<_>>())
+            .filter(|cells| cells[1] == phase)
+            .map(|cells| cells[0].parse().unwrap())
+            .collect()
+    };
+    let start = summary["goal_phase_step"]
+        .as_u64()
+        .expect("phase C started");
+    assert!(
+        phase_steps("explore").iter().all(|&e| e < start),
+        "{summary}"
+    );
+    assert!(start <= phase_steps("goal")[0], "{summary}");
     for (key, phase) in [("best_explore", "explore"), ("best_goal", "goal")] {
         let (rate, step) = best_of(phase);
         assert_eq!(summary[key]["env_step"].as_u64(), Some(step), "{summary}");

@@ -35,6 +35,11 @@ pub struct Summary {
     pub first_step_at_0_5: Option<usize>,
     /// Env step at which it first reached 0.9, if it did.
     pub first_step_at_0_9: Option<usize>,
+    /// Env step at which the goal-conditioned phase (C) started: the goal buffer first held
+    /// `goals_to_start` success states (none for IPPO, or when no episode succeeded). The
+    /// steps before it are exploration (phase A and B), those after it the goal-conditioned
+    /// policy's.
+    pub goal_phase_step: Option<usize>,
     /// Env steps taken.
     pub env_steps: usize,
     /// Wall time, seconds.
@@ -137,6 +142,7 @@ impl Summary {
             final_success_rate: 0.0,
             first_step_at_0_5: None,
             first_step_at_0_9: None,
+            goal_phase_step: None,
             env_steps: 0,
             wall_seconds: 0.0,
             time,
@@ -152,6 +158,7 @@ impl Summary {
             final_success_rate: self.final_success_rate.to_bits(),
             first_step_at_0_5: self.first_step_at_0_5,
             first_step_at_0_9: self.first_step_at_0_9,
+            goal_phase_step: self.goal_phase_step,
             best_explore: self.best_explore.map(BestTestBits::from),
             best_goal: self.best_goal.map(BestTestBits::from),
             time: self.time.into(),
@@ -165,6 +172,7 @@ impl Summary {
         self.final_success_rate = f32::from_bits(r.final_success_rate);
         self.first_step_at_0_5 = r.first_step_at_0_5;
         self.first_step_at_0_9 = r.first_step_at_0_9;
+        self.goal_phase_step = r.goal_phase_step;
         self.best_explore = r.best_explore.map(BestTest::from);
         self.best_goal = r.best_goal.map(BestTest::from);
         self.time = r.time.into();
@@ -179,6 +187,10 @@ pub(super) struct SummaryRecord {
     final_success_rate: u32,
     first_step_at_0_5: Option<usize>,
     first_step_at_0_9: Option<usize>,
+    /// When phase C started (absent in checkpoints of builds before it was kept: a run
+    /// resumed from one in phase C reports none).
+    #[serde(default)]
+    goal_phase_step: Option<usize>,
     /// The best greedy tests so far (absent in checkpoints of builds before they were kept).
     #[serde(default)]
     best_explore: Option<BestTestBits>,
