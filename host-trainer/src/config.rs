@@ -74,6 +74,34 @@ impl Ablation {
     }
 }
 
+/// The special term of Equation (5)'s exploration bonus (issue 19's study switch).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum SpecialBonus {
+    /// As the spec and the paper write it: beta_1 / sqrt(N^(i-c)_i), agent i's own count of
+    /// its special projection.
+    #[default]
+    Count,
+    /// As the authors' reference code computes it: it reads the per-agent count from the wrong
+    /// table, which makes the term the constant [`REFERENCE_SPECIAL_BONUS`] for every agent
+    /// and step (so the exploration bonus keeps only its gated common term). Not the paper's
+    /// method; offered to measure against it.
+    Reference,
+}
+
+/// The special term the reference code's table mix-up gives (`isa-algorithm.md`, section 4).
+pub const REFERENCE_SPECIAL_BONUS: f32 = 0.4;
+
+impl SpecialBonus {
+    /// The name used in configuration files.
+    pub fn name(self) -> &'static str {
+        match self {
+            SpecialBonus::Count => "count",
+            SpecialBonus::Reference => "reference",
+        }
+    }
+}
+
 fn default_update_chunk() -> usize {
     crate::fused::CHUNK_SEQUENCES
 }
@@ -106,6 +134,11 @@ pub struct TrainConfig {
     pub alpha_1: f32,
     /// beta_1, the weight of the special count bonus (Eq. 5).
     pub beta_1: f32,
+    /// How Eq. 5's special term is computed: `count` (the paper's, the default) or
+    /// `reference` (the authors' code's constant). Runs written before it existed read as
+    /// `count`.
+    #[serde(default)]
+    pub special_bonus: SpecialBonus,
     /// alpha_2 = beta_2, the weight of the team reward.
     pub team_reward_weight: f32,
     /// Quantisation scale of the hashed counts.
@@ -214,6 +247,7 @@ impl TrainConfig {
             hamming_lambda: 0.0,
             alpha_1: 0.2,
             beta_1: 0.2,
+            special_bonus: SpecialBonus::Count,
             team_reward_weight: 1.0,
             count_scale: 1.0,
             goals_to_start: 1,
@@ -465,7 +499,7 @@ const fn real(
 
 use End::{Closed, Open};
 
-/// The valid range of every [`TrainConfig`] key but `algo` and `ablation` (whose names are
+/// The valid range of every [`TrainConfig`] key but `algo`, `ablation` and `special_bonus` (whose names are
 /// checked as they are read), checked by [`TrainConfig::validate`]; `host-trainer/README.md`
 /// gives the same table. `episodes_per_update` is also at most `buffer_episodes`.
 pub const RANGES: &[KeyRange] = &[

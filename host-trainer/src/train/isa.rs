@@ -9,7 +9,9 @@ use isa_core::rng::Rng;
 
 use super::checkpoint::{Reader, Tensors};
 use super::counts::{Counts, MAX_COUNTER_SHARDS};
-use crate::config::{Ablation, Algo, TrainConfig, GOAL_CAPACITY, GOAL_DIMS};
+use crate::config::{
+    Ablation, Algo, SpecialBonus, TrainConfig, GOAL_CAPACITY, GOAL_DIMS, REFERENCE_SPECIAL_BONUS,
+};
 use crate::error::{bail, Context, Result};
 use crate::scope::TeamScopes;
 
@@ -115,7 +117,11 @@ impl<'a> Isa<'a> {
                 .with_context(|| format!("agent {i}'s visit counter"))?;
             let gate =
                 self.cfg.ablation == Ablation::NoEq5 || self.scopes.touches_common(i, actions[i]);
-            let bonus = exploration_bonus(n_common, n_special, gate, self.cfg.beta_1)?;
+            let mut bonus = exploration_bonus(n_common, n_special, gate, self.cfg.beta_1)?;
+            if self.cfg.special_bonus == SpecialBonus::Reference {
+                bonus.special = REFERENCE_SPECIAL_BONUS;
+                bonus.total = bonus.common + bonus.special;
+            }
             *r = bonus.with_team(team, self.cfg.team_reward_weight);
         }
         Ok(())
@@ -355,5 +361,39 @@ mod tests {
             rewards(Algo::Isa, Ablation::NoEq5, true),
             rewards(Algo::Isa, Ablation::None, true)
         );
+    }
+
+    #[test]
+    fn the_reference_special_term_is_a_constant_and_the_common_term_is_untouched() {
+        let scopes = scopes();
+        let bonuses = |special_bonus| {
+            let cfg = TrainConfig {
+                special_bonus,
+                ..config(Algo::Isa, Ablation::None)
+            };
+            let mut isa = Isa::new(&cfg, &scopes, 3, 2).unwrap();
+            // The same s' three times: counts 1, 2, 3 (team reward 0).
+            (0..3)
+                .map(|_| {
+                    let mut out = [0.0; 2];
+                    isa.rewards(&[0.0; 3], &[1.0, 1.0, 0.0], None, &[0, 0], 0.0, &mut out)
+                        .unwrap();
+                    out
+                })
+                .collect::<Vec<_>>()
+        };
+        let (count, reference) = (
+            bonuses(SpecialBonus::Count),
+            bonuses(SpecialBonus::Reference),
+        );
+        for (k, (c, r)) in count.iter().zip(&reference).enumerate() {
+            let n = (k + 1) as f32;
+            // Agent 0 misses D^c: its special term alone; agent 1 adds 1/sqrt(N^c).
+            assert!(
+                close(*c, [0.2 / n.sqrt(), 1.0 / n.sqrt() + 0.2 / n.sqrt()]),
+                "{c:?}"
+            );
+            assert!(close(*r, [0.4, 1.0 / n.sqrt() + 0.4]), "{r:?}");
+        }
     }
 }
