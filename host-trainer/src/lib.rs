@@ -34,6 +34,7 @@
 pub mod adam;
 pub mod atomic;
 pub mod config;
+pub mod efficiency;
 pub mod error;
 pub mod eval;
 pub mod explain;

@@ -31,6 +31,7 @@ use std::path::{Path, PathBuf};
 use serde_json::{json, Value};
 
 use crate::config::TrainConfig;
+use crate::efficiency::{Efficiency, Milestones};
 use crate::error::{bail, Context, Result};
 use crate::plot::{self, Curve};
 use crate::rliable::{self, Estimate, Scores, AGGREGATES};
@@ -69,6 +70,8 @@ pub struct RunRecord {
     pub budget: Option<usize>,
     /// It wrote a `summary.json` without an error.
     pub finished: bool,
+    /// The env step its phase C started (`goal_phase_step` of its `summary.json`).
+    pub goal_phase_step: Option<u64>,
     /// Each test row of `metrics.csv`.
     pub rows: Vec<tensorboard::Step>,
 }
@@ -148,10 +151,16 @@ fn read_run(task: TaskId, method: &str, seed: u64, dir: &Path) -> Result<RunReco
         ),
         Err(_) => None,
     };
-    let finished = fs::read_to_string(dir.join(crate::train::SUMMARY))
+    let summary = fs::read_to_string(dir.join(crate::train::SUMMARY))
         .ok()
-        .and_then(|t| serde_json::from_str::<Value>(&t).ok())
+        .and_then(|t| serde_json::from_str::<Value>(&t).ok());
+    let finished = summary
+        .as_ref()
         .is_some_and(|v| v.get("error").is_none_or(Value::is_null));
+    let goal_phase_step = summary
+        .as_ref()
+        .and_then(|v| v.get("goal_phase_step"))
+        .and_then(Value::as_u64);
     Ok(RunRecord {
         task,
         method: method.to_string(),
@@ -159,6 +168,7 @@ fn read_run(task: TaskId, method: &str, seed: u64, dir: &Path) -> Result<RunReco
         dir: dir.to_path_buf(),
         budget,
         finished,
+        goal_phase_step,
         rows,
     })
 }
@@ -199,6 +209,8 @@ pub struct Cell {
     pub estimate: Option<Estimate>,
     /// Why the runs are not averaged.
     pub not_averaged: Option<String>,
+    /// The finished runs' sample efficiency (none when they are not averaged).
+    pub efficiency: Option<Efficiency>,
 }
 
 /// Everything the report says, before it is written.
@@ -259,6 +271,7 @@ pub fn analyse(runs: &[RunRecord], reps: usize, seed: u32) -> Result<Report> {
                 budget: None,
                 estimate: None,
                 not_averaged: None,
+                efficiency: None,
             };
             let first = budgets.first().map(|b| b.1);
             if budgets.iter().any(|b| Some(b.1) != first) {
@@ -276,6 +289,11 @@ pub fn analyse(runs: &[RunRecord], reps: usize, seed: u32) -> Result<Report> {
                 let v: Vec<f64> = cell.finals.iter().map(|f| f.1).collect();
                 let s = Scores::one_task(&v)?;
                 cell.estimate = Some(rliable::bootstrap(&s, &[rliable::mean], reps, seed)?[0]);
+                let milestones: Vec<Milestones> = done
+                    .iter()
+                    .map(|r| Milestones::of(&r.column("test_success_rate"), r.goal_phase_step))
+                    .collect();
+                cell.efficiency = Some(Efficiency::of(&milestones, &v));
             }
             cells.push(cell);
         }
@@ -450,6 +468,33 @@ impl Report {
             }
             out.push('\n');
         }
+        if self
+            .tasks
+            .iter()
+            .any(|(_, cells)| cells.iter().any(|c| c.efficiency.is_some()))
+        {
+            let _ = writeln!(
+                out,
+                "## Sample efficiency\n\nEnv steps, median [first quartile, third quartile] over \
+                 the finished runs; `never`: the quartile falls on runs that did not get there \
+                 within the budget. Phase C: the goal-conditioned phase's start (the first \
+                 success states in the goal buffer); 0.5 and 0.9: the first greedy test at that \
+                 rate; C to 0.9: the steps between the two.\n"
+            );
+            let _ = writeln!(
+                out,
+                "| task | method | runs | phase C starts | test >= 0.5 | test >= 0.9 | C to 0.9 | reached 0.9 | final rate |"
+            );
+            let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|");
+            for (task, cells) in &self.tasks {
+                for c in cells {
+                    if let Some(e) = &c.efficiency {
+                        let _ = writeln!(out, "| {} {}", task.name(), e.markdown_row(&c.method));
+                    }
+                }
+            }
+            out.push('\n');
+        }
         if !self.aggregates.is_empty() {
             let _ = writeln!(
                 out,
@@ -501,6 +546,7 @@ impl Report {
                                 "unfinished": c.unfinished.iter().map(|(s, at)| json!({"seed": s, "env_step": at})).collect::<Vec<_>>(),
                                 "mean_final_success_rate": c.estimate.as_ref().map(est),
                                 "not_averaged": c.not_averaged,
+                                "sample_efficiency": c.efficiency.as_ref().map(Efficiency::json),
                             }),
                         )
                     })

@@ -282,3 +282,38 @@ fn each_run_gets_an_event_file_of_its_scalars() {
     }
     assert_eq!(records, 3);
 }
+
+#[test]
+fn the_sample_efficiency_table_gives_the_quartiles_of_each_milestone() {
+    let dir = folder("efficiency");
+    // Seed 0 reaches 0.5 at 2,000 and 0.9 at 3,000; seeds 1 and 2 reach 0.5 at 3,000 and
+    // never 0.9. Phase C starts at 1,500, 500 and never.
+    let rates: [&[f64]; 3] = [&[0.0, 0.5, 1.0], &[0.0, 0.375, 0.75], &[0.0, 0.25, 0.5]];
+    for (seed, (r, phase)) in rates.iter().zip([Some(1500), Some(500), None]).enumerate() {
+        run(&dir, TaskId::Unlock, "isa", seed as u64, r, 3000, true);
+        let p = dir.join(format!("unlock/isa/seed-{seed}/summary.json"));
+        let mut v: serde_json::Value =
+            serde_json::from_str(&fs::read_to_string(&p).unwrap()).unwrap();
+        v["goal_phase_step"] = serde_json::json!(phase);
+        fs::write(&p, v.to_string()).unwrap();
+    }
+    let r = report::report(&options(&dir)).unwrap();
+    let e = r.tasks[0].1[0].efficiency.clone().unwrap();
+    assert_eq!(e.runs, 3);
+    // Sorted [500, 1500, never]: numpy's quartiles 1000, 1500, never.
+    assert_eq!(e.goal_phase, [Some(1000.0), Some(1500.0), None]);
+    assert_eq!(e.at_0_5, [Some(2500.0), Some(3000.0), Some(3000.0)]);
+    assert_eq!(e.at_0_9, [None, None, None]);
+    assert_eq!(e.reached_0_9, 1);
+    assert_eq!(e.final_rate[1], Some(0.75));
+    let md = fs::read_to_string(dir.join("report/report.md")).unwrap();
+    assert!(
+        md.contains("| unlock | isa | 3 | 1500 [1000, never] | 3000 [2500, 3000] | never [never, never] | never [never, never] | 1 of 3 |"),
+        "{md}"
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(dir.join("report/report.json")).unwrap()).unwrap();
+    let se = &json["tasks"]["unlock"]["isa"]["sample_efficiency"];
+    assert_eq!(se["goal_phase_step"]["median"], 1500.0);
+    assert!(se["first_step_at_0_9"]["median"].is_null());
+}
