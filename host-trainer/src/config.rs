@@ -102,6 +102,29 @@ impl SpecialBonus {
     }
 }
 
+/// How phase C's goal-conditioned actor starts (issue 19's study switch).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum GoalInit {
+    /// A fresh network, initialised as the exploration policy's was (the spec's).
+    #[default]
+    Fresh,
+    /// The exploration policy's actor as phase B left it, the weights of the goal inputs 0,
+    /// so that the goal-conditioned policy starts acting as the exploration policy did; the
+    /// critic and both optimisers start fresh (phase C's rewards are not phase B's).
+    Exploration,
+}
+
+impl GoalInit {
+    /// The name used in configuration files.
+    pub fn name(self) -> &'static str {
+        match self {
+            GoalInit::Fresh => "fresh",
+            GoalInit::Exploration => "exploration",
+        }
+    }
+}
+
 fn default_update_chunk() -> usize {
     crate::fused::CHUNK_SEQUENCES
 }
@@ -145,6 +168,10 @@ pub struct TrainConfig {
     pub count_scale: f32,
     /// Goals needed before the goal-conditioned phase (L).
     pub goals_to_start: usize,
+    /// How phase C's actor starts: `fresh` (the default) or from the `exploration` policy.
+    /// Runs written before it existed read as `fresh`.
+    #[serde(default)]
+    pub goal_init: GoalInit,
     /// Hidden size H.
     pub hidden: usize,
     /// Parallel environments.
@@ -251,6 +278,7 @@ impl TrainConfig {
             team_reward_weight: 1.0,
             count_scale: 1.0,
             goals_to_start: 1,
+            goal_init: GoalInit::Fresh,
             hidden: 12,
             num_envs: 8,
             buffer_episodes: 32,
@@ -499,7 +527,7 @@ const fn real(
 
 use End::{Closed, Open};
 
-/// The valid range of every [`TrainConfig`] key but `algo`, `ablation` and `special_bonus` (whose names are
+/// The valid range of every [`TrainConfig`] key but `algo`, `ablation`, `special_bonus` and `goal_init` (whose names are
 /// checked as they are read), checked by [`TrainConfig::validate`]; `host-trainer/README.md`
 /// gives the same table. `episodes_per_update` is also at most `buffer_episodes`.
 pub const RANGES: &[KeyRange] = &[

@@ -365,6 +365,57 @@ impl Learner {
         })
     }
 
+    /// Sets this learner's actor to `from`'s: every actor parameter copied, but the input
+    /// layer's weights, of which `from`'s columns fill the first ones and the rest (inputs
+    /// `from` does not have, appended after its own) are 0, so that the two actors give the
+    /// same logits on the inputs they share. The critic and the optimisers are left alone.
+    /// Shapes that do not fit (another hidden size, fewer inputs) are an error.
+    pub fn warm_start_actor(&mut self, from: &Learner) -> Result<()> {
+        let theirs = from
+            .actor_vars
+            .data()
+            .lock()
+            .map_err(|_| err!("a parameter lock was poisoned"))?
+            .iter()
+            .map(|(name, var)| (name.clone(), var.as_tensor().clone()))
+            .collect::<Vec<_>>();
+        let ours = self
+            .actor_vars
+            .data()
+            .lock()
+            .map_err(|_| err!("a parameter lock was poisoned"))?
+            .iter()
+            .map(|(name, var)| (name.clone(), var.as_tensor().dims().to_vec()))
+            .collect::<std::collections::HashMap<_, _>>();
+        for (name, t) in theirs {
+            let Some(dims) = ours.get(&name) else {
+                bail!("warm start: the actor has no parameter `{name}`");
+            };
+            let value = if name == "actor.fc.weight" {
+                let (&[h, wide], &[h2, narrow]) = (dims.as_slice(), t.dims()) else {
+                    bail!("warm start: `{name}` is not a matrix");
+                };
+                if h != h2 || narrow > wide {
+                    bail!(
+                        "warm start: `{name}` of shape {:?} does not fit {dims:?}",
+                        t.dims()
+                    );
+                }
+                let zeros = candle_core::Tensor::zeros((h, wide - narrow), t.dtype(), t.device())?;
+                candle_core::Tensor::cat(&[&t, &zeros], 1)?
+            } else if t.dims() == dims.as_slice() {
+                t
+            } else {
+                bail!(
+                    "warm start: `{name}` of shape {:?} does not fit {dims:?}",
+                    t.dims()
+                );
+            };
+            self.actor_vars.set_one(&name, value)?;
+        }
+        Ok(())
+    }
+
     /// The device tensors live on.
     pub fn device(&self) -> &Device {
         &self.device

@@ -27,7 +27,7 @@ use isa_core::env::MultiAgentEnv;
 use isa_core::rng::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Algo, TrainConfig, ValidConfig};
+use crate::config::{Algo, GoalInit, TrainConfig, ValidConfig};
 use crate::error::{bail, Context, Result};
 use crate::input::Features;
 use crate::ppo::PpoParams;
@@ -389,7 +389,14 @@ impl<'a> Run<'a> {
             .learner
             .save(&self.opts.out.join(EXPLORE_POLICY))
             .context("saving the exploration policy")?;
-        self.trainee = Trainee::new(&self.features, self.cfg, true, &mut self.rng)?;
+        let goal_trainee = Trainee::new(&self.features, self.cfg, true, &mut self.rng)?;
+        let explore = std::mem::replace(&mut self.trainee, goal_trainee);
+        if self.cfg.goal_init == GoalInit::Exploration {
+            self.trainee
+                .learner
+                .warm_start_actor(&explore.learner)
+                .context("starting phase C's actor from the exploration policy")?;
+        }
         self.collector
             .restart(&self.trainee, &self.isa, &self.features, &mut self.rng)
     }

@@ -273,3 +273,50 @@ fn an_update_gives_the_same_bits_on_any_number_of_threads() -> Result<()> {
     }
     Ok(())
 }
+
+#[test]
+fn a_warm_started_actor_acts_as_the_one_it_came_from_whatever_the_goal() -> Result<()> {
+    use candle_core::Device;
+    use host_trainer::ppo::Learner;
+    let mut rng = isa_core::rng::Rng::new(5);
+    // An exploration learner of 4 inputs, then a goal-conditioned one of 4 + 3 (goal last).
+    let mut explore = Learner::new(4, 8, 3, 1e-2, 1e-5, &mut rng)?;
+    // Train the first a little, so that its weights are not an initialisation's.
+    explore.update(&[sequence(1.0), sequence(0.0)], &params())?;
+    let mut goal = Learner::new(7, 8, 3, 1e-2, 1e-5, &mut rng)?;
+    let critic_before = goal
+        .critic
+        .parameters()
+        .map(|t| t.flatten_all().unwrap().to_vec1::<f32>().unwrap());
+    goal.warm_start_actor(&explore)?;
+    let dev = Device::Cpu;
+    let x = Tensor::new(&[[0.5f32, -1.0, 2.0, 0.25]], &dev)?;
+    let h = Tensor::new(&[[0.1f32, -0.2, 0.3, 0.0, 0.5, -0.5, 0.2, 0.7]], &dev)?;
+    let (want, want_h) = explore.actor.step(&x, &h)?;
+    for g in [[0.0f32, 0.0, 0.0], [3.0, -7.0, 11.0]] {
+        let xg = Tensor::cat(&[&x, &Tensor::new(&[g], &dev)?], 1)?;
+        let (got, got_h) = goal.actor.step(&xg, &h)?;
+        assert_eq!(got.to_vec2::<f32>()?, want.to_vec2::<f32>()?, "goal {g:?}");
+        assert_eq!(got_h.to_vec2::<f32>()?, want_h.to_vec2::<f32>()?);
+    }
+    // The critic is untouched.
+    let critic_after = goal
+        .critic
+        .parameters()
+        .map(|t| t.flatten_all().unwrap().to_vec1::<f32>().unwrap());
+    assert_eq!(critic_before, critic_after);
+    // Another hidden size, or fewer inputs, does not fit.
+    let mut other = Learner::new(7, 6, 3, 1e-2, 1e-5, &mut rng)?;
+    assert!(other
+        .warm_start_actor(&explore)
+        .unwrap_err()
+        .to_string()
+        .contains("does not fit"));
+    let mut narrow = Learner::new(3, 8, 3, 1e-2, 1e-5, &mut rng)?;
+    assert!(narrow
+        .warm_start_actor(&explore)
+        .unwrap_err()
+        .to_string()
+        .contains("does not fit"));
+    Ok(())
+}
