@@ -209,6 +209,39 @@ fn bad_policy_files_are_refused_by_name() {
     assert!(err.to_string().contains("navigation"), "{err}");
 }
 
+/// A NaN weight under a valid checksum (a file `isa export` no longer writes, but a hand-made
+/// one) is refused by the binary, naming the file and the weight, before any episode.
+#[test]
+fn the_binary_refuses_a_policy_whose_weight_is_nan() {
+    let dir = std::env::temp_dir().join(format!("fw-nan-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut bytes = NAV.to_vec();
+    let n = bytes.len();
+    // The last weight (the head's last bias), then the checksum made right again.
+    bytes[n - 8..n - 4].copy_from_slice(&f32::NAN.to_le_bytes());
+    let crc = isa_core::policy::crc32(&bytes[..n - 4]);
+    bytes[n - 4..].copy_from_slice(&crc.to_le_bytes());
+    assert!(matches!(
+        PolicyFile::parse(&bytes),
+        Err(PolicyError::NotFinite { what: "weight", .. })
+    ));
+    let policy = dir.join("nan.isa");
+    std::fs::write(&policy, &bytes).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
+        .args(["run", "--episodes", "1", "--policy"])
+        .arg(&policy)
+        .output()
+        .unwrap();
+    assert!(!out.status.success(), "a NaN policy ran");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("nan.isa") && err.contains("is not a finite number"),
+        "{err}"
+    );
+    assert!(out.stdout.is_empty(), "it printed results");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 /// The committed trace is what the host records today: the target's parity case
 /// (`isa-tests`, `policy_decisions_match_the_host`) checks against current behaviour.
 #[test]

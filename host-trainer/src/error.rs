@@ -110,6 +110,39 @@ impl Error {
     }
 }
 
+/// Characters of echoed input an error message keeps ([`excerpt`]).
+pub const EXCERPT_CHARS: usize = 60;
+
+/// `input` as an error message echoes it: whole when it is short, else its first
+/// [`EXCERPT_CHARS`] characters and its length (`"abc…" (10485760 bytes)`), so that a 10 MB
+/// value or line never reaches the terminal whole. Control characters are escaped.
+///
+/// ```
+/// use host_trainer::error::excerpt;
+///
+/// assert_eq!(excerpt("3m"), "3m");
+/// let long = "x".repeat(10_000_000);
+/// assert_eq!(excerpt(&long), format!("{}… (10000000 bytes)", "x".repeat(60)));
+/// ```
+pub fn excerpt(input: &str) -> String {
+    let escaped = |s: &str| {
+        s.chars()
+            .flat_map(|c| {
+                let e: Vec<char> = if c.is_control() {
+                    c.escape_default().collect()
+                } else {
+                    vec![c]
+                };
+                e
+            })
+            .collect::<String>()
+    };
+    match input.char_indices().nth(EXCERPT_CHARS) {
+        None => escaped(input),
+        Some((cut, _)) => format!("{}… ({} bytes)", escaped(&input[..cut]), input.len()),
+    }
+}
+
 /// Displays an error and then its `source()` chain, joined by `": "` (as `anyhow`'s `{:#}`
 /// does), so that a foreign error's causes stay in the message.
 struct Chain<'a>(&'a (dyn std::error::Error + 'static));

@@ -9,7 +9,7 @@
 
 use std::path::Path;
 
-use crate::error::{bail, err, Context, Result};
+use crate::error::{bail, err, Result};
 use candle_core::Tensor;
 use isa_core::env::MultiAgentEnv;
 use isa_core::rng::Rng;
@@ -62,8 +62,7 @@ pub fn load(run: &Path, which: Which) -> Result<Loaded> {
     let a_n = env.n_actions();
     let goal_len = scopes.input_goal_len(which);
     let path = policy_path(run, which)?;
-    let tensors = candle_core::safetensors::load(&path, &candle_core::Device::Cpu)
-        .with_context(|| format!("reading {}", path.display()))?;
+    let tensors = crate::weights::load(&path)?;
     let fc = tensors
         .get("actor.fc.weight")
         .ok_or_else(|| err!("{}: no actor.fc.weight", path.display()))?;
@@ -76,11 +75,8 @@ pub fn load(run: &Path, which: Which) -> Result<Loaded> {
             scopes.task.name()
         );
     }
-    let mut learner = Learner::new(width, hidden, a_n, 5e-4, 1e-5, &mut Rng::new(0))?;
-    learner
-        .actor_vars
-        .load(&path)
-        .with_context(|| format!("loading {}", path.display()))?;
+    let learner = Learner::new(width, hidden, a_n, 5e-4, 1e-5, &mut Rng::new(0))?;
+    crate::weights::set_vars(&learner.actor_vars, &tensors, &path)?;
     let goals = read_goals(run, which, scopes.state_dim)?;
     Ok(Loaded {
         scopes,

@@ -12,7 +12,6 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 use crate::error::{bail, err, Context, Result};
-use candle_core::Device;
 use isa_core::env::MultiAgentEnv;
 use isa_core::policy::{encode, param_layout, PolicyHeader, PolicyKind, PAD};
 use serde_json::Value;
@@ -340,8 +339,7 @@ pub fn export(run: &Path, which: Which) -> Result<(PolicyHeader, Vec<u8>)> {
     };
     let goal_len = scopes.input_goal_len(which);
     let path = policy_path(run, which)?;
-    let tensors = candle_core::safetensors::load(&path, &Device::Cpu)
-        .with_context(|| format!("reading {}", path.display()))?;
+    let tensors = crate::weights::load(&path)?;
     let get = |name: &str| {
         tensors
             .get(&format!("actor.{name}"))

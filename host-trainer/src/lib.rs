@@ -5,6 +5,9 @@
 //!
 //! - [`error`]: the library's [`Error`] and [`Result`];
 //! - [`task`]: the built-in tasks, their presets and readable names;
+//! - [`atomic`]: whole-file writes that never leave a partial file;
+//! - [`weights`]: the policy safetensors files, written with a checksum and read with it and
+//!   every value checked finite;
 //! - [`input`]: the network input layout of every agent;
 //! - [`kernel`]: the fused recurrent network's forward and backward passes, as named stages
 //!   each with its portable and its register-tiled (AVX2 and FMA) body;
@@ -60,5 +63,6 @@ pub mod sweep;
 pub mod task;
 pub mod tensorboard;
 pub mod train;
+pub mod weights;
 
 pub use error::{Error, Result};

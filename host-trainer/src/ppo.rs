@@ -10,7 +10,7 @@
 //! - advantages are normalised over the valid steps of the batch;
 //! - value targets are normalised by running statistics (MAPPO's `ValueNorm`).
 
-use crate::error::{bail, err, Context, Result};
+use crate::error::{bail, err, Result};
 use candle_core::{backprop::GradStore, Device, Var};
 use candle_nn::{ParamsAdamW, VarMap};
 use isa_core::rng::Rng;
@@ -421,9 +421,9 @@ impl Learner {
         &self.device
     }
 
-    /// Writes the actor's and the critic's parameters to one safetensors file, under their
-    /// registered names (`actor.fc.weight`, ..., `critic.head.bias`). Written to a temporary
-    /// file first and renamed, so that a crash never leaves a half-written file.
+    /// Writes the actor's and the critic's parameters to one policy file
+    /// ([`crate::weights::save`]: with their checksum, every value finite), under their
+    /// registered names (`actor.fc.weight`, ..., `critic.head.bias`), atomically.
     pub fn save(&self, path: &std::path::Path) -> Result<()> {
         let mut tensors = std::collections::HashMap::new();
         for vars in [&self.actor_vars, &self.critic_vars] {
@@ -435,10 +435,7 @@ impl Learner {
                 tensors.insert(name.clone(), var.as_tensor().clone());
             }
         }
-        crate::atomic::write_with(path, |tmp| {
-            candle_core::safetensors::save(&tensors, tmp)
-                .with_context(|| format!("writing {}", path.display()))
-        })
+        crate::weights::save(path, &tensors)
     }
 
     /// One PPO update on `sequences` (each one agent's episode): GAE on the stored values,

@@ -475,6 +475,110 @@ fn checkpoints_that_do_not_fit_are_refused() {
     std::fs::remove_dir_all(&run).ok();
 }
 
+/// `--resume` checks the metrics rows it keeps: random bytes, another header, a row with a
+/// field missing or a word for a number, a JSON line that is not a row, the two files out of
+/// step, and a 10 MB line are each refused naming the file and the line (the long line cut
+/// to an excerpt), and the files are left as they were.
+#[test]
+fn damaged_metrics_are_refused_on_resume() {
+    let run = finished_run("metrics");
+    let (csv_path, jsonl_path) = (run.join("metrics.csv"), run.join("metrics.jsonl"));
+    let (csv, jsonl) = (
+        std::fs::read_to_string(&csv_path).unwrap(),
+        std::fs::read_to_string(&jsonl_path).unwrap(),
+    );
+    let rows = checkpoint_rows(&run);
+    assert!(rows >= 2, "{rows} rows");
+    // Line `k` (1-based) of `text` replaced by `with`.
+    let edit = |text: &str, k: usize, with: &str| -> String {
+        let mut lines: Vec<String> = text.lines().map(String::from).collect();
+        lines[k - 1] = with.to_string();
+        lines.join("\n") + "\n"
+    };
+    let csv_row = csv.lines().nth(2).unwrap();
+    // `csv_row` with its cell `k` set to `v`.
+    let with_cell = |k: usize, v: &str| -> String {
+        let mut cells: Vec<&str> = csv_row.split(',').collect();
+        cells[k] = v;
+        cells.join(",")
+    };
+    let mut rng = isa_core::rng::Rng::new(18);
+    // Random bytes with a newline every 16 bytes or so: enough lines, none of them rows.
+    let random: Vec<u8> = (0..4096)
+        .map(|_| match rng.below(16) {
+            0 => b'\n',
+            _ => rng.below(256) as u8,
+        })
+        .collect();
+    let long = "9".repeat(10_000_000);
+    let cases: Vec<(&Path, Vec<u8>, String)> = vec![
+        (&csv_path, random, "metrics.csv line 1".into()),
+        (
+            &csv_path,
+            edit(&csv, 1, "env_step,phase").into_bytes(),
+            "metrics.csv line 1 is not the metrics header".into(),
+        ),
+        (
+            &csv_path,
+            edit(&csv, 3, &csv_row[..csv_row.rfind(',').unwrap()]).into_bytes(),
+            "metrics.csv line 3: 10 fields, a row has 11".into(),
+        ),
+        (
+            &csv_path,
+            edit(&csv, 2, &with_cell(1, "warp")).into_bytes(),
+            "metrics.csv line 2: `phase` is \"warp\"".into(),
+        ),
+        (
+            &csv_path,
+            edit(&csv, 2, &with_cell(0, &long)).into_bytes(),
+            "metrics.csv line 2: `env_step` is \"9999".into(),
+        ),
+        (
+            &jsonl_path,
+            edit(&jsonl, 2, "{\"env_step\": 5}").into_bytes(),
+            "metrics.jsonl line 2: its keys are not env_step,phase,".into(),
+        ),
+        (
+            &jsonl_path,
+            edit(&jsonl, 1, &jsonl.lines().nth(1).unwrap().to_string()).into_bytes(),
+            "metrics.csv line 2 is of env_step".into(),
+        ),
+    ];
+    for (path, bytes, needle) in cases {
+        std::fs::write(path, &bytes).unwrap();
+        let err = resume_error(&shooting(&run, 1_500));
+        assert!(
+            err.contains(&needle),
+            "expected `{needle}` in: {}",
+            &err[..err.len().min(2000)]
+        );
+        assert!(err.len() < 1_000, "an error of {} bytes", err.len());
+        assert_eq!(
+            std::fs::read(path).unwrap(),
+            bytes,
+            "the refusal cut {}",
+            path.display()
+        );
+        std::fs::write(&csv_path, &csv).unwrap();
+        std::fs::write(&jsonl_path, &jsonl).unwrap();
+    }
+    // A word for a number in a column of floats.
+    std::fs::write(&csv_path, edit(&csv, 3, &with_cell(3, "lots"))).unwrap();
+    let err = resume_error(&shooting(&run, 1_500));
+    assert!(
+        err.contains("metrics.csv line 3: `test_return` is \"lots\""),
+        "{err}"
+    );
+    // Whole again: it resumes.
+    std::fs::write(&csv_path, &csv).unwrap();
+    let ck = Checkpoints {
+        resume: true,
+        ..Checkpoints::default()
+    };
+    train_with(&shooting(&run, 1_500), &ck).unwrap();
+    std::fs::remove_dir_all(&run).ok();
+}
+
 #[test]
 fn no_checkpoint_is_written_with_every_0() {
     let d = dir("none");

@@ -257,6 +257,13 @@ pub enum PolicyError {
     NotQuantized(u16),
     /// A policy the quantiser cannot express in integers.
     Quantize(&'static str),
+    /// A stored weight or goal value is NaN or infinite.
+    NotFinite {
+        /// `"weight"` or `"goal value"`.
+        what: &'static str,
+        /// Its index among the file's weights (in [`param_layout`] order) or goal values.
+        index: usize,
+    },
 }
 
 impl fmt::Display for PolicyError {
@@ -309,6 +316,9 @@ impl fmt::Display for PolicyError {
                 "policy file version {v} holds an f32 network, and this agent runs only int8 \
                  quantised policies (version 3: `isa export --quantize int8`)"
             ),
+            PolicyError::NotFinite { what, index } => {
+                write!(f, "policy {what} {index} is not a finite number")
+            }
         }
     }
 }
@@ -477,8 +487,9 @@ pub struct PolicyFile<'a> {
 }
 
 impl<'a> PolicyFile<'a> {
-    /// Validates `bytes`: length, magic, version, checksum, codes, the input's make-up and
-    /// every goal index, in that order, each failure its own error.
+    /// Validates `bytes`: length, magic, version, checksum, codes, the input's make-up, every
+    /// goal index and every weight and goal value (finite), in that order, each failure its own
+    /// error.
     pub fn parse(bytes: &'a [u8]) -> Result<Self, PolicyError> {
         let version = read_version(bytes)?;
         if version == quant::QUANT_VERSION {
@@ -488,7 +499,14 @@ impl<'a> PolicyFile<'a> {
             return Err(PolicyError::UnsupportedVersion(version));
         }
         let header = read_header(bytes, version)?;
-        check_frame(bytes, header, header.file_len_u64())
+        let file = check_frame(bytes, header, header.file_len_u64())?;
+        // A NaN the checksum vouches for is still a NaN (every logit of its row NaN, every
+        // decision the first action): refused here, once, not met in a decision.
+        let goals_at = header.goals_at();
+        let goals = (0..header.n_goals * header.state_dim).map(|k| f32_at(bytes, goals_at + 4 * k));
+        check_finite("goal value", goals)?;
+        check_finite("weight", file.weights())?;
+        Ok(file)
     }
 
     /// The header.
@@ -558,6 +576,17 @@ impl<'a> PolicyFile<'a> {
     }
 }
 
+/// Refuses the first value of `values` that is NaN or infinite.
+fn check_finite(
+    what: &'static str,
+    values: impl IntoIterator<Item = f32>,
+) -> Result<(), PolicyError> {
+    match values.into_iter().position(|v| !v.is_finite()) {
+        Some(index) => Err(PolicyError::NotFinite { what, index }),
+        None => Ok(()),
+    }
+}
+
 fn check_len(what: &'static str, expected: usize, got: usize) -> Result<(), PolicyError> {
     if expected == got {
         Ok(())
@@ -619,6 +648,8 @@ pub fn encode(
     check_len("goals", header.n_goals * header.state_dim, goals.len())?;
     check_len("weights", header.param_count(), weights.len())?;
     check_len("policy file buffer", header.file_len(), out.len())?;
+    check_finite("goal value", goals.iter().copied())?;
+    check_finite("weight", weights.iter().copied())?;
     for (k, &index) in indices.iter().enumerate() {
         if index != PAD && index as usize >= header.state_dim {
             return Err(PolicyError::GoalIndex {

@@ -182,6 +182,50 @@ fn every_problem_is_its_own_error() {
     ));
 }
 
+/// A NaN or an infinity under a valid checksum is refused by the parser (weights and goals),
+/// and `encode` will not write one.
+#[test]
+fn a_value_that_is_not_finite_is_refused() {
+    let h = header();
+    let (good, indices, goals, weights) = file(&h);
+    let goals_at = HEADER_LEN + 2 * h.n_agents * h.goal_len;
+    let weights_at = goals_at + 4 * h.n_goals * h.state_dim;
+    for (at, what, index, v) in [
+        (weights_at + 4 * 7, "weight", 7, f32::NAN),
+        (weights_at, "weight", 0, f32::INFINITY),
+        (goals_at + 4 * 3, "goal value", 3, f32::NEG_INFINITY),
+    ] {
+        let mut b = good.clone();
+        b[at..at + 4].copy_from_slice(&v.to_le_bytes());
+        reseal(&mut b);
+        let err = PolicyFile::parse(&b).unwrap_err();
+        assert_eq!(err, PolicyError::NotFinite { what, index });
+        assert_eq!(
+            err.to_string(),
+            format!("policy {what} {index} is not a finite number")
+        );
+    }
+    let mut out = vec![0u8; h.file_len()];
+    let mut w = weights.clone();
+    w[5] = f32::NAN;
+    assert_eq!(
+        encode(&h, &indices, &goals, &w, &mut out).unwrap_err(),
+        PolicyError::NotFinite {
+            what: "weight",
+            index: 5
+        }
+    );
+    let mut g = goals.clone();
+    g[1] = f32::INFINITY;
+    assert_eq!(
+        encode(&h, &indices, &g, &weights, &mut out).unwrap_err(),
+        PolicyError::NotFinite {
+            what: "goal value",
+            index: 1
+        }
+    );
+}
+
 /// Version 2 names every built-in task; a version-1 file (the same layout, grid codes only)
 /// still reads, and a skirmish code in one is an unknown task, as is any code above 7.
 #[test]

@@ -84,6 +84,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::TrainConfig;
 use crate::ppo::Sequence;
+use crate::weights::crc_of;
 use isa_core::task::TaskId;
 
 /// The checkpoint's file name in the run directory.
@@ -265,16 +266,6 @@ impl Tensors {
     }
 }
 
-fn crc_of<'a>(state: &str, tensors: impl Iterator<Item = (&'a str, &'a [u8])>) -> u32 {
-    let mut h = crc32fast::Hasher::new();
-    h.update(state.as_bytes());
-    for (name, bytes) in tensors {
-        h.update(name.as_bytes());
-        h.update(bytes);
-    }
-    h.finalize()
-}
-
 /// A parsed checkpoint's tensors, read with their dtype and shape checked.
 pub(super) struct Reader<'d>(SafeTensors<'d>);
 
@@ -306,10 +297,14 @@ impl<'d> Reader<'d> {
                 t.shape()
             );
         }
-        Ok(t.data()
+        let values: Vec<f32> = t
+            .data()
             .chunks_exact(4)
             .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect())
+            .collect();
+        // The CRC vouches for the bytes, not for what wrote them.
+        crate::weights::check_finite("the checkpoint", name, &values)?;
+        Ok(values)
     }
     /// The values of `name`, whatever its shape.
     pub(super) fn f32_flat(&self, name: &str) -> Result<Vec<f32>> {

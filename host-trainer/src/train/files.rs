@@ -10,7 +10,7 @@ use serde::Serialize;
 
 use super::phase::Phase;
 use crate::config::TrainConfig;
-use crate::error::{bail, Context, Result};
+use crate::error::{bail, err, excerpt, Context, Result};
 use crate::scope::ScopeReport;
 use isa_core::task::TaskId;
 
@@ -88,8 +88,100 @@ pub struct MetricsRow {
     pub goals: usize,
 }
 
+/// The first line of `metrics.csv`: the names of [`MetricsRow`]'s fields, in order (also the
+/// keys of each `metrics.jsonl` line).
+pub const CSV_HEADER: &str = "env_step,phase,test_success_rate,test_return,test_length,\
+                              train_success_rate,policy_loss,value_loss,entropy,sps,goals";
+
+/// Checks the lines of a metrics file a resumed run keeps (`csv`: `metrics.csv`, header
+/// first; else `metrics.jsonl`): each row has every column of [`CSV_HEADER`], `env_step` and
+/// `goals` whole numbers, `phase` a phase's name and the rest numbers (JSON `null` for a NaN).
+/// Returns each row's `env_step`; the error names the file and the line.
+fn check_kept(path: &Path, kept: &[u8], csv: bool) -> Result<Vec<u64>> {
+    let line_of = |at: usize| kept[..at].iter().filter(|&&b| b == b'\n').count() + 1;
+    let text = std::str::from_utf8(kept).map_err(|e| {
+        err!(
+            "refusing to resume: {} line {} is not UTF-8 text",
+            path.display(),
+            line_of(e.valid_up_to())
+        )
+    })?;
+    let columns: Vec<&str> = CSV_HEADER.split(',').collect();
+    let phases = [Phase::Scope, Phase::Explore, Phase::Goal, Phase::Team];
+    let mut steps = Vec::new();
+    let mut lines = text.lines().enumerate().map(|(k, l)| (k + 1, l));
+    if csv {
+        if let Some((_, first)) = lines.next() {
+            if first != CSV_HEADER {
+                bail!(
+                    "refusing to resume: {} line 1 is not the metrics header `{CSV_HEADER}`: \
+                     it is `{}`",
+                    path.display(),
+                    excerpt(first)
+                );
+            }
+        }
+    }
+    for (n, line) in lines {
+        let bad = |what: String| {
+            err!(
+                "refusing to resume: {} line {n}: {what} (the line: `{}`)",
+                path.display(),
+                excerpt(line)
+            )
+        };
+        let cells: Vec<serde_json::Value> = if csv {
+            let cells: Vec<&str> = line.split(',').collect();
+            if cells.len() != columns.len() {
+                return Err(bad(format!(
+                    "{} fields, a row has {}",
+                    cells.len(),
+                    columns.len()
+                )));
+            }
+            cells
+                .iter()
+                .map(|c| serde_json::Value::String(c.to_string()))
+                .collect()
+        } else {
+            let row: serde_json::Map<String, serde_json::Value> = serde_json::from_str(line)
+                .map_err(|e| bad(format!("not a JSON object of a row ({e})")))?;
+            if row.len() != columns.len() || columns.iter().any(|c| !row.contains_key(*c)) {
+                return Err(bad(format!("its keys are not {CSV_HEADER}")));
+            }
+            columns.iter().map(|c| row[*c].clone()).collect()
+        };
+        for (col, cell) in columns.iter().zip(&cells) {
+            let text = cell.as_str();
+            let ok = match *col {
+                "env_step" | "goals" => match text {
+                    Some(t) => t.parse::<u64>().ok(),
+                    None => cell.as_u64(),
+                }
+                .inspect(|&v| {
+                    if *col == "env_step" {
+                        steps.push(v);
+                    }
+                })
+                .is_some(),
+                "phase" => text.is_some_and(|t| phases.iter().any(|p| p.name() == t)),
+                _ => match text {
+                    Some(t) => t.parse::<f32>().is_ok(),
+                    None => cell.is_number() || cell.is_null(),
+                },
+            };
+            if !ok {
+                return Err(bad(format!("`{col}` is {}", excerpt(&cell.to_string()))));
+            }
+        }
+    }
+    Ok(steps)
+}
+
 /// Everything a run writes, in its directory.
 pub(super) struct RunFiles {
+    /// The run directory (errors name its files).
+    dir: PathBuf,
     csv: fs::File,
     jsonl: fs::File,
     /// Rows written (the CSV's header not counted).
@@ -103,12 +195,10 @@ impl RunFiles {
             fs::File::create(&path).with_context(|| format!("creating {}", path.display()))
         };
         let mut csv = open(METRICS_CSV)?;
-        writeln!(
-            csv,
-            "env_step,phase,test_success_rate,test_return,test_length,train_success_rate,\
-             policy_loss,value_loss,entropy,sps,goals"
-        )?;
+        writeln!(csv, "{CSV_HEADER}")
+            .with_context(|| format!("writing {}", dir.join(METRICS_CSV).display()))?;
         Ok(RunFiles {
+            dir: dir.to_path_buf(),
             csv,
             jsonl: open(METRICS_JSONL)?,
             rows: 0,
@@ -130,19 +220,34 @@ impl RunFiles {
             m.entropy,
             m.sps,
             m.goals
-        )?;
-        serde_json::to_writer(&mut self.jsonl, m)?;
-        writeln!(self.jsonl)?;
-        self.csv.flush()?;
-        self.jsonl.flush()?;
+        )
+        .and_then(|()| self.csv.flush())
+        .with_context(|| {
+            format!(
+                "appending a row to {}",
+                self.dir.join(METRICS_CSV).display()
+            )
+        })?;
+        serde_json::to_writer(&mut self.jsonl, m)
+            .map_err(std::io::Error::from)
+            .and_then(|()| writeln!(self.jsonl))
+            .and_then(|()| self.jsonl.flush())
+            .with_context(|| {
+                format!(
+                    "appending a row to {}",
+                    self.dir.join(METRICS_JSONL).display()
+                )
+            })?;
         self.rows += 1;
         Ok(())
     }
 
     /// Opens `dir`'s metrics files for appending, cut back to their first `rows` rows (the
-    /// CSV keeps its header). An error if either holds fewer.
+    /// CSV keeps its header), after checking the rows kept ([`check_kept`]; both files'
+    /// `env_step`s must agree). An error if either holds fewer.
     fn reopen(dir: &Path, rows: usize) -> Result<Self> {
-        let cut = |name: &str, keep_lines: usize| -> Result<fs::File> {
+        // Both files checked before either is cut: a refusal changes nothing.
+        let kept = |name: &str, keep_lines: usize| -> Result<(PathBuf, u64, Vec<u64>)> {
             let path = dir.join(name);
             let text = fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
             let ends: Vec<usize> = text
@@ -160,25 +265,46 @@ impl RunFiles {
                 );
             }
             let len = ends.last().copied().unwrap_or(0);
+            let steps = check_kept(&path, &text[..len], name == METRICS_CSV)?;
+            Ok((path, len as u64, steps))
+        };
+        let cut = |(path, len, _): &(PathBuf, u64, Vec<u64>)| -> Result<fs::File> {
             let f = fs::OpenOptions::new()
                 .append(true)
-                .open(&path)
+                .open(path)
                 .with_context(|| format!("opening {}", path.display()))?;
-            f.set_len(len as u64)
+            f.set_len(*len)
                 .with_context(|| format!("truncating {}", path.display()))?;
             Ok(f)
         };
+        let csv = kept(METRICS_CSV, rows + 1)?;
+        let jsonl = kept(METRICS_JSONL, rows)?;
+        let (csv_steps, jsonl_steps) = (&csv.2, &jsonl.2);
+        if let Some(k) = (0..rows).find(|&k| csv_steps[k] != jsonl_steps[k]) {
+            bail!(
+                "refusing to resume: {} line {} is of env_step {}, {} line {} of {}",
+                dir.join(METRICS_CSV).display(),
+                k + 2,
+                csv_steps[k],
+                dir.join(METRICS_JSONL).display(),
+                k + 1,
+                jsonl_steps[k]
+            );
+        }
         Ok(RunFiles {
-            csv: cut(METRICS_CSV, rows + 1)?,
-            jsonl: cut(METRICS_JSONL, rows)?,
+            dir: dir.to_path_buf(),
+            csv: cut(&csv)?,
+            jsonl: cut(&jsonl)?,
             rows,
         })
     }
 
     /// Both files on disk.
     pub(super) fn sync(&self) -> Result<()> {
-        self.csv.sync_data().context("syncing metrics.csv")?;
-        self.jsonl.sync_data().context("syncing metrics.jsonl")?;
+        for (f, name) in [(&self.csv, METRICS_CSV), (&self.jsonl, METRICS_JSONL)] {
+            f.sync_data()
+                .with_context(|| format!("syncing {}", self.dir.join(name).display()))?;
+        }
         Ok(())
     }
 
