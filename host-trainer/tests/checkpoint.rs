@@ -540,7 +540,7 @@ fn damaged_metrics_are_refused_on_resume() {
         ),
         (
             &jsonl_path,
-            edit(&jsonl, 1, &jsonl.lines().nth(1).unwrap().to_string()).into_bytes(),
+            edit(&jsonl, 1, jsonl.lines().nth(1).unwrap()).into_bytes(),
             "metrics.csv line 2 is of env_step".into(),
         ),
     ];
