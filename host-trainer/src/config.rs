@@ -125,6 +125,31 @@ impl GoalInit {
     }
 }
 
+/// Equation (4)'s credit on the step that ends an episode in success (issue 19's study
+/// switch).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum SuccessCredit {
+    /// As on every step: the distances of s' to the goal as measured (the spec's Eq. 4).
+    #[default]
+    Distance,
+    /// The task's success counts as reaching the goal: on that step the distances of s' to
+    /// the goal's segments are 0, so that an episode's credit sums to the distance the team
+    /// started from, however it got to success. (Not the paper's: offered to measure a task
+    /// whose success state is not unique, as shooting's shot count beyond 51.)
+    Reached,
+}
+
+impl SuccessCredit {
+    /// The name used in configuration files.
+    pub fn name(self) -> &'static str {
+        match self {
+            SuccessCredit::Distance => "distance",
+            SuccessCredit::Reached => "reached",
+        }
+    }
+}
+
 fn default_update_chunk() -> usize {
     crate::fused::CHUNK_SEQUENCES
 }
@@ -155,6 +180,10 @@ pub struct TrainConfig {
     pub hamming_lambda: f32,
     /// alpha_1, the weight of the special part of the goal reward (Eq. 4).
     pub alpha_1: f32,
+    /// Eq. 4's credit on a success step: `distance` (the paper's, the default) or `reached`.
+    /// Runs written before it existed read as `distance`.
+    #[serde(default)]
+    pub success_credit: SuccessCredit,
     /// beta_1, the weight of the special count bonus (Eq. 5).
     pub beta_1: f32,
     /// How Eq. 5's special term is computed: `count` (the paper's, the default) or
@@ -273,6 +302,7 @@ impl TrainConfig {
             w_bin: 0.05,
             hamming_lambda: 0.0,
             alpha_1: 0.2,
+            success_credit: SuccessCredit::Distance,
             beta_1: 0.2,
             special_bonus: SpecialBonus::Count,
             team_reward_weight: 1.0,
@@ -527,7 +557,8 @@ const fn real(
 
 use End::{Closed, Open};
 
-/// The valid range of every [`TrainConfig`] key but `algo`, `ablation`, `special_bonus` and `goal_init` (whose names are
+/// The valid range of every [`TrainConfig`] key but `algo`, `ablation`, `special_bonus`, `goal_init` and
+/// `success_credit` (whose names are
 /// checked as they are read), checked by [`TrainConfig::validate`]; `host-trainer/README.md`
 /// gives the same table. `episodes_per_update` is also at most `buffer_episodes`.
 pub const RANGES: &[KeyRange] = &[

@@ -7,12 +7,12 @@ use std::path::Path;
 
 use crate::error::{bail, Context, Result};
 use isa_core::env::MultiAgentEnv;
-use isa_core::goal::goal_reward;
+use isa_core::goal::{goal_filled, goal_reward};
 use isa_core::scope::DimSet;
 use plotters::prelude::*;
 use serde::Serialize;
 
-use crate::config::{Ablation, TrainConfig};
+use crate::config::{Ablation, SuccessCredit, TrainConfig};
 use crate::eval::{greedy_actions, load, Loaded};
 use crate::export::Which;
 use crate::heatmap::register_fonts;
@@ -119,6 +119,7 @@ pub fn explain(run: &Path, seed: u64) -> Result<Explanation> {
     let (mut state, mut next) = (vec![0.0; env.state_dim()], vec![0.0; env.state_dim()]);
     let (mut steps, mut team_rewards) = (Vec::new(), Vec::new());
     let mut success = false;
+    let mut filled = vec![0.0f32; state.len()];
     let mut t = 0;
     while !env.is_done() {
         let mut x = Vec::with_capacity(n * width);
@@ -132,6 +133,7 @@ pub fn explain(run: &Path, seed: u64) -> Result<Explanation> {
         env.write_state(&mut state)?;
         let out = env.step(&acts)?;
         env.write_state(&mut next)?;
+        let reached = out.done && out.success && cfg.success_credit == SuccessCredit::Reached;
         for i in 0..n {
             prev[i] = Some(acts[i]);
             let a = acts[i] as usize;
@@ -139,9 +141,19 @@ pub fn explain(run: &Path, seed: u64) -> Result<Explanation> {
             let r = if scopes.d_i[i].is_empty() {
                 None // a dummy agent earns no credit
             } else {
+                if reached {
+                    goal_filled(
+                        &next,
+                        &d_c,
+                        &goal_common,
+                        &d_s[i],
+                        &goal_special[i],
+                        &mut filled,
+                    )?;
+                }
                 Some(goal_reward(
                     &state,
-                    &next,
+                    if reached { &filled } else { &next },
                     &goal_common,
                     &goal_special[i],
                     &d_c,

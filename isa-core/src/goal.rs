@@ -141,6 +141,39 @@ pub fn individual_goal<const W: usize>(
     Ok(needed)
 }
 
+/// Writes `next` into `out` with the goal's segments written in: `common` on the dimensions
+/// of `d_c` and `special` on those of `d_special` (each in ascending dimension order, as
+/// [`individual_goal`] and `DimSet::project` lay them). The segment distances of `out` to the
+/// goal are then 0: the state a success step counts as when the task's success is taken as
+/// reaching the goal (the trainer's `success_credit = "reached"`).
+///
+/// - Errors, leaving `out` unspecified: `out.len() != next.len()` or a segment of another
+///   length than its set ([`GoalError::Len`]), a dimension not below `next.len()`
+///   ([`GoalError::Dim`]).
+///
+/// *O*(S + W), no allocation.
+pub fn goal_filled<const W: usize>(
+    next: &[f32],
+    d_c: &DimSet<W>,
+    common: &[f32],
+    d_special: &DimSet<W>,
+    special: &[f32],
+    out: &mut [f32],
+) -> Result<(), GoalError> {
+    crate::error::check_len("goal-filled state", next.len(), out.len())?;
+    check_dims(d_c, next.len())?;
+    check_dims(d_special, next.len())?;
+    crate::error::check_len("common goal segment", d_c.len(), common.len())?;
+    crate::error::check_len("special goal segment", d_special.len(), special.len())?;
+    out.copy_from_slice(next);
+    for (dims, values) in [(d_c, common), (d_special, special)] {
+        for (d, &v) in dims.iter().zip(values) {
+            out[d] = v;
+        }
+    }
+    Ok(())
+}
+
 /// `Euclid + lambda * Hamming` over pairs, summed in the pairs' order.
 #[inline]
 fn distance(pairs: impl Iterator<Item = (f32, f32)>, lambda: f32) -> f32 {
@@ -333,6 +366,43 @@ mod tests {
     fn sets() -> (D, D) {
         // A 3-dim state (x, y, z): D^c = {2}, D^(i-c) = {0, 1}.
         (D::from_dims(&[2]).unwrap(), D::from_dims(&[0, 1]).unwrap())
+    }
+
+    #[test]
+    fn goal_filled_writes_the_segments_and_their_distances_vanish() {
+        let (d_c, d_sp) = sets();
+        let next = [4.0, 5.0, 6.0];
+        let mut out = [0.0; 3];
+        // D^c = {2} takes the common value, D^(i-c) = {0, 1} the special ones in order.
+        goal_filled(&next, &d_c, &[9.0], &d_sp, &[7.0, 8.0], &mut out).unwrap();
+        assert_eq!(out, [7.0, 8.0, 9.0]);
+        let r = goal_reward(
+            &next,
+            &out,
+            &[9.0],
+            &[7.0, 8.0],
+            &d_c,
+            &d_sp,
+            true,
+            0.5,
+            2.0,
+        )
+        .unwrap();
+        // All of the distance from `next`: common |6-9| + 2 * 1, special 0.5 * (sqrt 18 + 2 * 2).
+        assert!((r.common - 5.0).abs() < 1e-6, "{r:?}");
+        assert!(
+            (r.special - 0.5 * (18f32.sqrt() + 4.0)).abs() < 1e-6,
+            "{r:?}"
+        );
+        // Lengths are checked: a segment of the wrong length, or a short output.
+        assert!(matches!(
+            goal_filled(&next, &d_c, &[9.0, 1.0], &d_sp, &[7.0, 8.0], &mut out),
+            Err(GoalError::Len(_))
+        ));
+        assert!(matches!(
+            goal_filled(&next, &d_c, &[9.0], &d_sp, &[7.0, 8.0], &mut [0.0; 2]),
+            Err(GoalError::Len(_))
+        ));
     }
 
     #[test]

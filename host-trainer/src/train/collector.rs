@@ -203,6 +203,7 @@ impl Collector {
                 s.goal.as_ref(),
                 acts_usize,
                 out.reward,
+                out.done && out.success,
                 &mut self.rewards,
             )?;
             time.credit_assignment += t.elapsed().as_secs_f64();

@@ -3,14 +3,17 @@
 
 use std::path::Path;
 
-use isa_core::goal::{exploration_bonus, goal_reward, individual_goal, segment_distance};
+use isa_core::goal::{
+    exploration_bonus, goal_filled, goal_reward, individual_goal, segment_distance,
+};
 use isa_core::goal_buffer::GoalBuffer;
 use isa_core::rng::Rng;
 
 use super::checkpoint::{Reader, Tensors};
 use super::counts::{Counts, MAX_COUNTER_SHARDS};
 use crate::config::{
-    Ablation, Algo, SpecialBonus, TrainConfig, GOAL_CAPACITY, GOAL_DIMS, REFERENCE_SPECIAL_BONUS,
+    Ablation, Algo, SpecialBonus, SuccessCredit, TrainConfig, GOAL_CAPACITY, GOAL_DIMS,
+    REFERENCE_SPECIAL_BONUS,
 };
 use crate::error::{bail, Context, Result};
 use crate::scope::TeamScopes;
@@ -40,6 +43,8 @@ pub(super) struct Isa<'a> {
     proj: Vec<f32>,
     /// The individual-goal ablation's achieved vectors of s and s' (padded as g_i).
     achieved: [Vec<f32>; 2],
+    /// s' with one agent's goal segments written in (`success_credit = "reached"`).
+    reached: Vec<f32>,
 }
 
 impl<'a> Isa<'a> {
@@ -59,6 +64,7 @@ impl<'a> Isa<'a> {
             scratch: vec![0; state_dim.max(1)],
             proj: Vec::new(),
             achieved: [Vec::new(), Vec::new()],
+            reached: Vec::new(),
         })
     }
 
@@ -68,8 +74,10 @@ impl<'a> Isa<'a> {
     }
 
     /// Each agent's training reward for the step `state` -> `next_state` under joint `actions`
-    /// with team reward `team`: the IPPO baseline's team reward, else ISA's Equation (4) credit
-    /// when the episode has a goal and its Equation (5) bonus when it has none.
+    /// with team reward `team` (`success`: the step ended the episode in success): the IPPO
+    /// baseline's team reward, else ISA's Equation (4) credit when the episode has a goal and
+    /// its Equation (5) bonus when it has none.
+    #[allow(clippy::too_many_arguments)]
     pub(super) fn rewards(
         &mut self,
         state: &[f32],
@@ -77,6 +85,7 @@ impl<'a> Isa<'a> {
         goal: Option<&EpisodeGoal>,
         actions: &[usize],
         team: f32,
+        success: bool,
         out: &mut [f32],
     ) -> Result<()> {
         match (self.cfg.algo, goal) {
@@ -85,7 +94,22 @@ impl<'a> Isa<'a> {
                 Ok(())
             }
             (Algo::Isa, Some(goal)) => {
-                self.goal_rewards(state, next_state, goal, actions, team, out)
+                if success && self.cfg.success_credit == SuccessCredit::Reached {
+                    let mut reached = std::mem::take(&mut self.reached);
+                    let r = self.reached_rewards(
+                        state,
+                        next_state,
+                        goal,
+                        actions,
+                        team,
+                        &mut reached,
+                        out,
+                    );
+                    self.reached = reached;
+                    r
+                } else {
+                    self.goal_rewards(state, next_state, goal, actions, team, out)
+                }
             }
             (Algo::Isa, None) => self.exploration_rewards(next_state, actions, team, out),
         }
@@ -139,42 +163,87 @@ impl<'a> Isa<'a> {
         out: &mut [f32],
     ) -> Result<()> {
         for (i, r) in out.iter_mut().enumerate() {
-            let special = self
+            *r = self.goal_reward_of(i, state, next_state, goal, actions, team)?;
+        }
+        Ok(())
+    }
+
+    /// [`Self::goal_rewards`] on a success step with `success_credit = "reached"`: each agent's
+    /// credit as if s' held the goal's values on D^c and on the agent's D^(i-c) (its
+    /// distances 0), `scratch` holding that state.
+    #[allow(clippy::too_many_arguments)]
+    fn reached_rewards(
+        &mut self,
+        state: &[f32],
+        next_state: &[f32],
+        goal: &EpisodeGoal,
+        actions: &[usize],
+        team: f32,
+        scratch: &mut Vec<f32>,
+        out: &mut [f32],
+    ) -> Result<()> {
+        for (i, r) in out.iter_mut().enumerate() {
+            let special = *self
                 .scopes
                 .d_special(i)
                 .context("agent beyond the scopes")?;
-            let credit = if self.scopes.is_dummy(i) {
-                0.0
-            } else if self.cfg.ablation == Ablation::IndividualGoal {
-                let d_c = self.scopes.d_c();
-                let g_i = &goal.padded[i];
-                let lambda = self.cfg.hamming_lambda;
-                let mut d = [0.0f32; 2];
-                for (k, s) in [state, next_state].into_iter().enumerate() {
-                    let achieved = &mut self.achieved[k];
-                    achieved.resize(g_i.len(), 0.0);
-                    individual_goal(s, d_c, special, achieved)?;
-                    d[k] = segment_distance(achieved, g_i, lambda)?;
-                }
-                d[0] - d[1]
-            } else {
-                goal_reward(
-                    state,
-                    next_state,
-                    &goal.common,
-                    &goal.special[i],
-                    self.scopes.d_c(),
-                    special,
-                    self.cfg.ablation == Ablation::NoEq4
-                        || self.scopes.touches_common(i, actions[i]),
-                    self.cfg.alpha_1,
-                    self.cfg.hamming_lambda,
-                )?
-                .total
-            };
-            *r = credit + self.cfg.team_reward_weight * team;
+            scratch.resize(next_state.len(), 0.0);
+            goal_filled(
+                next_state,
+                self.scopes.d_c(),
+                &goal.common,
+                &special,
+                &goal.special[i],
+                scratch,
+            )?;
+            *r = self.goal_reward_of(i, state, scratch, goal, actions, team)?;
         }
         Ok(())
+    }
+
+    /// Agent `i`'s Equation (4) credit (or its ablation's) plus the weighted team reward.
+    fn goal_reward_of(
+        &mut self,
+        i: usize,
+        state: &[f32],
+        next_state: &[f32],
+        goal: &EpisodeGoal,
+        actions: &[usize],
+        team: f32,
+    ) -> Result<f32> {
+        let special = self
+            .scopes
+            .d_special(i)
+            .context("agent beyond the scopes")?;
+        let credit = if self.scopes.is_dummy(i) {
+            0.0
+        } else if self.cfg.ablation == Ablation::IndividualGoal {
+            let d_c = self.scopes.d_c();
+            let g_i = &goal.padded[i];
+            let lambda = self.cfg.hamming_lambda;
+            let mut d = [0.0f32; 2];
+            for (k, s) in [state, next_state].into_iter().enumerate() {
+                let achieved = &mut self.achieved[k];
+                achieved.resize(g_i.len(), 0.0);
+                individual_goal(s, d_c, special, achieved)?;
+                d[k] = segment_distance(achieved, g_i, lambda)?;
+            }
+            d[0] - d[1]
+        } else {
+            goal_reward(
+                state,
+                next_state,
+                &goal.common,
+                &goal.special[i],
+                self.scopes.d_c(),
+                special,
+                self.cfg.ablation == Ablation::NoEq4 || self.scopes.touches_common(i, actions[i]),
+                self.cfg.alpha_1,
+                self.cfg.hamming_lambda,
+            )?
+            .total
+        };
+        Ok(credit + self.cfg.team_reward_weight * team)
     }
 
     pub(super) fn draw_goal(&self, rng: &mut Rng, goal_len: usize) -> Result<EpisodeGoal> {
@@ -318,6 +387,7 @@ mod tests {
             with_goal.then_some(&goal),
             &[0, 0],
             0.25,
+            false,
             &mut out,
         )
         .unwrap();
@@ -364,6 +434,40 @@ mod tests {
     }
 
     #[test]
+    fn a_reached_success_pays_the_whole_distance_left_and_other_steps_as_before() {
+        let scopes = scopes();
+        let credit = |success_credit, success| {
+            let cfg = TrainConfig {
+                success_credit,
+                ..config(Algo::Isa, Ablation::None)
+            };
+            let mut isa = Isa::new(&cfg, &scopes, 3, 2).unwrap();
+            isa.goals.insert(&[1.0, 2.0, 3.0]).unwrap();
+            let goal = isa.draw_goal(&mut Rng::new(0), scopes.goal_len()).unwrap();
+            let mut out = [0.0; 2];
+            isa.rewards(
+                &[0.0; 3],
+                &[1.0, 1.0, 0.0],
+                Some(&goal),
+                &[0, 0],
+                0.25,
+                success,
+                &mut out,
+            )
+            .unwrap();
+            out
+        };
+        // As measured (goal_rewards_of_each_method): [0.75, 1.25], success or not.
+        let measured = credit(SuccessCredit::Distance, true);
+        assert!(close(measured, [0.75, 1.25]), "{measured:?}");
+        assert_eq!(credit(SuccessCredit::Reached, false), measured);
+        // Reached: s' counts as the goal. Agent 0 (gated): 0.5 * (|0-2| - 0) = 1; agent 1:
+        // (|0-1| - 0) + 0.5 * (|0-3| - 0) = 2.5. Both + 0.25.
+        let reached = credit(SuccessCredit::Reached, true);
+        assert!(close(reached, [1.25, 2.75]), "{reached:?}");
+    }
+
+    #[test]
     fn the_reference_special_term_is_a_constant_and_the_common_term_is_untouched() {
         let scopes = scopes();
         let bonuses = |special_bonus| {
@@ -376,8 +480,16 @@ mod tests {
             (0..3)
                 .map(|_| {
                     let mut out = [0.0; 2];
-                    isa.rewards(&[0.0; 3], &[1.0, 1.0, 0.0], None, &[0, 0], 0.0, &mut out)
-                        .unwrap();
+                    isa.rewards(
+                        &[0.0; 3],
+                        &[1.0, 1.0, 0.0],
+                        None,
+                        &[0, 0],
+                        0.0,
+                        false,
+                        &mut out,
+                    )
+                    .unwrap();
                     out
                 })
                 .collect::<Vec<_>>()
