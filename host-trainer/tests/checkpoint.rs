@@ -765,3 +765,38 @@ fn an_interrupted_binary_checkpoints_where_it_stops_and_resumes() {
 
     resumes_to_the_uninterrupted_run(&full, &run, &config, "1000000000");
 }
+
+#[test]
+fn a_warm_started_phase_c_changes_phase_c_only() {
+    use host_trainer::config::GoalInit;
+    let steps = 4_000;
+    let (fresh, warm) = (dir("init-fresh"), dir("init-warm"));
+    train_with(&navigation(&fresh, steps), &every(0)).unwrap();
+    let mut opts = navigation(&warm, steps);
+    let mut cfg = opts.config.clone().into_inner();
+    cfg.goal_init = GoalInit::Exploration;
+    opts.config = cfg.try_into().unwrap();
+    train_with(&opts, &every(0)).unwrap();
+    let summary = |d: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap()
+    };
+    let start = summary(&fresh)["goal_phase_step"].clone();
+    assert!(start.is_u64(), "phase C started");
+    assert_eq!(summary(&warm)["goal_phase_step"], start);
+    let (a, b) = (rows(&fresh).0, rows(&warm).0);
+    let phase = |rows: &[String], p: &str| -> Vec<String> {
+        rows.iter()
+            .filter(|l| l.contains(&format!(",{p},")))
+            .cloned()
+            .collect()
+    };
+    // Phase B is the same run; phase C's policy is another from its first update on.
+    assert_eq!(phase(&a, "explore"), phase(&b, "explore"));
+    assert!(!phase(&a, "goal").is_empty());
+    assert_ne!(phase(&a, "goal"), phase(&b, "goal"));
+    let policy = |d: &Path| std::fs::read(d.join(EXPLORE_POLICY)).unwrap();
+    assert!(
+        policy(&fresh) == policy(&warm),
+        "the exploration policies differ"
+    );
+}
