@@ -8,7 +8,7 @@
 use std::ops::Deref;
 use std::path::Path;
 
-use crate::error::{bail, err, Context, Result};
+use crate::error::{bail, cut_echoes, err, excerpt, Context, Result};
 use serde::{Deserialize, Serialize};
 
 use crate::ppo::PpoParams;
@@ -391,17 +391,19 @@ impl TrainConfig {
     /// The keys of the TOML document `text` laid over `self`, unchecked: an unknown key or a
     /// value of the wrong type is an error naming it.
     fn merge(&self, text: &str) -> Result<Self> {
-        let user: toml::Table = toml::from_str(text).context("not a valid TOML document")?;
+        let user: toml::Table = toml::from_str(text)
+            .map_err(|e| err!("{}", cut_echoes(e.to_string().trim_end())))
+            .context("not a valid TOML document")?;
         let mut merged = toml::Table::try_from(self).context("serialising the preset")?;
         for (key, value) in user {
             let Some(slot) = merged.get_mut(&key) else {
-                bail!("unknown key `{key}`");
+                bail!("unknown key `{}`", excerpt(&key));
             };
             *slot = value;
         }
         toml::Value::Table(merged)
             .try_into()
-            .map_err(|e: toml::de::Error| err!("{}", e.to_string().trim()))
+            .map_err(|e: toml::de::Error| err!("{}", cut_echoes(e.to_string().trim())))
     }
 
     /// Checks every key against its range ([`RANGES`]) and the keys that bound one another.

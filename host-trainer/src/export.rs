@@ -317,6 +317,9 @@ pub fn read_goals(run: &Path, which: Which, state_dim: usize) -> Result<Vec<Vec<
             gp.display()
         );
     }
+    for (k, g) in goals.iter().enumerate() {
+        crate::weights::check_finite(gp.display(), &format!("goal {k}"), g)?;
+    }
     if let Some(bad) = goals.iter().find(|g| g.len() != state_dim) {
         bail!(
             "{}: a state of {} values, the task's have {state_dim}",

@@ -100,8 +100,10 @@ struct RenderArgs {
     /// Output: FILE.gif (one frame per step) or FILE.png (a strip of --strip frames).
     #[arg(long, default_value = "episode.gif")]
     out: PathBuf,
-    /// Milliseconds per GIF frame (one agent step is 0.5 s of game time).
-    #[arg(long, default_value_t = 200)]
+    /// Milliseconds per GIF frame, 10 to 655,350 (a GIF's delay is whole centiseconds, at
+    /// most 65,535; one agent step is 0.5 s of game time).
+    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u32).range(
+        *host_trainer::render::FRAME_MS.start() as i64..=*host_trainer::render::FRAME_MS.end() as i64))]
     frame_ms: u32,
     /// Frames of the PNG strip, evenly spaced (1 to 64).
     #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u8).range(1..=64))]
@@ -832,7 +834,19 @@ fn main() -> ExitCode {
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         std::env::set_var("RAYON_NUM_THREADS", "1");
     }
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        // --help and --version print to stdout and succeed.
+        Err(e) if !e.use_stderr() => e.exit(),
+        Err(e) => {
+            // clap quotes the bad value whole: cut it as every other echo is.
+            eprint!(
+                "{}",
+                host_trainer::error::cut_echoes(&e.render().to_string())
+            );
+            return ExitCode::from(e.exit_code().clamp(0, 255) as u8);
+        }
+    };
     let result = match cli.command {
         Command::Scope(args) => run_scope(args),
         Command::Replay(args) => run_replay(args),
@@ -853,7 +867,11 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) if is_broken_pipe(&e) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            // A quoted 10 MB value or line is cut to an excerpt with its length.
+            eprintln!(
+                "error: {}",
+                host_trainer::error::cut_echoes(&format!("{e:#}"))
+            );
             ExitCode::FAILURE
         }
     }

@@ -38,7 +38,7 @@ pub struct RenderOptions {
     pub seed: u64,
     /// `.gif`: an animation, one frame per step; `.png`: a strip of `strip` frames.
     pub out: PathBuf,
-    /// Milliseconds per frame of the GIF.
+    /// Milliseconds per frame of the GIF, [`FRAME_MS`].
     pub frame_ms: u32,
     /// Frames of the PNG strip, evenly spaced from the first to the last.
     pub strip: usize,
@@ -68,8 +68,20 @@ struct Frame {
     reward: f32,
 }
 
+/// The frame times a GIF can hold: its delay is a `u16` of centiseconds (10 ms to 655.35 s;
+/// more wrapped round, 655,360 ms to a delay of 0).
+pub const FRAME_MS: std::ops::RangeInclusive<u32> = 10..=655_350;
+
 /// Plays one episode as `opts` says and draws it into `opts.out`.
 pub fn render(opts: &RenderOptions) -> Result<Rendered> {
+    if !FRAME_MS.contains(&opts.frame_ms) {
+        bail!(
+            "--frame-ms {}: a GIF frame lasts {} to {} ms (its delay is 1 to 65,535 centiseconds)",
+            opts.frame_ms,
+            FRAME_MS.start(),
+            FRAME_MS.end()
+        );
+    }
     let ext = opts
         .out
         .extension()
@@ -346,7 +358,7 @@ fn limit(frames: &[Frame]) -> usize {
 fn draw_gif(frames: &[Frame], title: &str, frame_ms: u32, path: &Path) -> Result<usize> {
     register_fonts();
     crate::heatmap::create_picture(path)?;
-    let root = BitMapBackend::gif(path, (PANEL.0, PANEL.1 + 24), frame_ms.max(10))
+    let root = BitMapBackend::gif(path, (PANEL.0, PANEL.1 + 24), frame_ms)
         .map_err(|e| Error::draw(&e))
         .with_context(|| format!("creating {}", path.display()))?
         .into_drawing_area();

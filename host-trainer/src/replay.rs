@@ -3,7 +3,7 @@
 
 use std::io::{BufRead, Write};
 
-use crate::error::{bail, Context, Result};
+use crate::error::{bail, excerpt, Context, Result};
 use isa_core::env::MultiAgentEnv;
 use serde::Serialize;
 
@@ -57,7 +57,10 @@ pub fn run<E: MultiAgentEnv>(
             continue;
         }
         let raw: Vec<i64> = serde_json::from_str(text).with_context(|| {
-            format!("line {number}: expected a JSON array of {n} integer actions, got {text:?}")
+            format!(
+                "line {number}: expected a JSON array of {n} integer actions, got `{}`",
+                excerpt(text)
+            )
         })?;
         if raw.len() != n {
             bail!(

@@ -31,7 +31,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 use crate::config::{Ablation, Algo, TrainConfig, ValidConfig};
-use crate::error::{bail, err, Context, Result};
+use crate::error::{bail, cut_echoes, err, excerpt, Context, Result};
 use crate::seeds::{self, Job};
 use crate::train::{self, Checkpoints, TrainOptions, CHECKPOINT, SUMMARY};
 use isa_core::task::TaskId;
@@ -82,10 +82,13 @@ impl Plan {
     /// Parses the sweep file's text `text` (see the module's docs) and resolves every run's
     /// configuration; any error names the key, the value or the task at fault.
     pub fn parse(text: &str) -> Result<Self> {
-        let table: toml::Table = toml::from_str(text).context("not a valid TOML document")?;
+        let table: toml::Table = toml::from_str(text)
+            .map_err(|e| err!("{}", cut_echoes(e.to_string().trim_end())))
+            .context("not a valid TOML document")?;
         if let Some(k) = table.keys().find(|k| !KEYS.contains(&k.as_str())) {
             bail!(
-                "unknown key `{k}` (a sweep file's keys: {})",
+                "unknown key `{}` (a sweep file's keys: {})",
+                excerpt(k),
                 KEYS.join(", ")
             );
         }
@@ -93,9 +96,12 @@ impl Plan {
             let Some(v) = table.get(key) else {
                 return Ok(None);
             };
-            let list = v
-                .as_array()
-                .with_context(|| format!("`{key}` must be a list of names, got {v}"))?;
+            let list = v.as_array().with_context(|| {
+                format!(
+                    "`{key}` must be a list of names, got {}",
+                    excerpt(&v.to_string())
+                )
+            })?;
             let names = list
                 .iter()
                 .map(|x| {
@@ -158,7 +164,10 @@ impl Plan {
                 seeds::parse_seeds(&text).context("`seeds`")?
             }
             Some(v) => {
-                bail!("`seeds` must be a list of seeds or a range such as \"0..5\", got {v}")
+                bail!(
+                    "`seeds` must be a list of seeds or a range such as \"0..5\", got {}",
+                    excerpt(&v.to_string())
+                )
             }
         };
         let steps = match table.get("steps") {
@@ -168,14 +177,20 @@ impl Plan {
                     .and_then(|i| usize::try_from(i).ok())
                     .filter(|&i| i > 0)
                     .with_context(|| {
-                        format!("`steps` must be a positive number of env steps, got {v}")
+                        format!(
+                            "`steps` must be a positive number of env steps, got {}",
+                            excerpt(&v.to_string())
+                        )
                     })?,
             ),
         };
         let overrides = match table.get("config") {
             None => toml::Table::new(),
             Some(toml::Value::Table(t)) => t.clone(),
-            Some(v) => bail!("`config` must be a table of TrainConfig keys, got {v}"),
+            Some(v) => bail!(
+                "`config` must be a table of TrainConfig keys, got {}",
+                excerpt(&v.to_string())
+            ),
         };
         for (key, instead) in [
             ("algo", "the sweep's `algos`"),

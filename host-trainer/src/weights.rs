@@ -32,12 +32,12 @@ pub fn crc_of<'a>(prefix: &str, tensors: impl Iterator<Item = (&'a str, &'a [u8]
     h.finalize()
 }
 
-/// Refuses `values` of tensor `name` in `file` (a path, or "the checkpoint") if one is NaN
-/// or infinite, naming the first.
-pub fn check_finite(file: impl std::fmt::Display, name: &str, values: &[f32]) -> Result<()> {
+/// Refuses `values` of `what` (``tensor `actor.fc.bias` ``, `goal 3`) in `file` (a path, or
+/// "the checkpoint") if one is NaN or infinite, naming the first.
+pub fn check_finite(file: impl std::fmt::Display, what: &str, values: &[f32]) -> Result<()> {
     match values.iter().position(|v| !v.is_finite()) {
         Some(k) => bail!(
-            "{file}: tensor `{name}` holds {} at index {k} of {}, not a finite number",
+            "{file}: {what} holds {} at index {k} of {}, not a finite number",
             values[k],
             values.len()
         ),
@@ -62,7 +62,8 @@ pub fn save(path: &Path, tensors: &HashMap<String, Tensor>) -> Result<()> {
             .flatten_all()?
             .to_vec1::<f32>()
             .with_context(|| format!("writing {}: tensor `{name}`", path.display()))?;
-        check_finite(path.display(), name, &values).context("refusing to write a policy")?;
+        check_finite(path.display(), &format!("tensor `{name}`"), &values)
+            .context("refusing to write a policy")?;
         let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
         data.insert(name.as_str(), (t.dims().to_vec(), bytes));
     }
@@ -125,7 +126,7 @@ pub fn load_bytes(path: &Path, bytes: &[u8]) -> Result<HashMap<String, Tensor>> 
     let mut out = HashMap::with_capacity(views.len());
     for (name, view) in views {
         let values = f32s(view.data());
-        check_finite(path.display(), name, &values)?;
+        check_finite(path.display(), &format!("tensor `{name}`"), &values)?;
         let t = Tensor::from_vec(values, view.shape(), &Device::Cpu)?;
         out.insert(name.to_string(), t);
     }

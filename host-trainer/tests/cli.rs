@@ -168,6 +168,19 @@ fn bad_flags_are_clear_errors() {
             "--episodes-per-draw 1000000000: at most 1024",
         ),
         (vec!["bench", "--threads", "1,0"], "0 is not in 1..=65536"),
+        // A GIF's delay is a u16 of centiseconds: 655,360 ms had wrapped to 0.
+        (
+            vec!["render", "--task", "3m", "--frame-ms", "655360"],
+            "invalid value '655360' for '--frame-ms <FRAME_MS>': 655360 is not in 10..=655350",
+        ),
+        (
+            vec!["render", "--task", "3m", "--frame-ms", "5"],
+            "5 is not in 10..=655350",
+        ),
+        (
+            vec!["scope", "--seed", "18446744073709551616"],
+            "invalid value '18446744073709551616' for '--seed <SEED>'",
+        ),
         (
             vec!["train", "--resume", "/nonexistent/run"],
             "no checkpoint to resume: /nonexistent/run/checkpoint.safetensors does not exist",
@@ -179,6 +192,63 @@ fn bad_flags_are_clear_errors() {
         assert!(err.contains(needle), "{args:?}: {err}");
         assert!(!err.contains("panicked"), "{err}");
     }
+}
+
+/// Echoed bad input is cut to an excerpt with its length: a 10 MB configuration value and
+/// 1 MB ones (a number, a key, an unclosed string), a 1 MB replay line and a 100 kB flag value
+/// each give an error of a few hundred bytes that still names what is wrong.
+#[test]
+fn echoed_input_is_cut_to_an_excerpt() {
+    let dir = scratch("excerpt");
+    let big = "x".repeat(10_000_000);
+    let (mb, nines) = ("x".repeat(1_000_000), "9".repeat(1_000_000));
+    for (name, text, needle) in [
+        (
+            "string",
+            format!("hidden = \"{big}\"\n"),
+            "(10000003 bytes)",
+        ),
+        ("number", format!("hidden = {nines}\n"), "(1000000 bytes)"),
+        ("key", format!("{mb} = 1\n"), "unknown key `xxxx"),
+        ("open", format!("task = 3\nhidden = \"{mb}\n"), "line 2"),
+    ] {
+        let path = dir.join(format!("{name}.toml"));
+        std::fs::write(&path, &text).unwrap();
+        let out = isa(
+            &[
+                "bench",
+                "--task",
+                "navigation",
+                "--config",
+                path.to_str().unwrap(),
+            ],
+            "",
+        );
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{name} was accepted");
+        assert!(err.len() < 800, "{name}: {} bytes of error", err.len());
+        assert!(
+            err.contains(needle) && err.contains(&format!("{name}.toml")),
+            "{name}: {err}"
+        );
+    }
+    let line = format!("[{}]\n", "1".repeat(1_000_000));
+    let out = isa(&["replay", "--task", "navigation"], &line);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.len() < 800, "{} bytes of error", err.len());
+    assert!(
+        err.contains("line 1: expected a JSON array") && err.contains("(1000002 bytes)"),
+        "{err}"
+    );
+    let value = "y".repeat(100_000);
+    let out = isa(&["train", "--task", &value], "");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.len() < 800, "{} bytes of error", err.len());
+    assert!(
+        err.contains("for '--task <TASK>'") && err.contains("(100002 bytes)"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// A configuration key out of its range is refused before anything runs, by `isa train` and

@@ -303,7 +303,7 @@ impl<'d> Reader<'d> {
             .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
             .collect();
         // The CRC vouches for the bytes, not for what wrote them.
-        crate::weights::check_finite("the checkpoint", name, &values)?;
+        crate::weights::check_finite("the checkpoint", &format!("tensor `{name}`"), &values)?;
         Ok(values)
     }
     /// The values of `name`, whatever its shape.
