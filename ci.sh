@@ -29,6 +29,13 @@ cargo clippy --workspace --all-targets -- -D warnings
 step "tests (host)"
 cargo test --workspace
 
+step "fuzzing (bounded, about 30 s): the config loader, replay lines, scenarios, .isa files"
+# A fixed-seed mutator over the corpus in host-trainer/tests/fuzz-corpus (each test 10 s on
+# top of the corpus and the 300 mutations 'cargo test' played above; the inputs per second
+# printed), and isa-core's .isa harness on 20,000 more files than the test run's.
+FUZZ_SECONDS=10 timeout 120 cargo test -q -p host-trainer --test fuzz -- --nocapture
+FUZZ_FILES=40000 timeout 120 cargo test -q -p isa-core --test fuzz -- --nocapture
+
 step "isa-core feature sets"
 cargo test -p isa-core --features defmt --lib
 cargo build -p isa-core --no-default-features

@@ -113,6 +113,7 @@ fn mutated_policy_files_never_panic() {
         .unwrap_or(20_000);
     let mut rng = Rng::new(16);
     let (mut f32_ok, mut int8_ok) = (0u64, 0u64);
+    let start = std::time::Instant::now();
     for k in 0..n {
         let base = if k % 2 == 0 { NAV } else { NAV_INT8 };
         let file = mutate(base, &mut rng);
@@ -123,7 +124,12 @@ fn mutated_policy_files_never_panic() {
     // The unmutated files parse, so the loop above reached the forward passes.
     assert_eq!(exercise(NAV, &mut rng), (1, 0));
     assert_eq!(exercise(NAV_INT8, &mut rng), (0, 1));
-    eprintln!("{n} mutated files: {f32_ok} accepted as f32, {int8_ok} as int8, the rest refused");
+    let secs = start.elapsed().as_secs_f64();
+    eprintln!(
+        "{n} mutated files in {secs:.1} s ({:.0}/s): {f32_ok} accepted as f32, {int8_ok} as \
+         int8, the rest refused",
+        n as f64 / secs
+    );
     assert!(
         f32_ok + int8_ok > 0,
         "no mutation was accepted: the fuzzer reaches only the refusals"
