@@ -718,8 +718,7 @@ fn run_explain(args: ExplainArgs) -> Result<()> {
     host_trainer::explain::draw_goal(&e, &picture)?;
     say!("goal segments: {}", picture.display());
     if let Some(path) = args.json {
-        std::fs::write(&path, serde_json::to_string_pretty(&e)?)
-            .with_context(|| format!("writing {}", path.display()))?;
+        host_trainer::atomic::write_json(&path, &e)?;
     }
     Ok(())
 }
@@ -798,7 +797,7 @@ fn run_export(args: ExportArgs) -> Result<()> {
             out = args.run.join(format!("policy-{}-int8.isa", policy.name()));
         }
     }
-    std::fs::write(&out, &bytes).with_context(|| format!("writing {}", out.display()))?;
+    host_trainer::atomic::write(&out, &bytes)?;
     say!(
         "{}: {:?} policy of {}, {} agents, input {}, hidden {}, {} actions, goal {}, \
          {} stored goals, {} parameters, {} bytes",

@@ -664,7 +664,7 @@ pub fn report(o: &ReportOptions) -> Result<Report> {
     fs::create_dir_all(&o.out).with_context(|| format!("creating {}", o.out.display()))?;
     let write = |name: &str, text: String| -> Result<()> {
         let p = o.out.join(name);
-        fs::write(&p, text).with_context(|| format!("writing {}", p.display()))
+        crate::atomic::write(&p, text.as_bytes())
     };
     write("report.md", report.markdown(o.reps))?;
     write("report.json", serde_json::to_string_pretty(&report.json())?)?;

@@ -324,7 +324,7 @@ pub fn prepare(file: &Path, dir: &Path) -> Result<Plan> {
         );
     }
     fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    fs::write(&kept, text).with_context(|| format!("writing {}", kept.display()))?;
+    crate::atomic::write(&kept, text.as_bytes())?;
     Ok(plan)
 }
 

@@ -172,7 +172,7 @@ pub fn write_run(run: &Path, out: &Path) -> Result<usize> {
     let steps = read_metrics(run)?;
     fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let path = out.join(EVENT_FILE);
-    fs::write(&path, encode(&steps)).with_context(|| format!("writing {}", path.display()))?;
+    crate::atomic::write(&path, &encode(&steps))?;
     Ok(steps.len())
 }
 

@@ -275,7 +275,7 @@ pub fn submit(
     fs::create_dir_all(&slurm_dir).with_context(|| format!("creating {}", slurm_dir.display()))?;
     let mut jobs = submitted(dir)?;
     let path = slurm_dir.join(format!("job-{}.sh", jobs.len()));
-    fs::write(&path, &text).with_context(|| format!("writing {}", path.display()))?;
+    crate::atomic::write(&path, text.as_bytes())?;
     let out = match Command::new("sbatch").arg("--parsable").arg(&path).output() {
         Ok(o) => o,
         Err(e) if e.kind() == ErrorKind::NotFound => bail!(
@@ -309,8 +309,7 @@ pub fn submit(
     };
     jobs.push(s.clone());
     let record = slurm_dir.join(JOBS);
-    fs::write(&record, serde_json::to_string_pretty(&jobs)?)
-        .with_context(|| format!("writing {}", record.display()))?;
+    crate::atomic::write_json(&record, &jobs)?;
     Ok((Submission::Job(s), notes))
 }
 
