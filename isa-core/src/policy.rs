@@ -762,32 +762,6 @@ pub fn exp(x: f32) -> f32 {
     p * f32::from_bits(((k as i32 + 127) << 23) as u32)
 }
 
-/// `out[r] = b[r] + sum_c w[r][c] v[c]` over `cols` columns (`w` row-major). When `cols` is
-/// the capacity `N`, the loops have a constant trip count: unrolled, `v` stays in registers.
-fn mat_vec<const N: usize>(w: &[f32], b: &[f32], v: &[f32; N], cols: usize, out: &mut [f32]) {
-    if cols == N {
-        for (r, o) in out.iter_mut().enumerate() {
-            let row: &[f32; N] = match w[r * N..(r + 1) * N].try_into() {
-                Ok(row) => row,
-                Err(_) => return,
-            };
-            let mut acc = b[r];
-            for c in 0..N {
-                acc += row[c] * v[c];
-            }
-            *o = acc;
-        }
-    } else {
-        for (r, o) in out.iter_mut().enumerate() {
-            let mut acc = b[r];
-            for (a, x) in w[r * cols..(r + 1) * cols].iter().zip(v) {
-                acc += a * x;
-            }
-            *o = acc;
-        }
-    }
-}
-
 /// The logistic function through one [`exp`].
 #[inline(always)]
 pub fn sigmoid(x: f32) -> f32 {
@@ -1053,7 +1027,7 @@ impl<'a, const H: usize> PolicyRef<'a, H> {
         let h = &state.hidden;
         let (mut xp, mut hp) = ([[0.0f32; H]; 3], [[0.0f32; H]; 3]);
         let (xp, hp) = (xp.as_flattened_mut(), hp.as_flattened_mut());
-        mat_vec::<H>(w_ih, b_ih, &z, nh, &mut xp[..3 * nh]);
+        kernel::mat_vec(w_ih, b_ih, &z[..nh], nh, &mut xp[..3 * nh]);
         let mut seed = [[0.0f32; H]; 3];
         let seed = &mut seed.as_flattened_mut()[..3 * nh];
         for (row, s) in seed.iter_mut().enumerate() {
@@ -1063,7 +1037,7 @@ impl<'a, const H: usize> PolicyRef<'a, H> {
                 b_hh[row]
             };
         }
-        mat_vec::<H>(w_hh, seed, h, nh, &mut hp[..3 * nh]);
+        kernel::mat_vec(w_hh, seed, &h[..nh], nh, &mut hp[..3 * nh]);
         let mut h_new = [0.0f32; H];
         for k in 0..nh {
             let p = [hp[k], hp[nh + k], xp[2 * nh + k], hp[2 * nh + k]];
@@ -1072,7 +1046,7 @@ impl<'a, const H: usize> PolicyRef<'a, H> {
         state.hidden[..nh].copy_from_slice(&h_new[..nh]);
         let mut y = [0.0f32; H];
         layer_norm(&h_new[..nh], ln_w, ln_b, &mut y[..nh]);
-        mat_vec::<H>(head_w, head_b, &y, nh, logits);
+        kernel::mat_vec(head_w, head_b, &y[..nh], nh, logits);
         Ok(())
     }
 

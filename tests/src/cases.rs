@@ -45,6 +45,10 @@ pub const ALL: &[Case] = &[
         policy_numbers_match_the_host,
     ),
     (
+        "policy_numbers_3m_match_the_host",
+        policy_numbers_3m_match_the_host,
+    ),
+    (
         "scripted_teams_play_as_on_the_host",
         scripted_teams_play_as_on_the_host,
     ),
@@ -267,7 +271,7 @@ const TRACE: &[u8] =
 pub fn policy_decisions_match_the_host() -> CaseResult {
     let file = PolicyFile::parse(POLICY).map_err(|_| "the policy file does not parse")?;
     let policy = Policy::<1600, 16, 40>::load(&file).map_err(|_| "the policy does not load")?;
-    play_trace(&policy, |state, input, d| {
+    play_trace(&policy, TRACE, |state, input, d| {
         let action = policy
             .act(state, input, isa_core::env::ActionMask(d.avail), None)
             .map_err(|_| "no decision")?;
@@ -280,17 +284,18 @@ pub fn policy_decisions_match_the_host() -> CaseResult {
 /// observation and goal go to `decide`.
 fn play_trace<const P: usize, const H: usize, const I: usize>(
     policy: &Policy<P, H, I>,
+    trace: &[u8],
     mut decide: impl FnMut(&mut AgentState<H>, &[f32], Decision) -> CaseResult,
 ) -> CaseResult {
     let h = *policy.header();
-    let trace = crate::trace::Trace::parse(TRACE)?;
+    let trace = crate::trace::Trace::parse(trace)?;
     check(
         trace.obs_dim == h.obs_dim && trace.goal_len == h.goal_len,
         "the trace's sizes are not the policy's",
     )?;
     check(trace.len() > 20, "too short a trace")?;
     let mut state = AgentState::<H>::default();
-    let (mut goal, mut obs, mut x) = ([0.0f32; 16], [0.0f32; 32], [0.0f32; I]);
+    let (mut goal, mut obs, mut x) = ([0.0f32; 64], [0.0f32; 64], [0.0f32; I]);
     let goal = goal
         .get_mut(..trace.goal_len)
         .ok_or("the trace's goal is too long")?;
@@ -367,32 +372,64 @@ pub fn skirmish_3m_snapshot() -> CaseResult {
 /// over the trace, as the host computes them; see [`policy_numbers_match_the_host`].
 const POLICY_NUMBERS_FNV: u32 = 0xa066_6d32;
 
-/// The forward pass over the trace's inputs gives the host's numbers bit for bit: every logit
-/// and every hidden value (through a hash). Hidden size 12 takes the fixed-size path, whose
-/// dot products are assembly on Arm and loops elsewhere.
-pub fn policy_numbers_match_the_host() -> CaseResult {
-    let file = PolicyFile::parse(POLICY).map_err(|_| "the policy file does not parse")?;
-    let policy = Policy::<1600, 12, 40>::load(&file).map_err(|_| "the policy does not load")?;
-    let mut logits = [0.0f32; 8];
+/// The goal-conditioned 3m policy (hidden 64, `isa train --task 3m --seed 0 --steps 300000`)
+/// and agent 0's trace of two of its episodes (`firmware-sim trace`).
+const POLICY_3M: &[u8] = include_bytes!("../../firmware-sim/tests/fixtures/3m-goal.isa");
+const TRACE_3M: &[u8] = include_bytes!("../../firmware-sim/tests/fixtures/3m-goal-agent0.trace");
+
+/// [`POLICY_NUMBERS_FNV`] of the 3m policy over its trace, as the host computes it
+/// ([`f32_numbers_fnv_3m`]; `tests/tests/host.rs` prints it when it differs).
+pub const POLICY_NUMBERS_3M_FNV: u32 = 0x3f76_1ec7;
+
+/// FNV-1a (32 bits) of the bits of every logit and hidden value of `policy`'s forward pass
+/// over `trace`'s inputs, the previous action the trace's.
+fn f32_numbers_fnv<const P: usize, const H: usize, const I: usize>(
+    policy: &[u8],
+    trace: &[u8],
+) -> Result<u32, &'static str> {
+    let file = PolicyFile::parse(policy).map_err(|_| "the policy file does not parse")?;
+    let policy = Policy::<P, H, I>::load(&file).map_err(|_| "the policy does not load")?;
+    let mut logits = [0.0f32; 16];
     let logits = logits
         .get_mut(..policy.header().n_actions)
         .ok_or("too many actions")?;
     let mut fnv = 0x811c_9dc5u32;
-    play_trace(&policy, |state, input, d| {
+    play_trace(&policy, trace, |state, input, d| {
         policy
             .forward(state, input, logits)
             .map_err(|_| "no forward pass")?;
         state.prev_action = Some(d.action);
-        for v in logits.iter().chain(&state.hidden) {
+        for v in logits.iter().chain(&state.hidden[..policy.header().hidden]) {
             for byte in v.to_bits().to_le_bytes() {
                 fnv = (fnv ^ byte as u32).wrapping_mul(0x0100_0193);
             }
         }
         Ok(())
     })?;
+    Ok(fnv)
+}
+
+/// The forward pass over the trace's inputs gives the host's numbers bit for bit: every logit
+/// and every hidden value (through a hash). Hidden size 12 takes the fixed-size path, whose
+/// dot products are assembly on Arm and loops elsewhere.
+pub fn policy_numbers_match_the_host() -> CaseResult {
     check(
-        fnv == POLICY_NUMBERS_FNV,
+        f32_numbers_fnv::<1600, 12, 40>(POLICY, TRACE)? == POLICY_NUMBERS_FNV,
         "the forward pass's numbers differ from the host's",
+    )
+}
+
+/// [`f32_numbers_fnv`] of the 3m policy (hidden 64: the general path, whose matrix-vector
+/// products are blocks of assembly on Arm and loops elsewhere).
+pub fn f32_numbers_fnv_3m() -> Result<u32, &'static str> {
+    f32_numbers_fnv::<29_257, 64, 55>(POLICY_3M, TRACE_3M)
+}
+
+/// The 3m policy's forward pass over its trace gives the host's numbers bit for bit.
+pub fn policy_numbers_3m_match_the_host() -> CaseResult {
+    check(
+        f32_numbers_fnv_3m()? == POLICY_NUMBERS_3M_FNV,
+        "the 3m forward pass's numbers differ from the host's",
     )
 }
 

@@ -163,6 +163,41 @@ pub(super) fn gru12_unit(
     }
 }
 
+/// `out[r] = b[r] + w[r] · v` for each row `r` of `cols` weights (`w` row-major; over the
+/// shortest of `b`, `out` and `w`'s whole rows), the columns summed in order. On Arm cores with
+/// an FPU, when `cols` is a multiple of 8, the rows go 16 at a time through the assembly of
+/// [`arm::rows16`] (the 16 sums in registers, the weights loaded eight at a time), the rows
+/// left over through [`mat_vec_plain`]; elsewhere everything through it: the same numbers.
+#[inline]
+pub(super) fn mat_vec(w: &[f32], b: &[f32], v: &[f32], cols: usize, out: &mut [f32]) {
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    let done = arm::rows16(w, b, v, cols, out);
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    let done = 0;
+    let w = w.get(done * cols..).unwrap_or(&[]);
+    let b = b.get(done..).unwrap_or(&[]);
+    let out = out.get_mut(done..).unwrap_or(&mut []);
+    mat_vec_plain(w, b, v, cols, out);
+}
+
+/// [`mat_vec`] in plain loops: each row's sum seeded with its bias, then `+= w[c] * v[c]` for
+/// `c` in order (a rounded product, then a rounded sum).
+pub(super) fn mat_vec_plain(w: &[f32], b: &[f32], v: &[f32], cols: usize, out: &mut [f32]) {
+    if cols == 0 {
+        for (o, b) in out.iter_mut().zip(b) {
+            *o = *b;
+        }
+        return;
+    }
+    for ((row, b), o) in w.chunks_exact(cols).zip(b).zip(out) {
+        let mut s = *b;
+        for (a, x) in row.iter().zip(v) {
+            s += a * x;
+        }
+        *o = s;
+    }
+}
+
 /// The ReLU, `max(v, 0)` (NaN gives 0): a compare, not a call to `fmaxf`.
 #[inline(always)]
 pub(super) fn relu(v: f32) -> f32 {
@@ -344,6 +379,124 @@ mod arm {
                 options(nostack),
             );
         }
+    }
+
+    /// One row of a block of [`rows16`]: its eight weights into s8-s15, eight
+    /// multiply-accumulates into the sum in `s$acc`, and on to the next row's block.
+    macro_rules! row8 {
+        ($acc:literal) => {
+            concat!(
+                "vldmia {w}!, {{s8-s15}}\n",
+                "vmla.f32 s",
+                $acc,
+                ", s8, s0\n",
+                "vmla.f32 s",
+                $acc,
+                ", s9, s1\n",
+                "vmla.f32 s",
+                $acc,
+                ", s10, s2\n",
+                "vmla.f32 s",
+                $acc,
+                ", s11, s3\n",
+                "vmla.f32 s",
+                $acc,
+                ", s12, s4\n",
+                "vmla.f32 s",
+                $acc,
+                ", s13, s5\n",
+                "vmla.f32 s",
+                $acc,
+                ", s14, s6\n",
+                "vmla.f32 s",
+                $acc,
+                ", s15, s7\n",
+                "add {w}, {w}, {skip}\n",
+            )
+        };
+    }
+
+    /// The rows of [`super::mat_vec`] in groups of 16, when `cols` is a multiple of 8: the 16
+    /// sums seeded from `b` in s16-s31, each block of eight values of `v` in s0-s7, each
+    /// row's eight weights of the block in s8-s15. Returns the number of rows done (a multiple
+    /// of 16; 0 when `cols` is not a multiple of 8), the caller does the rest. 10 instructions
+    /// per 8 multiply-accumulates, and 3 per block of 16 rows.
+    #[inline]
+    pub(super) fn rows16(w: &[f32], b: &[f32], v: &[f32], cols: usize, out: &mut [f32]) -> usize {
+        if cols == 0 || !cols.is_multiple_of(8) || v.len() < cols {
+            return 0;
+        }
+        let groups = (w.len() / cols).min(b.len()).min(out.len()) / 16;
+        if groups == 0 {
+            return 0;
+        }
+        // From a row's block to the next row's (the row's other columns).
+        let skip = 4 * (cols - 8);
+        // SAFETY: for each of the `groups` groups of 16 rows, the block reads the group's 16
+        // floats of `b` and writes its 16 floats of `out` (`16 * groups <= b.len()`, and
+        // `<= out.len()`; `out` is borrowed mutably, so it overlaps none of the others), and
+        // reads the `cols` floats of `v` (`cols <= v.len()`) and the group's 16 rows of `cols`
+        // floats of `w`, eight at a time: row j's block k at `(16 g + j) cols + 8 k`, whose end
+        // is within `16 * groups * cols <= w.len()` (after a group's last block `{w}` is at the
+        // start of the group's row 1, and 15 rows on at the next group's). No other memory, no stack; every register written is
+        // declared (s16-s31 are callee-saved, so the compiler saves them).
+        unsafe {
+            asm!(
+                "3:",
+                "vldmia {b}!, {{s16-s31}}",
+                "mov {vp}, {v}",
+                "mov {n}, {blocks}",
+                "2:",
+                "vldmia {vp}!, {{s0-s7}}",
+                row8!(16),
+                row8!(17),
+                row8!(18),
+                row8!(19),
+                row8!(20),
+                row8!(21),
+                row8!(22),
+                row8!(23),
+                row8!(24),
+                row8!(25),
+                row8!(26),
+                row8!(27),
+                row8!(28),
+                row8!(29),
+                row8!(30),
+                row8!(31),
+                // Back to row 0 of the group, at the next block: 16 rows less 8 columns.
+                "sub {w}, {w}, {skip}, lsl #4",
+                "sub {w}, {w}, #480",
+                "subs {n}, {n}, #1",
+                "bne.w 2b",
+                "vstmia {o}!, {{s16-s31}}",
+                // From row 1's start to row 16's: 15 rows of `skip + 32` bytes.
+                "add {w}, {w}, {skip}, lsl #4",
+                "sub {w}, {w}, {skip}",
+                "add {w}, {w}, #480",
+                "subs {g}, {g}, #1",
+                "bne.w 3b",
+                v = in(reg) v.as_ptr(),
+                blocks = in(reg) cols / 8,
+                skip = in(reg) skip,
+                w = inout(reg) w.as_ptr() => _,
+                b = inout(reg) b.as_ptr() => _,
+                o = inout(reg) out.as_mut_ptr() => _,
+                g = inout(reg) groups => _,
+                vp = out(reg) _,
+                n = out(reg) _,
+                out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+                out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+                out("s8") _, out("s9") _, out("s10") _, out("s11") _,
+                out("s12") _, out("s13") _, out("s14") _, out("s15") _,
+                out("s16") _, out("s17") _, out("s18") _, out("s19") _,
+                out("s20") _, out("s21") _, out("s22") _, out("s23") _,
+                out("s24") _, out("s25") _, out("s26") _, out("s27") _,
+                out("s28") _, out("s29") _, out("s30") _, out("s31") _,
+                options(nostack),
+            );
+        }
+        16 * groups
     }
 
     /// See [`super::sqrt`]: one `vsqrt.f32` (libm's `sqrtf` is a software routine of some 45
