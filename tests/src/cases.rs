@@ -53,6 +53,10 @@ pub const ALL: &[Case] = &[
         scripted_teams_play_as_on_the_host,
     ),
     ("int8_numbers_match_the_host", int8_numbers_match_the_host),
+    (
+        "int8_numbers_3m_match_the_host",
+        int8_numbers_3m_match_the_host,
+    ),
 ];
 
 /// PCG32 with `pcg32_srandom_r(42, 54)` gives the reference C demo's first outputs.
@@ -498,25 +502,56 @@ pub const INT8_NUMBERS_FNV: u32 = 0x496d_856f;
 /// [`INT8_NUMBERS_FNV`] as this target computes it: the trace's observations and goals
 /// quantised by the file's input scales, the previous action the trace's.
 pub fn int8_numbers_fnv() -> Result<u32, &'static str> {
-    let file = QuantFile::parse(POLICY_INT8).map_err(|_| "the int8 policy file does not parse")?;
-    let policy = QuantPolicy::<1300, 100, 12, 40>::load(&file)
-        .map_err(|_| "the int8 policy does not load")?;
+    int8_numbers_fnv_of::<1300, 100, 12, 40>(POLICY_INT8, TRACE)
+}
+
+/// The int8 form of [`POLICY_3M`] (`firmware-sim quantize`).
+const POLICY_3M_INT8: &[u8] = include_bytes!("../../firmware-sim/tests/fixtures/3m-goal-int8.isa");
+
+/// [`INT8_NUMBERS_FNV`] of the 3m policy's int8 form over the 3m trace, as the host computes
+/// it ([`int8_numbers_fnv_3m`]).
+pub const INT8_NUMBERS_3M_FNV: u32 = 0x5772_9612;
+
+/// [`INT8_NUMBERS_3M_FNV`] as this target computes it (hidden 64: the general path, whose dot
+/// products are `smlad` assembly on a Cortex-M4 and loops elsewhere).
+pub fn int8_numbers_fnv_3m() -> Result<u32, &'static str> {
+    int8_numbers_fnv_of::<28_672, 457, 64, 55>(POLICY_3M_INT8, TRACE_3M)
+}
+
+/// The 3m int8 policy's integer forward pass over the 3m trace gives the host's integers.
+pub fn int8_numbers_3m_match_the_host() -> CaseResult {
+    check(
+        int8_numbers_fnv_3m()? == INT8_NUMBERS_3M_FNV,
+        "the 3m int8 forward pass's integers differ from the host's",
+    )
+}
+
+/// FNV-1a (32 bits) of every logit and hidden value (little-endian `i32`, `i16`) of the int8
+/// `policy`'s forward pass over `trace`: its observations and goals quantised by the file's
+/// input scales, the previous action the trace's.
+fn int8_numbers_fnv_of<const W: usize, const R: usize, const H: usize, const I: usize>(
+    policy: &[u8],
+    trace: &[u8],
+) -> Result<u32, &'static str> {
+    let file = QuantFile::parse(policy).map_err(|_| "the int8 policy file does not parse")?;
+    let policy =
+        QuantPolicy::<W, R, H, I>::load(&file).map_err(|_| "the int8 policy does not load")?;
     let p = QuantPolicy::as_ref(&policy);
     let h = *p.header();
-    let trace = crate::trace::Trace::parse(TRACE)?;
+    let trace = crate::trace::Trace::parse(trace)?;
     check(
         trace.obs_dim == h.obs_dim && trace.goal_len == h.goal_len,
         "the trace's sizes are not the policy's",
     )?;
-    let (mut goal, mut obs) = ([0.0f32; 16], [0.0f32; 32]);
-    let (mut gq, mut oq, mut x) = ([0i8; 16], [0i8; 32], [0i8; 40]);
+    let (mut goal, mut obs) = ([0.0f32; 64], [0.0f32; 64]);
+    let (mut gq, mut oq, mut x) = ([0i8; 64], [0i8; 64], [0i8; I]);
     let goal = goal.get_mut(..h.goal_len).ok_or("goal too long")?;
     let obs = obs.get_mut(..h.obs_dim).ok_or("observation too long")?;
     let (gq, oq) = (&mut gq[..h.goal_len], &mut oq[..h.obs_dim]);
     let input = x.get_mut(..h.input).ok_or("input too long")?;
     let goal_at = h.obs_dim + h.n_actions + h.n_agents;
-    let mut state = QAgentState::<12>::default();
-    let mut logits = [0i32; 8];
+    let mut state = QAgentState::<H>::default();
+    let mut logits = [0i32; 16];
     let logits = logits.get_mut(..h.n_actions).ok_or("too many actions")?;
     let mut fnv = 0x811c_9dc5u32;
     let mut eat = |bytes: &[u8]| {
@@ -539,7 +574,7 @@ pub fn int8_numbers_fnv() -> Result<u32, &'static str> {
         for l in logits.iter() {
             eat(&l.to_le_bytes());
         }
-        for v in &state.hidden {
+        for v in &state.hidden[..h.hidden] {
             eat(&v.to_le_bytes());
         }
     }

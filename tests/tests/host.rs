@@ -10,6 +10,10 @@ macro_rules! host_cases {
                     let fnv = isa_tests::cases::int8_numbers_fnv().unwrap();
                     assert_eq!(fnv, isa_tests::cases::INT8_NUMBERS_FNV, "host FNV {fnv:#010x}");
                 }
+                if stringify!($name) == "int8_numbers_3m_match_the_host" {
+                    let fnv = isa_tests::cases::int8_numbers_fnv_3m().unwrap();
+                    assert_eq!(fnv, isa_tests::cases::INT8_NUMBERS_3M_FNV, "host FNV {fnv:#010x}");
+                }
                 if stringify!($name) == "policy_numbers_3m_match_the_host" {
                     let fnv = isa_tests::cases::f32_numbers_fnv_3m().unwrap();
                     assert_eq!(fnv, isa_tests::cases::POLICY_NUMBERS_3M_FNV, "host FNV {fnv:#010x}");
@@ -45,4 +49,5 @@ host_cases!(
     policy_numbers_3m_match_the_host,
     scripted_teams_play_as_on_the_host,
     int8_numbers_match_the_host,
+    int8_numbers_3m_match_the_host,
 );

@@ -19,6 +19,12 @@
 //! logistic function is within 1e-7 of the exact value, tanh within 2e-7 (the rounding of
 //! 1 - 2 / (e^2x + 1) near 0 dominates), on every input; the general versions are within 6e-8
 //! and 2e-7. Measured instruction counts are in `tests/firmware/README.md`.
+//!
+//! The int8 policy's dot products ([`qrows`]) have the same two forms: plain loops, and on
+//! Arm cores with the DSP extension (`thumbv7em`: Cortex-M4, M7) a loop of `smlad` in
+//! assembly. Their sums are of integers, wrapping, so any order gives the same bits.
+
+use super::quant::QRow;
 
 /// 2^((j + 1/2)/32), j = 0..32, as f32 bits (correctly rounded): the middle of each of the 32
 /// steps of an octave.
@@ -166,7 +172,7 @@ pub(super) fn gru12_unit(
 /// `out[r] = b[r] + w[r] · v` for each row `r` of `cols` weights (`w` row-major; over the
 /// shortest of `b`, `out` and `w`'s whole rows), the columns summed in order. On Arm cores with
 /// an FPU, when `cols` is a multiple of 8, the rows go 16 at a time through the assembly of
-/// [`arm::rows16`] (the 16 sums in registers, the weights loaded eight at a time), the rows
+/// `arm::rows16` (the 16 sums in registers, the weights loaded eight at a time), the rows
 /// left over through [`mat_vec_plain`]; elsewhere everything through it: the same numbers.
 #[inline]
 pub(super) fn mat_vec(w: &[f32], b: &[f32], v: &[f32], cols: usize, out: &mut [f32]) {
@@ -196,6 +202,43 @@ pub(super) fn mat_vec_plain(w: &[f32], b: &[f32], v: &[f32], cols: usize, out: &
         }
         *o = s;
     }
+}
+
+/// The int8 rows of a layer: `out[r] = rows[r].requant(rows[r].bias + w[r] · v)` for each row
+/// `r` of `cols` weights (`w` row-major; over the shortest of `rows`, `out` and `w`'s whole
+/// rows), the sums wrapping (so their order does not matter). On Arm cores with the DSP
+/// extension (`thumbv7em`), when `cols` is a multiple of 8 and at most 128, the dot
+/// products go two rows at a time through the assembly of `dsp::dot2` (`smlad`, two
+/// multiply-accumulates of 16-bit pairs an instruction), the row left over through the plain
+/// loop; elsewhere everything through [`qrows_plain`]: the same integers.
+#[inline]
+pub(super) fn qrows(rows: &[QRow], w: &[i8], v: &[i16], cols: usize, out: &mut [i32]) {
+    #[cfg(isa_arm_dsp)]
+    let done = dsp::qrows(rows, w, v, cols, out);
+    #[cfg(not(isa_arm_dsp))]
+    let done = 0;
+    let rows = rows.get(done..).unwrap_or(&[]);
+    let w = w.get(done * cols..).unwrap_or(&[]);
+    let out = out.get_mut(done..).unwrap_or(&mut []);
+    qrows_plain(rows, w, v, cols, out);
+}
+
+/// [`qrows`] in plain loops.
+pub(super) fn qrows_plain(rows: &[QRow], w: &[i8], v: &[i16], cols: usize, out: &mut [i32]) {
+    for (k, (r, o)) in rows.iter().zip(out).enumerate() {
+        let row = w.get(k * cols..(k + 1) * cols).unwrap_or(&[]);
+        *o = r.requant(r.bias.wrapping_add(dot_i8(row, v)));
+    }
+}
+
+/// `sum w_c · x_c` in order, wrapping.
+#[inline(always)]
+pub(super) fn dot_i8(w: &[i8], x: &[i16]) -> i32 {
+    let mut s = 0i32;
+    for (&a, &b) in w.iter().zip(x) {
+        s = s.wrapping_add(a as i32 * b as i32);
+    }
+    s
 }
 
 /// The ReLU, `max(v, 0)` (NaN gives 0): a compare, not a call to `fmaxf`.
@@ -691,6 +734,105 @@ mod arm {
                 options(nostack),
             );
         }
+    }
+}
+
+/// The int8 kernels in Arm assembly for the DSP extension (`sxtb16`, `smlad`). Every block is
+/// checked against its plain-Rust twin by the cross-target cases `int8_numbers_match_the_host`
+/// and `int8_numbers_3m_match_the_host`, which run on QEMU's Cortex-M4.
+#[cfg(isa_arm_dsp)]
+#[allow(unsafe_code)]
+mod dsp {
+    #![deny(clippy::undocumented_unsafe_blocks)]
+
+    use core::arch::asm;
+
+    use super::QRow;
+
+    /// The most columns [`qrows`] takes (its packed copy of `v` is on the stack).
+    const DSP_COLS: usize = 128;
+
+    /// Four columns of the two rows' sums: row 1's four weights (at `{w} + {s}`) and row 0's
+    /// (at `{w}`, which moves on by 4), each split by `sxtb16` into the pairs of bytes 0, 2
+    /// and 1, 3, times the packed pairs `(x0, x2)` and `(x1, x3)`.
+    macro_rules! four {
+        () => {
+            concat!(
+                "ldrd {xa}, {xb}, [{x}], #8\n",
+                "ldr {t}, [{w}, {s}]\n",
+                "sxtb16 {a}, {t}\n",
+                "sxtb16 {t}, {t}, ror #8\n",
+                "smlad {acc1}, {a}, {xa}, {acc1}\n",
+                "smlad {acc1}, {t}, {xb}, {acc1}\n",
+                "ldr {t}, [{w}], #4\n",
+                "sxtb16 {a}, {t}\n",
+                "sxtb16 {t}, {t}, ror #8\n",
+                "smlad {acc0}, {a}, {xa}, {acc0}\n",
+                "smlad {acc0}, {t}, {xb}, {acc0}\n",
+            )
+        };
+    }
+
+    /// See [`super::qrows`]. Returns the number of rows done (even; 0 when `cols` is not a
+    /// multiple of 8 or above [`DSP_COLS`]), the caller does the rest. `v` is first packed
+    /// into pairs in the order `smlad` meets them (for each four columns, `(x0, x2)` then
+    /// `(x1, x3)`); then 12 instructions per 4 columns of two rows.
+    #[inline]
+    pub(super) fn qrows(rows: &[QRow], w: &[i8], v: &[i16], cols: usize, out: &mut [i32]) -> usize {
+        if cols == 0 || !cols.is_multiple_of(8) || cols > DSP_COLS || v.len() < cols {
+            return 0;
+        }
+        let n = rows.len().min(out.len()).min(w.len() / cols) & !1;
+        let mut packed = [0u32; DSP_COLS / 2];
+        for (p, x) in packed.chunks_exact_mut(2).zip(v[..cols].chunks_exact(4)) {
+            let pair = |lo: i16, hi: i16| lo as u16 as u32 | (hi as u16 as u32) << 16;
+            p[0] = pair(x[0], x[2]);
+            p[1] = pair(x[1], x[3]);
+        }
+        for k in (0..n).step_by(2) {
+            let (s0, s1) = dot2(&w[k * cols..(k + 2) * cols], &packed[..cols / 2], cols);
+            out[k] = rows[k].requant(rows[k].bias.wrapping_add(s0));
+            out[k + 1] = rows[k + 1].requant(rows[k + 1].bias.wrapping_add(s1));
+        }
+        n
+    }
+
+    /// The dot products of the two rows of `cols` weights in `w` (row 0, then row 1) with the
+    /// packed vector `x` (`cols / 2` words), wrapping. `cols` is a multiple of 8.
+    #[inline(always)]
+    fn dot2(w: &[i8], x: &[u32], cols: usize) -> (i32, i32) {
+        let (mut acc0, mut acc1) = (0i32, 0i32);
+        if cols == 0 || w.len() < 2 * cols || x.len() < cols / 2 {
+            return (0, 0);
+        }
+        // SAFETY: the block reads, for each of the `cols / 8` iterations, 8 weights of row 0
+        // (at `{w}`, advancing) and the 8 at `{w} + cols` of row 1, so bytes `0..cols` and
+        // `cols..2 cols` of `w` (`2 cols <= w.len()`), with word loads that need no alignment
+        // on a Cortex-M4 (`ldr` may be unaligned unless the trap is enabled, which nothing
+        // here does), and 4 words of `x` an iteration, `cols / 2 <= x.len()` in all, with
+        // `ldrd` from a `[u32]` (word-aligned). No writes to memory, no stack; every register
+        // written is declared.
+        unsafe {
+            asm!(
+                "2:",
+                four!(),
+                four!(),
+                "subs {n}, {n}, #1",
+                "bne 2b",
+                w = inout(reg) w.as_ptr() => _,
+                x = inout(reg) x.as_ptr() => _,
+                n = inout(reg) cols / 8 => _,
+                s = in(reg) cols,
+                acc0 = inout(reg) acc0,
+                acc1 = inout(reg) acc1,
+                t = out(reg) _,
+                a = out(reg) _,
+                xa = out(reg) _,
+                xb = out(reg) _,
+                options(nostack, readonly),
+            );
+        }
+        (acc0, acc1)
     }
 }
 

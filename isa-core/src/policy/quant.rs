@@ -71,6 +71,7 @@
 //! ([`PolicyError::Quantized`]), and [`QuantFile::parse`] an f32 one
 //! ([`PolicyError::NotQuantized`]), each saying which agent the file needs.
 
+use super::kernel;
 use super::{
     check_frame, check_header, check_len, crc32, read_header, read_version, write_input_of,
     PolicyError, PolicyFile, PolicyHeader, HEADER_LEN,
@@ -227,16 +228,6 @@ pub fn normalise(h: &[i16], out: &mut [i16]) {
         let d = n * v as i64 - s;
         *o = rshr(d.wrapping_mul(inv), 28).clamp(-32767, 32767) as i16;
     }
-}
-
-/// `sum w_c · x_c` in order, wrapping.
-#[inline(always)]
-fn dot(w: &[i8], x: &[i16]) -> i32 {
-    let mut s = 0i32;
-    for (&a, &b) in w.iter().zip(x) {
-        s = s.wrapping_add(a as i32 * b as i32);
-    }
-    s
 }
 
 /// The hidden size of the forward pass's fixed-size path (the grid tasks'): its rows have a
@@ -666,31 +657,24 @@ impl<'a, const H: usize> QuantRef<'a, H> {
             state.hidden[..FIXED_HIDDEN].copy_from_slice(&out);
         } else {
             let (z, h) = (&z[..nh], &h_old[..nh]);
-            // Row `row` of a GRU layer over `v`, to Q12 (not saturated to 16 bits).
-            let proj = |rows: &[QRow], w: &[i8], row: usize, v: &[i16]| {
-                let a = rows[row]
-                    .bias
-                    .wrapping_add(dot(&w[row * nh..(row + 1) * nh], v));
-                rows[row].requant(a)
-            };
+            // The gates' projections, to Q12 (not saturated to 16 bits): ih over z, hh over h.
+            let (mut xi, mut xh) = ([[0i32; H]; 3], [[0i32; H]; 3]);
+            let (xi, xh) = (xi.as_flattened_mut(), xh.as_flattened_mut());
+            kernel::qrows(ih, ih_w, z, nh, &mut xi[..3 * nh]);
+            kernel::qrows(hh, hh_w, h, nh, &mut xh[..3 * nh]);
             for k in 0..nh {
                 let p = [
-                    proj(ih, ih_w, k, z).saturating_add(proj(hh, hh_w, k, h)),
-                    proj(ih, ih_w, nh + k, z).saturating_add(proj(hh, hh_w, nh + k, h)),
-                    proj(ih, ih_w, 2 * nh + k, z),
-                    proj(hh, hh_w, 2 * nh + k, h),
+                    xi[k].saturating_add(xh[k]),
+                    xi[nh + k].saturating_add(xh[nh + k]),
+                    xi[2 * nh + k],
+                    xh[2 * nh + k],
                 ];
                 state.hidden[k] = gru_unit(p, h[k]);
             }
         }
         let mut y = [0i16; H];
         normalise(&state.hidden[..nh], &mut y[..nh]);
-        for (a, (l, r)) in logits.iter_mut().zip(head).enumerate() {
-            let s = r
-                .bias
-                .wrapping_add(dot(&head_w[a * nh..(a + 1) * nh], &y[..nh]));
-            *l = r.requant(s);
-        }
+        kernel::qrows(head, head_w, &y[..nh], nh, logits);
         Ok(())
     }
 
