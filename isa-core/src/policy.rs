@@ -853,6 +853,84 @@ fn forward_fixed(
     kernel::rows12(w.head_w, w.head_b, &y, logits);
 }
 
+/// The actor's parameters for any hidden size, as slices in [`param_layout`] order.
+struct GeneralWeights<'a> {
+    fc_w: &'a [f32],
+    fc_b: &'a [f32],
+    w_ih: &'a [f32],
+    w_hh: &'a [f32],
+    b_ih: &'a [f32],
+    b_hh: &'a [f32],
+    ln_w: &'a [f32],
+    ln_b: &'a [f32],
+    head_w: &'a [f32],
+    head_b: &'a [f32],
+}
+
+/// [`PolicyRef::forward`] for any hidden size `nh` up to `H` (input `ni`). Not inlined, so
+/// that its buffers and kernels weigh nothing on the fixed-size path.
+#[inline(never)]
+fn forward_general<const H: usize>(
+    w: &GeneralWeights<'_>,
+    ni: usize,
+    nh: usize,
+    hidden: &mut [f32; H],
+    input: &[f32],
+    logits: &mut [f32],
+) {
+    let GeneralWeights {
+        fc_w,
+        fc_b,
+        w_ih,
+        w_hh,
+        b_ih,
+        b_hh,
+        ln_w,
+        ln_b,
+        head_w,
+        head_b,
+    } = *w;
+    // z = relu(W_fc x + b), column by column, skipping the zero inputs (most of the
+    // one-hot part): the same sum, as adding w * 0 changes none.
+    let mut z = [0.0f32; H];
+    z[..nh].copy_from_slice(fc_b);
+    for (i, &x) in input.iter().enumerate() {
+        if x != 0.0 {
+            for (j, zj) in z[..nh].iter_mut().enumerate() {
+                *zj += fc_w[j * ni + i] * x;
+            }
+        }
+    }
+    for v in z[..nh].iter_mut() {
+        *v = kernel::relu(*v);
+    }
+    // The gates' projections (3H rows each): xp = b_ih + W_ih z; then hp = b_hh + W_hh h,
+    // its sums seeded with xp for the reset and update gates (see `gru_unit`).
+    let h = &*hidden;
+    let (mut xp, mut hp) = ([[0.0f32; H]; 3], [[0.0f32; H]; 3]);
+    let (xp, hp) = (xp.as_flattened_mut(), hp.as_flattened_mut());
+    kernel::mat_vec(w_ih, b_ih, &z[..nh], nh, &mut xp[..3 * nh]);
+    let mut seed = [[0.0f32; H]; 3];
+    let seed = &mut seed.as_flattened_mut()[..3 * nh];
+    for (row, s) in seed.iter_mut().enumerate() {
+        *s = if row < 2 * nh {
+            xp[row] + b_hh[row]
+        } else {
+            b_hh[row]
+        };
+    }
+    kernel::mat_vec(w_hh, seed, &h[..nh], nh, &mut hp[..3 * nh]);
+    let mut h_new = [0.0f32; H];
+    for k in 0..nh {
+        let p = [hp[k], hp[nh + k], xp[2 * nh + k], hp[2 * nh + k]];
+        h_new[k] = gru_unit(p, h[k]);
+    }
+    hidden[..nh].copy_from_slice(&h_new[..nh]);
+    let mut y = [0.0f32; H];
+    layer_norm(&h_new[..nh], ln_w, ln_b, &mut y[..nh]);
+    kernel::mat_vec(head_w, head_b, &y[..nh], nh, logits);
+}
+
 impl<const P: usize, const H: usize, const I: usize> Policy<P, H, I> {
     /// Copies a validated file's actor into fixed storage, checking the capacities: the
     /// hidden size, then the input length, then the parameter count (which follows from
@@ -1008,45 +1086,19 @@ impl<'a, const H: usize> PolicyRef<'a, H> {
             forward_fixed(&w, h, input, logits);
             return Ok(());
         }
-        // z = relu(W_fc x + b), column by column, skipping the zero inputs (most of the
-        // one-hot part): the same sum, as adding w * 0 changes none.
-        let mut z = [0.0f32; H];
-        z[..nh].copy_from_slice(fc_b);
-        for (i, &x) in input.iter().enumerate() {
-            if x != 0.0 {
-                for (j, zj) in z[..nh].iter_mut().enumerate() {
-                    *zj += fc_w[j * ni + i] * x;
-                }
-            }
-        }
-        for v in z[..nh].iter_mut() {
-            *v = kernel::relu(*v);
-        }
-        // The gates' projections (3H rows each): xp = b_ih + W_ih z; then hp = b_hh + W_hh h,
-        // its sums seeded with xp for the reset and update gates (see `gru_unit`).
-        let h = &state.hidden;
-        let (mut xp, mut hp) = ([[0.0f32; H]; 3], [[0.0f32; H]; 3]);
-        let (xp, hp) = (xp.as_flattened_mut(), hp.as_flattened_mut());
-        kernel::mat_vec(w_ih, b_ih, &z[..nh], nh, &mut xp[..3 * nh]);
-        let mut seed = [[0.0f32; H]; 3];
-        let seed = &mut seed.as_flattened_mut()[..3 * nh];
-        for (row, s) in seed.iter_mut().enumerate() {
-            *s = if row < 2 * nh {
-                xp[row] + b_hh[row]
-            } else {
-                b_hh[row]
-            };
-        }
-        kernel::mat_vec(w_hh, seed, &h[..nh], nh, &mut hp[..3 * nh]);
-        let mut h_new = [0.0f32; H];
-        for k in 0..nh {
-            let p = [hp[k], hp[nh + k], xp[2 * nh + k], hp[2 * nh + k]];
-            h_new[k] = gru_unit(p, h[k]);
-        }
-        state.hidden[..nh].copy_from_slice(&h_new[..nh]);
-        let mut y = [0.0f32; H];
-        layer_norm(&h_new[..nh], ln_w, ln_b, &mut y[..nh]);
-        kernel::mat_vec(head_w, head_b, &y[..nh], nh, logits);
+        let w = GeneralWeights {
+            fc_w,
+            fc_b,
+            b_hh,
+            w_ih,
+            w_hh,
+            b_ih,
+            ln_w,
+            ln_b,
+            head_w,
+            head_b,
+        };
+        forward_general(&w, ni, nh, &mut state.hidden, input, logits);
         Ok(())
     }
 

@@ -463,8 +463,9 @@ mod arm {
     /// sums seeded from `b` in s16-s31, each block of eight values of `v` in s0-s7, each
     /// row's eight weights of the block in s8-s15. Returns the number of rows done (a multiple
     /// of 16; 0 when `cols` is not a multiple of 8), the caller does the rest. 10 instructions
-    /// per 8 multiply-accumulates, and 3 per block of 16 rows.
-    #[inline]
+    /// per 8 multiply-accumulates, and 3 per block of 16 rows. Never inlined: the caller
+    /// would save s16-s31 on every call, the fixed-size path's too.
+    #[inline(never)]
     pub(super) fn rows16(w: &[f32], b: &[f32], v: &[f32], cols: usize, out: &mut [f32]) -> usize {
         if cols == 0 || !cols.is_multiple_of(8) || v.len() < cols {
             return 0;
@@ -777,7 +778,7 @@ mod dsp {
     /// multiple of 8 or above [`DSP_COLS`]), the caller does the rest. `v` is first packed
     /// into pairs in the order `smlad` meets them (for each four columns, `(x0, x2)` then
     /// `(x1, x3)`); then 12 instructions per 4 columns of two rows.
-    #[inline]
+    #[inline(never)]
     pub(super) fn qrows(rows: &[QRow], w: &[i8], v: &[i16], cols: usize, out: &mut [i32]) -> usize {
         if cols == 0 || !cols.is_multiple_of(8) || cols > DSP_COLS || v.len() < cols {
             return 0;

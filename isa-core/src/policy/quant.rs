@@ -295,6 +295,38 @@ fn gru_fixed(
     }
 }
 
+/// The GRU step of the general path (any hidden size up to `H`): the ih rows over `z`, the hh
+/// rows over the previous output `h` (each `h.len()` columns), then the units; `h` becomes the
+/// new output. Not inlined, so that its buffers and kernels weigh nothing on the fixed-size
+/// path.
+#[inline(never)]
+fn gru_general<const H: usize>(
+    ih: &[QRow],
+    hh: &[QRow],
+    ih_w: &[i8],
+    hh_w: &[i8],
+    z: &[i16],
+    h: &mut [i16],
+) {
+    let nh = h.len().min(H);
+    let mut h_old = [0i16; H];
+    h_old[..nh].copy_from_slice(&h[..nh]);
+    // The gates' projections, to Q12 (not saturated to 16 bits): ih over z, hh over h.
+    let (mut xi, mut xh) = ([[0i32; H]; 3], [[0i32; H]; 3]);
+    let (xi, xh) = (xi.as_flattened_mut(), xh.as_flattened_mut());
+    kernel::qrows(ih, ih_w, z, nh, &mut xi[..3 * nh]);
+    kernel::qrows(hh, hh_w, &h_old[..nh], nh, &mut xh[..3 * nh]);
+    for k in 0..nh {
+        let p = [
+            xi[k].saturating_add(xh[k]),
+            xi[nh + k].saturating_add(xh[nh + k]),
+            xi[2 * nh + k],
+            xh[2 * nh + k],
+        ];
+        h[k] = gru_unit(p, h_old[k]);
+    }
+}
+
 /// Number of rows of a network of hidden size `hidden` and `actions` actions: 7H + A.
 pub const fn row_count(hidden: usize, actions: usize) -> usize {
     7 * hidden + actions
@@ -656,25 +688,20 @@ impl<'a, const H: usize> QuantRef<'a, H> {
             gru_fixed(ih, hh, ih_w, hh_w, z, h, &mut out);
             state.hidden[..FIXED_HIDDEN].copy_from_slice(&out);
         } else {
-            let (z, h) = (&z[..nh], &h_old[..nh]);
-            // The gates' projections, to Q12 (not saturated to 16 bits): ih over z, hh over h.
-            let (mut xi, mut xh) = ([[0i32; H]; 3], [[0i32; H]; 3]);
-            let (xi, xh) = (xi.as_flattened_mut(), xh.as_flattened_mut());
-            kernel::qrows(ih, ih_w, z, nh, &mut xi[..3 * nh]);
-            kernel::qrows(hh, hh_w, h, nh, &mut xh[..3 * nh]);
-            for k in 0..nh {
-                let p = [
-                    xi[k].saturating_add(xh[k]),
-                    xi[nh + k].saturating_add(xh[nh + k]),
-                    xi[2 * nh + k],
-                    xh[2 * nh + k],
-                ];
-                state.hidden[k] = gru_unit(p, h[k]);
-            }
+            gru_general::<H>(ih, hh, ih_w, hh_w, &z[..nh], &mut state.hidden[..nh]);
         }
         let mut y = [0i16; H];
         normalise(&state.hidden[..nh], &mut y[..nh]);
-        kernel::qrows(head, head_w, &y[..nh], nh, logits);
+        if nh == FIXED_HIDDEN {
+            for (a, (l, r)) in logits.iter_mut().zip(head).enumerate() {
+                let s = r
+                    .bias
+                    .wrapping_add(kernel::dot_i8(&head_w[a * nh..(a + 1) * nh], &y[..nh]));
+                *l = r.requant(s);
+            }
+        } else {
+            kernel::qrows(head, head_w, &y[..nh], nh, logits);
+        }
         Ok(())
     }
 
