@@ -127,10 +127,20 @@ impl RunLock {
                 continue;
             }
             let owner = serde_json::to_string(&Runner::this())?;
-            file.set_len(0)
+            let written = file
+                .set_len(0)
                 .and_then(|()| file.write_all(owner.as_bytes()))
                 .and_then(|()| file.sync_all())
-                .with_context(|| format!("writing {}", path.display()))?;
+                .with_context(|| format!("writing {}", path.display()));
+            if written.is_err() {
+                // A full disk: no empty owner file is left (removed while still locked), and
+                // a folder this call made goes too.
+                fs::remove_file(&path).ok();
+                if let Some(d) = &created {
+                    fs::remove_dir(d).ok();
+                }
+            }
+            written?;
             return Ok(RunLock {
                 path,
                 created,

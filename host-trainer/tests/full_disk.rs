@@ -91,8 +91,16 @@ fn a_full_disk_names_the_file_and_keeps_good_outputs() {
     let summary = std::fs::read_to_string(run.join("summary.json")).unwrap();
     assert!(summary.contains("checkpoint.safetensors"), "{summary}");
 
-    // The same run with room: a good run folder.
+    // No room at all: the owner file (running.json) is the first write, and is not left
+    // empty; nor is the folder the run made.
     std::fs::remove_dir_all(&run).unwrap();
+    let out = isa_limited(0, &args);
+    let err = stderr(&out);
+    assert!(!out.status.success());
+    assert!(err.contains("running.json: File too large"), "{err}");
+    assert!(!run.exists(), "the run folder was left behind");
+
+    // The same run with room: a good run folder.
     let out = Command::new(ISA).args(&args).output().unwrap();
     assert!(out.status.success(), "{}", stderr(&out));
     let good = files(&run);

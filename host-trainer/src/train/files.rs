@@ -309,7 +309,7 @@ impl RunFiles {
     }
 
     /// The run directory `dir` made ready for a run of `cfg` with scopes `report`: created,
-    /// its `config.toml` and `scope.json` written, and its metrics files created (a fresh
+    /// its `config.toml` and `scope.json` written, then its metrics files created (a fresh
     /// run, which first removes an earlier run's outputs) or, resuming a checkpoint that
     /// counts `resumed_rows` rows, cut back to them.
     pub(super) fn prepare(
@@ -322,6 +322,8 @@ impl RunFiles {
             .with_context(|| format!("creating the run directory {}", dir.display()))?;
         let resolved = toml::to_string_pretty(cfg)?;
         crate::atomic::write(&dir.join(CONFIG), resolved.as_bytes())?;
+        // Before the metrics files: a run that cannot write its report leaves no empty ones.
+        crate::atomic::write_json(&dir.join(SCOPE), report)?;
         let files = match resumed_rows {
             Some(rows) => RunFiles::reopen(dir, rows)?,
             None => {
@@ -338,7 +340,6 @@ impl RunFiles {
                 RunFiles::create(dir)?
             }
         };
-        crate::atomic::write_json(&dir.join(SCOPE), report)?;
         Ok(files)
     }
 }
