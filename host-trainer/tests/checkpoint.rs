@@ -800,3 +800,31 @@ fn a_warm_started_phase_c_changes_phase_c_only() {
         "the exploration policies differ"
     );
 }
+
+#[test]
+fn a_finished_run_resumed_with_a_larger_budget_is_the_run_of_that_budget() {
+    let full = dir("budget-full");
+    train_with(&navigation(&full, 4_000), &every(700)).unwrap();
+    // The same run on 2,500 steps (it ends with a last test at its budget), then extended.
+    let grown = dir("budget-grown");
+    train_with(&navigation(&grown, 2_500), &every(700)).unwrap();
+    let resume = Checkpoints {
+        resume: true,
+        ..every(700)
+    };
+    train_with(&navigation(&grown, 4_000), &resume).unwrap();
+    assert_same_run(&full, &grown);
+    let budget = |d: &Path| -> TrainConfig {
+        toml::from_str(&std::fs::read_to_string(d.join("config.toml")).unwrap()).unwrap()
+    };
+    assert_eq!(budget(&grown).total_steps, 4_000);
+    // A smaller budget than the checkpoint's is another run: refused.
+    let err = train_with(&navigation(&grown, 3_000), &resume).unwrap_err();
+    assert!(
+        format!("{err:#}").contains("`total_steps` is 4000 in the checkpoint"),
+        "{err:#}"
+    );
+    for d in [full, grown] {
+        std::fs::remove_dir_all(d).ok();
+    }
+}

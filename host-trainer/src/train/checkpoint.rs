@@ -491,7 +491,14 @@ impl Saved {
                 seed
             );
         }
-        let diff = config_diff(&h.config, config)?;
+        // A larger budget extends the run: nothing before the end of a budget depends on it
+        // (the checkpoint at its end is taken before the last greedy test, whose metrics row
+        // the resume cuts), so the extended run is the run of the larger budget.
+        let mut saved_config = h.config.clone();
+        if config.total_steps > saved_config.total_steps {
+            saved_config.total_steps = config.total_steps;
+        }
+        let diff = config_diff(&saved_config, config)?;
         if !diff.is_empty() {
             bail!(
                 "refusing {}: it was written with another configuration ({}); resume without \
