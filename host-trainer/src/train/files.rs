@@ -206,7 +206,11 @@ impl RunFiles {
     }
 
     pub(super) fn write(&mut self, m: &MetricsRow) -> Result<()> {
-        writeln!(
+        let dir = &self.dir;
+        let appending = |name: &str, done: std::io::Result<()>| {
+            done.with_context(|| format!("appending a row to {}", dir.join(name).display()))
+        };
+        let csv = writeln!(
             self.csv,
             "{},{},{},{},{},{},{},{},{},{},{}",
             m.env_step,
@@ -221,23 +225,13 @@ impl RunFiles {
             m.sps,
             m.goals
         )
-        .and_then(|()| self.csv.flush())
-        .with_context(|| {
-            format!(
-                "appending a row to {}",
-                self.dir.join(METRICS_CSV).display()
-            )
-        })?;
-        serde_json::to_writer(&mut self.jsonl, m)
+        .and_then(|()| self.csv.flush());
+        appending(METRICS_CSV, csv)?;
+        let jsonl = serde_json::to_writer(&mut self.jsonl, m)
             .map_err(std::io::Error::from)
             .and_then(|()| writeln!(self.jsonl))
-            .and_then(|()| self.jsonl.flush())
-            .with_context(|| {
-                format!(
-                    "appending a row to {}",
-                    self.dir.join(METRICS_JSONL).display()
-                )
-            })?;
+            .and_then(|()| self.jsonl.flush());
+        appending(METRICS_JSONL, jsonl)?;
         self.rows += 1;
         Ok(())
     }
