@@ -129,16 +129,16 @@ fn a_configuration_without_update_chunk_reads_as_the_default() {
     assert_eq!(back.update_chunk, 32);
 }
 
-/// Every key of `TrainConfig` but the two enums has a row in `RANGES`, and no row names a key
-/// it does not have.
+/// Every key of `TrainConfig` but the enums (written as strings: `algo`, `ablation`,
+/// `goal_init`, ...) has a row in `RANGES`, and no row names a key it does not have.
 #[test]
 fn every_key_has_a_range() {
     use host_trainer::config::RANGES;
     let table = toml::Table::try_from(TrainConfig::preset(TaskId::M3)).unwrap();
     let mut keys: Vec<&str> = table
-        .keys()
-        .map(String::as_str)
-        .filter(|k| *k != "algo" && *k != "ablation")
+        .iter()
+        .filter(|(_, v)| !v.is_str())
+        .map(|(k, _)| k.as_str())
         .collect();
     let mut ranged: Vec<&str> = RANGES.iter().map(|r| r.key).collect();
     keys.sort_unstable();
