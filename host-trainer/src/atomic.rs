@@ -22,7 +22,32 @@ pub fn tmp_path(path: &Path) -> PathBuf {
 /// is given; then syncs, renames over `path` and syncs the folder. On failure the temporary
 /// file is removed and `path` is left as it was.
 pub fn write_with(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
-    let tmp = tmp_path(path);
+    write_through(path, &tmp_path(path), write)
+}
+
+/// The temporary file of the picture `path`: `NAME.tmp.EXT`, keeping the extension the
+/// drawing library chooses the format by (`scope.png`: `scope.tmp.png`).
+pub fn picture_tmp_path(path: &Path) -> PathBuf {
+    match path.extension() {
+        Some(ext) => {
+            let mut e = std::ffi::OsString::from("tmp.");
+            e.push(ext);
+            path.with_extension(e)
+        }
+        None => tmp_path(path),
+    }
+}
+
+/// Draws the picture `path` through `draw` (given the temporary path to draw into, as
+/// [`write_with`]'s writer), so that a full disk never leaves a partial picture in place of a
+/// good one.
+pub fn write_picture(path: &Path, draw: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    write_through(path, &picture_tmp_path(path), draw)
+}
+
+/// [`write_with`] through the temporary file `tmp`.
+fn write_through(path: &Path, tmp: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    let tmp = tmp.to_path_buf();
     let done = write(&tmp)
         .and_then(|()| {
             // On disk before the rename, so that not even a power loss leaves a torn file.

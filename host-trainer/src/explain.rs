@@ -194,6 +194,11 @@ pub fn explain(run: &Path, seed: u64) -> Result<Explanation> {
 /// agent, one column per state dimension; D^c blue (every agent's), D^(i-c) orange (the
 /// agent's own), each cell with the goal's value.
 pub fn draw_goal(e: &Explanation, path: &Path) -> Result<()> {
+    crate::atomic::write_picture(path, |file| draw_goal_into(e, file, path))
+}
+
+/// [`draw_goal`] into `file` (`path` names the picture in errors).
+fn draw_goal_into(e: &Explanation, file: &Path, path: &Path) -> Result<()> {
     register_fonts();
     let (n, dims) = (e.d_special.len(), e.goal.len());
     if n == 0 || dims == 0 {
@@ -210,8 +215,8 @@ pub fn draw_goal(e: &Explanation, path: &Path) -> Result<()> {
     let title_w = 10 * title.chars().count() as i32;
     let w = (left + cell * dims as i32 + 20).max(title_w + 20);
     let h = top + cell * n as i32 + 20;
-    crate::heatmap::create_picture(path)?;
-    let root = BitMapBackend::new(path, (w as u32, h as u32)).into_drawing_area();
+    crate::heatmap::create_picture(file, path)?;
+    let root = BitMapBackend::new(file, (w as u32, h as u32)).into_drawing_area();
     root.fill(&WHITE)?;
     root.draw(&Text::new(title, (10, 10), ("sans-serif", 18).into_font()))?;
     let common = RGBColor(120, 170, 220);

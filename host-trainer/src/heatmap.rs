@@ -23,10 +23,11 @@ pub fn register_fonts() {
     });
 }
 
-/// Creates (or truncates) the picture file `path`, so that a path that cannot be written is
-/// an error naming it before anything is drawn (plotters' own error prints its internals).
-pub fn create_picture(path: &Path) -> Result<()> {
-    std::fs::File::create(path)
+/// Creates the file `file` a picture `path` is drawn into (its temporary file,
+/// [`crate::atomic::write_picture`]), so that a path that cannot be written is an error naming
+/// `path` before anything is drawn (plotters' own error prints its internals).
+pub fn create_picture(file: &Path, path: &Path) -> Result<()> {
+    std::fs::File::create(file)
         .map(drop)
         .map_err(|e| err!("creating {}: {e}", path.display()))
 }
@@ -59,6 +60,11 @@ pub fn viridis(t: f32) -> RGBColor {
 
 /// Draws the two score panels of `report` into the PNG file `path`.
 pub fn draw(report: &ScopeReport, path: &Path) -> Result<()> {
+    crate::atomic::write_picture(path, |file| draw_into(report, file, path))
+}
+
+/// [`draw`] into `file` (`path` names the picture in errors).
+fn draw_into(report: &ScopeReport, file: &Path, path: &Path) -> Result<()> {
     register_fonts();
     let n_agents = report.d_i.len();
     let n_actions = report.n_actions;
@@ -82,8 +88,8 @@ pub fn draw(report: &ScopeReport, path: &Path) -> Result<()> {
     let width = (label_w + panel_w + gap + label_w + panel_w + bar_w + 20) as u32;
     let height = (top + panel_h + bottom) as u32;
 
-    create_picture(path)?;
-    let root = BitMapBackend::new(path, (width, height)).into_drawing_area();
+    create_picture(file, path)?;
+    let root = BitMapBackend::new(file, (width, height)).into_drawing_area();
     root.fill(&WHITE)
         .map_err(|e| err!("drawing {}: {e}", path.display()))?;
     let c = &report.config;

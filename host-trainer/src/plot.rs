@@ -274,19 +274,24 @@ pub type Band = (String, usize, Vec<(f64, f64, f64, f64)>);
 /// Draws `series` into one chart, the PNG `out`, titled `title`: per series a line (the
 /// mean) and a shaded band from low to high, one colour each.
 pub fn draw_bands(series: &[Band], title: &str, out: &Path) -> Result<()> {
+    crate::atomic::write_picture(out, |file| draw_bands_into(series, title, file, out))
+}
+
+/// [`draw_bands`] into `file` (`out` names the picture in errors).
+fn draw_bands_into(series: &[Band], title: &str, file: &Path, out: &Path) -> Result<()> {
     register_fonts();
     let x_max = series
         .iter()
         .flat_map(|s| s.2.iter().map(|p| p.0))
         .fold(1.0f64, f64::max);
-    crate::heatmap::create_picture(out)?;
+    crate::heatmap::create_picture(file, out)?;
     // Millions for long runs, thousands for short ones, so that no two ticks read alike.
     let (unit, decimals, x_desc) = match x_max {
         x if x >= 1e6 => (1e6, 1, "env steps (millions)"),
         x if x >= 1e4 => (1e3, 0, "env steps (thousands)"),
         _ => (1.0, 0, "env steps"),
     };
-    let root = BitMapBackend::new(out, (1000, 600)).into_drawing_area();
+    let root = BitMapBackend::new(file, (1000, 600)).into_drawing_area();
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 26))

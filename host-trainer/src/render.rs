@@ -356,9 +356,25 @@ fn limit(frames: &[Frame]) -> usize {
 
 /// The animation: every frame, `frame_ms` apart (the last one held three times as long).
 fn draw_gif(frames: &[Frame], title: &str, frame_ms: u32, path: &Path) -> Result<usize> {
+    let mut drawn = 0;
+    crate::atomic::write_picture(path, |file| {
+        drawn = draw_gif_into(frames, title, frame_ms, file, path)?;
+        Ok(())
+    })?;
+    Ok(drawn)
+}
+
+/// [`draw_gif`] into `file` (`path` names the picture in errors).
+fn draw_gif_into(
+    frames: &[Frame],
+    title: &str,
+    frame_ms: u32,
+    file: &Path,
+    path: &Path,
+) -> Result<usize> {
     register_fonts();
-    crate::heatmap::create_picture(path)?;
-    let root = BitMapBackend::gif(path, (PANEL.0, PANEL.1 + 24), frame_ms)
+    crate::heatmap::create_picture(file, path)?;
+    let root = BitMapBackend::gif(file, (PANEL.0, PANEL.1 + 24), frame_ms)
         .map_err(|e| Error::draw(&e))
         .with_context(|| format!("creating {}", path.display()))?
         .into_drawing_area();
@@ -385,6 +401,22 @@ fn draw_gif(frames: &[Frame], title: &str, frame_ms: u32, path: &Path) -> Result
 
 /// The strip: `count` frames evenly spaced from the first to the last, side by side.
 fn draw_strip(frames: &[Frame], title: &str, count: usize, path: &Path) -> Result<usize> {
+    let mut drawn = 0;
+    crate::atomic::write_picture(path, |file| {
+        drawn = draw_strip_into(frames, title, count, file, path)?;
+        Ok(())
+    })?;
+    Ok(drawn)
+}
+
+/// [`draw_strip`] into `file` (`path` names the picture in errors).
+fn draw_strip_into(
+    frames: &[Frame],
+    title: &str,
+    count: usize,
+    file: &Path,
+    path: &Path,
+) -> Result<usize> {
     register_fonts();
     let count = count.clamp(1, frames.len());
     let picks: Vec<usize> = if count == 1 {
@@ -395,8 +427,8 @@ fn draw_strip(frames: &[Frame], title: &str, count: usize, path: &Path) -> Resul
             .collect()
     };
     let w = PANEL.0 * count as u32;
-    crate::heatmap::create_picture(path)?;
-    let root = BitMapBackend::new(path, (w, PANEL.1 + 30)).into_drawing_area();
+    crate::heatmap::create_picture(file, path)?;
+    let root = BitMapBackend::new(file, (w, PANEL.1 + 30)).into_drawing_area();
     root.fill(&WHITE)?;
     root.draw(&Text::new(
         title.to_string(),

@@ -50,7 +50,7 @@ fn files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
 /// No temporary file and no empty file in `dir`.
 fn no_debris(dir: &Path) {
     for (name, bytes) in files(dir) {
-        assert!(!name.ends_with(".tmp"), "{name} was left behind");
+        assert!(!name.contains(".tmp"), "{name} was left behind");
         assert!(!bytes.is_empty(), "{name} is 0 bytes");
     }
 }
@@ -173,6 +173,19 @@ fn a_full_disk_names_the_file_and_keeps_good_outputs() {
         "{err}"
     );
     assert!(!isa_out.exists(), "a partial policy file");
+    no_debris(&run);
+    // A picture (drawn by plotters) over a good one: kept whole, no temporary left.
+    let gif = run.join("episode.gif");
+    let render = ["render", "--task", "3m", "--out", gif.to_str().unwrap()];
+    let out = Command::new(ISA).args(render).output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let before = std::fs::read(&gif).unwrap();
+    assert!(before.len() > 8 * 1024, "{} bytes", before.len());
+    let out = isa_limited(8, &render);
+    assert!(!out.status.success(), "a GIF of {} bytes fit in 8 KiB", before.len());
+    let err = stderr(&out);
+    assert!(err.contains("episode.gif"), "{err}");
+    assert_eq!(std::fs::read(&gif).unwrap(), before, "episode.gif was replaced");
     no_debris(&run);
     std::fs::remove_dir_all(&dir).ok();
 }
