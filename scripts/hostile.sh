@@ -180,12 +180,14 @@ done
 # ---- 3. A full disk (a file-size limit, SIGXFSZ ignored: writes fail with EFBIG) -------------
 echo "== full disk"
 # Each case at limits below the size of the file it must write: the checkpoint (about 80 KB),
-# scope.json (about 10 KB), the .isa (under 1 KB: no room at all).
-for case in fresh resume scope export; do
+# scope.json (about 10 KB), the .isa (under 1 KB: no room at all), a 3m GIF (about 100 KB).
+"$ISA" render --task 3m --out "$work/good.gif" > /dev/null
+for case in fresh resume scope export render; do
     case $case in
         fresh | resume) limits="0 4 16 40" ;;
         scope) limits="0 2 4 8" ;;
         export) limits="0" ;;
+        render) limits="0 4 16" ;;
     esac
     for kib in $limits; do
         d=$work/disk-$case-$kib
@@ -193,13 +195,15 @@ for case in fresh resume scope export; do
         cp -r "$good" "$d"
         rm -f "$d/running.json"
         cp "$work/good.isa" "$d/good.isa"
+        cp "$work/good.gif" "$d/good.gif"
         case $case in
             fresh) rm -rf "$d"; cmd=(train --task shooting --steps 1500 --config "$tiny" --out "$d" --no-progress) ;;
             resume) cmd=(train --resume "$d" --no-progress) ;;
             scope) cmd=(scope --task shooting --json "$d/scope.json") ;;
             export) cmd=(export --run "$d" --policy explore --out "$d/good.isa") ;;
+            render) cmd=(render --task 3m --out "$d/good.gif") ;;
         esac
-        sums() { [ -d "$d" ] && (cd "$d" && md5sum checkpoint.safetensors scope.json good.isa explore.safetensors 2>/dev/null) || true; }
+        sums() { [ -d "$d" ] && (cd "$d" && md5sum checkpoint.safetensors scope.json good.isa good.gif explore.safetensors 2>/dev/null) || true; }
         before=$(sums)
         last_cmd="ulimit -f $kib; isa ${cmd[*]}"
         # stderr through a pipe: a file would be limited too.
@@ -211,7 +215,7 @@ for case in fresh resume scope export; do
         o=$(outcome "$rc")
         if [ "$o" = clean ]; then
             if ! grep -q "File too large" "$work/err"; then o=garbage
-            elif [ -d "$d" ] && [ -n "$(find "$d" -name '*.tmp' -o -type f -size 0)" ]; then o=garbage
+            elif [ -d "$d" ] && [ -n "$(find "$d" -name '*.tmp*' -o -type f -size 0)" ]; then o=garbage
             elif [ "$case" != fresh ] && [ "$before" != "$(sums)" ]; then o=garbage
             fi
         fi
