@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use firmware_sim::cli::{policy_parser, task_parser};
+use firmware_sim::cli::{cut_echoes, policy_parser, task_parser};
 use firmware_sim::link::Faults;
 use firmware_sim::node::AnyFile;
 use firmware_sim::quantize::{agreement, quantize, HELD_OUT};
@@ -295,8 +295,8 @@ fn print_report(out: &mut String, r: &Report) {
     }
 }
 
-fn main_inner(out: &mut String) -> Result<(), CliError> {
-    match Cli::parse().command {
+fn main_inner(out: &mut String, cli: Cli) -> Result<(), CliError> {
+    match cli.command {
         Command::Scripted(a) => {
             let faults = a.faults.faults();
             let cfg = RunConfig {
@@ -445,8 +445,18 @@ fn main_inner(out: &mut String) -> Result<(), CliError> {
 }
 
 fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        // --help and --version print to stdout and succeed.
+        Err(e) if !e.use_stderr() => e.exit(),
+        Err(e) => {
+            // clap quotes the bad value whole: cut it to an excerpt with its length.
+            eprint!("{}", cut_echoes(&e.render().to_string()));
+            return ExitCode::from(e.exit_code().clamp(0, 255) as u8);
+        }
+    };
     let mut out = String::new();
-    let result = main_inner(&mut out);
+    let result = main_inner(&mut out, cli);
     // A reader that went away (`| head`) is not an error of ours; any other write error is.
     if let Err(e) = std::io::Write::write_all(&mut std::io::stdout(), out.as_bytes()) {
         if e.kind() != std::io::ErrorKind::BrokenPipe {
@@ -457,7 +467,7 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e}");
+            eprintln!("error: {}", cut_echoes(&e.to_string()));
             ExitCode::FAILURE
         }
     }

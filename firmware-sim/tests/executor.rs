@@ -242,6 +242,23 @@ fn the_binary_refuses_a_policy_whose_weight_is_nan() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// A 100 kB flag value is echoed as an excerpt with its length, not whole.
+#[test]
+fn the_binary_cuts_an_echoed_value() {
+    let value = "y".repeat(100_000);
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
+        .args(["run", "--policy", "p.isa", "--task", &value])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.len() < 800, "{} bytes of error", err.len());
+    assert!(
+        err.contains("for '--task <TASK>'") && err.contains("(100002 bytes)"),
+        "{err}"
+    );
+}
+
 /// The committed trace is what the host records today: the target's parity case
 /// (`isa-tests`, `policy_decisions_match_the_host`) checks against current behaviour.
 #[test]

@@ -110,78 +110,9 @@ impl Error {
     }
 }
 
-/// Characters of echoed input an error message keeps ([`excerpt`]).
-pub const EXCERPT_CHARS: usize = 60;
-
-/// `input` as an error message echoes it: whole when it is short, else its first
-/// [`EXCERPT_CHARS`] characters and its length (`"abc…" (10485760 bytes)`), so that a 10 MB
-/// value or line never reaches the terminal whole. Control characters are escaped.
-///
-/// ```
-/// use host_trainer::error::excerpt;
-///
-/// assert_eq!(excerpt("3m"), "3m");
-/// let long = "x".repeat(10_000_000);
-/// assert_eq!(excerpt(&long), format!("{}… (10000000 bytes)", "x".repeat(60)));
-/// ```
-pub fn excerpt(input: &str) -> String {
-    let escaped = |s: &str| {
-        s.chars()
-            .flat_map(|c| {
-                let e: Vec<char> = if c.is_control() {
-                    c.escape_default().collect()
-                } else {
-                    vec![c]
-                };
-                e
-            })
-            .collect::<String>()
-    };
-    match input.char_indices().nth(EXCERPT_CHARS) {
-        None => escaped(input),
-        Some((cut, _)) => format!("{}… ({} bytes)", escaped(&input[..cut]), input.len()),
-    }
-}
-
-/// Characters of one line of an error message [`cut_echoes`] keeps.
-pub const LINE_CHARS: usize = 4096;
-
-/// `message` (an error's text, which may quote input: a parser's, clap's, a TOML snippet)
-/// with every word longer than an excerpt cut by [`excerpt`], and then every line still
-/// longer than [`LINE_CHARS`] (a run of spaces under a caret): what the `isa` binary
-/// prints, so that no error reaches the terminal with a 10 MB value in it.
-///
-/// ```
-/// use host_trainer::error::cut_echoes;
-///
-/// let msg = format!("invalid type: string \"{}\", expected usize\nin `hidden`", "x".repeat(1 << 20));
-/// let cut = cut_echoes(&msg);
-/// assert!(cut.len() < 200, "{cut}");
-/// assert!(cut.ends_with("… (1048579 bytes) expected usize\nin `hidden`"), "{cut}");
-/// assert_eq!(cut_echoes("line 3: `x` is not a number"), "line 3: `x` is not a number");
-/// ```
-pub fn cut_echoes(message: &str) -> String {
-    let line = |l: &str| {
-        let words: Vec<String> = l
-            .split(' ')
-            .map(|w| {
-                // Longer than an excerpt (its characters, the `…` and quotes): not cut twice.
-                if w.chars().nth(EXCERPT_CHARS + 4).is_some() {
-                    excerpt(w)
-                } else {
-                    w.to_string()
-                }
-            })
-            .collect();
-        let l = words.join(" ");
-        if l.chars().nth(LINE_CHARS).is_some() {
-            excerpt(&l)
-        } else {
-            l
-        }
-    };
-    message.split('\n').map(line).collect::<Vec<_>>().join("\n")
-}
+// The echo cutters live in firmware-sim's `cli` (both binaries print through them; isa-core,
+// no_std, bounds its own echoes), re-exported here for the library's errors.
+pub use firmware_sim::cli::{cut_echoes, excerpt, EXCERPT_CHARS, LINE_CHARS};
 
 /// Displays an error and then its `source()` chain, joined by `": "` (as `anyhow`'s `{:#}`
 /// does), so that a foreign error's causes stay in the message.

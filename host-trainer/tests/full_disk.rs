@@ -182,10 +182,18 @@ fn a_full_disk_names_the_file_and_keeps_good_outputs() {
     let before = std::fs::read(&gif).unwrap();
     assert!(before.len() > 8 * 1024, "{} bytes", before.len());
     let out = isa_limited(8, &render);
-    assert!(!out.status.success(), "a GIF of {} bytes fit in 8 KiB", before.len());
+    assert!(
+        !out.status.success(),
+        "a GIF of {} bytes fit in 8 KiB",
+        before.len()
+    );
     let err = stderr(&out);
     assert!(err.contains("episode.gif"), "{err}");
-    assert_eq!(std::fs::read(&gif).unwrap(), before, "episode.gif was replaced");
+    assert_eq!(
+        std::fs::read(&gif).unwrap(),
+        before,
+        "episode.gif was replaced"
+    );
     no_debris(&run);
     std::fs::remove_dir_all(&dir).ok();
 }
