@@ -40,9 +40,14 @@ pub fn picture_tmp_path(path: &Path) -> PathBuf {
 
 /// Draws the picture `path` through `draw` (given the temporary path to draw into, as
 /// [`write_with`]'s writer), so that a full disk never leaves a partial picture in place of a
-/// good one.
-pub fn write_picture(path: &Path, draw: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
-    write_through(path, &picture_tmp_path(path), draw)
+/// good one; returns what `draw` returns.
+pub fn write_picture<T>(path: &Path, draw: impl FnOnce(&Path) -> Result<T>) -> Result<T> {
+    let mut value = None;
+    write_through(path, &picture_tmp_path(path), |file| {
+        value = Some(draw(file)?);
+        Ok(())
+    })?;
+    value.with_context(|| format!("drawing {}", path.display()))
 }
 
 /// [`write_with`] through the temporary file `tmp`.

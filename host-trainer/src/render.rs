@@ -356,12 +356,9 @@ fn limit(frames: &[Frame]) -> usize {
 
 /// The animation: every frame, `frame_ms` apart (the last one held three times as long).
 fn draw_gif(frames: &[Frame], title: &str, frame_ms: u32, path: &Path) -> Result<usize> {
-    let mut drawn = 0;
     crate::atomic::write_picture(path, |file| {
-        drawn = draw_gif_into(frames, title, frame_ms, file, path)?;
-        Ok(())
-    })?;
-    Ok(drawn)
+        draw_gif_into(frames, title, frame_ms, file, path)
+    })
 }
 
 /// [`draw_gif`] into `file` (`path` names the picture in errors).
@@ -401,12 +398,9 @@ fn draw_gif_into(
 
 /// The strip: `count` frames evenly spaced from the first to the last, side by side.
 fn draw_strip(frames: &[Frame], title: &str, count: usize, path: &Path) -> Result<usize> {
-    let mut drawn = 0;
     crate::atomic::write_picture(path, |file| {
-        drawn = draw_strip_into(frames, title, count, file, path)?;
-        Ok(())
-    })?;
-    Ok(drawn)
+        draw_strip_into(frames, title, count, file, path)
+    })
 }
 
 /// [`draw_strip`] into `file` (`path` names the picture in errors).
