@@ -431,12 +431,12 @@ fn checkpoints_that_do_not_fit_are_refused() {
     let mut o = shooting(&run, 1_500);
     o.seed = 1;
     check(o, "this run is task shooting (seed 1)");
-    // Another network shape, another budget.
+    // Another network shape, a smaller budget (a larger one extends the run).
     let o = with(shooting(&run, 1_500), |c| c.hidden = 16);
     check(o, "`hidden` is 8 in the checkpoint, 16 here");
     check(
-        shooting(&run, 5_000),
-        "`total_steps` is 1500 in the checkpoint, 5000 here",
+        shooting(&run, 1_000),
+        "`total_steps` is 1500 in the checkpoint, 1000 here",
     );
 
     let path = run.join(CHECKPOINT);
@@ -646,8 +646,8 @@ fn the_binary_resumes_from_the_checkpoint_alone_and_refuses_a_contrary_flag() {
         assert!(err.contains(expected), "expected `{expected}` in: {err}");
     };
     refused(
-        &["--steps", "5000"],
-        "`total_steps` is 1500 in the checkpoint, 5000 here",
+        &["--steps", "1000"],
+        "`total_steps` is 1500 in the checkpoint, 1000 here",
     );
     refused(
         &["--task", "navigation"],
