@@ -61,13 +61,33 @@ if ! command -v qemu-system-arm >/dev/null; then
 fi
 (cd tests/firmware && cargo test --release)
 
+step "defmt-print: decodes the agent images' defmt logs"
+if ! command -v defmt-print >/dev/null; then
+    # Built from crates.io (about 3 minutes on two cores), bounded in time.
+    timeout 900 cargo install defmt-print --locked --version 1.2.0
+fi
+defmt-print --version
+
 step "agents as firmware: the f32 agent on the emulated Cortex-M4, the int8 agent on the Cortex-M0 (QEMU microbit): the host's decisions, flash, RAM and instructions"
-(cd tests/firmware && cargo run --release --bin agent)
-(cd tests/firmware && cargo run --release --target thumbv6m-none-eabi --bin agent-int8 &&
-    cargo build --release --target thumbv6m-none-eabi --bin refusals-int8)
+# Each image logs every decision and a summary through defmt; the runner decodes the log.
+check_log() { # IMAGE DECISIONS LOG: the decoded log has every decision and no mismatch
+    local n
+    n=$(grep -c "decision [0-9]*: action [0-9]*$" <<<"$3" || true)
+    if [ "$n" != "$2" ] || ! grep -q "$1 0: $2 decisions, 0 differ from the host's" <<<"$3"; then
+        echo "$3" >&2
+        echo "error: $1's decoded defmt log lacks its $2 decisions or has a mismatch" >&2
+        exit 1
+    fi
+    grep "decisions, 0 differ" <<<"$3"
+}
+log=$(cd tests/firmware && cargo run -q --release --bin agent)
+check_log agent 52 "$log"
+log=$(cd tests/firmware && cargo run -q --release --target thumbv6m-none-eabi --bin agent-int8)
+check_log agent-int8 52 "$log"
+(cd tests/firmware && cargo build --release --target thumbv6m-none-eabi --bin refusals-int8)
 tests/firmware/count-instructions.sh --all
 # A bad policy file (f32 on the integer agent, another task, too large a network) is refused
-# with its reason logged, exit code 3.
+# with its reason logged (defmt, decoded by the runner), exit code 3.
 for case in "version:holds an f32 network" "task:was trained on" "size:this build holds at most"; do
     bad=${case%%:*} reason=${case#*:}
     set +e

@@ -892,14 +892,24 @@ fn forward_general<const H: usize>(
     } = *w;
     // z = relu(W_fc x + b), column by column, skipping the zero inputs (most of the
     // one-hot part): the same sum, as adding w * 0 changes none.
+    // (The caller checked these lengths; said again here, they spare the loops below their
+    // bounds checks.)
+    if nh > H || input.len() != ni || fc_w.len() != nh * ni || fc_b.len() != nh {
+        return;
+    }
+    // The non-zero inputs are gathered first, 64 columns at a time, then added to each row's
+    // sum (adding w * 0 would change none): for each z_j the same additions in the same order.
     let mut z = [0.0f32; H];
     z[..nh].copy_from_slice(fc_b);
-    for (i, &x) in input.iter().enumerate() {
-        if x != 0.0 {
-            for (j, zj) in z[..nh].iter_mut().enumerate() {
-                *zj += fc_w[j * ni + i] * x;
+    for (c, xs) in input.chunks(64).enumerate() {
+        let (mut at, mut val, mut n) = ([0usize; 64], [0.0f32; 64], 0);
+        for (i, &x) in xs.iter().enumerate() {
+            if x != 0.0 {
+                (at[n], val[n]) = (64 * c + i, x);
+                n += 1;
             }
         }
+        kernel::fc_cols(fc_w, ni, &at[..n], &val[..n], &mut z[..nh]);
     }
     for v in z[..nh].iter_mut() {
         *v = kernel::relu(*v);

@@ -21,6 +21,8 @@ fn main() {
     };
     fs::copy(memory, out.join("memory.x")).expect("the memory map beside build.rs");
     println!("cargo:rustc-link-search={}", out.display());
+    // The agent images log through defmt: its linker script keeps the log strings' table.
+    println!("cargo:rustc-link-arg-bins=-Tdefmt.x");
     println!("cargo:rerun-if-changed=memory-mps2.x");
     println!("cargo:rerun-if-changed=memory-microbit.x");
 

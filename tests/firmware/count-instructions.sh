@@ -15,6 +15,8 @@
 # (`over its instruction target`), not failed: the targets are goals, not all met.
 set -euo pipefail
 cd "$(dirname "$0")"
+command -v defmt-print >/dev/null ||
+    { echo "defmt-print is needed (cargo install defmt-print --locked --version 1.2.0)" >&2; exit 2; }
 
 # name | bin | target | machine (QEMU arguments) | flash budget | RAM budget | instruction budget
 IMAGES=(
@@ -31,9 +33,11 @@ measure() {
     cargo build --release -q --target "$target" --bin "$bin"
     local elf="target/$target/release/$bin" log out
     log=$(mktemp)
+    # The images log through defmt: their output is decoded by defmt-print (see qemu-run.sh).
     out=$(timeout 300 qemu-system-arm "${qemu[@]}" -nographic \
         -semihosting-config enable=on,target=native -singlestep -d exec,nochain -D "$log" \
-        -kernel "$elf") || { echo "$out" >&2; rm -f "$log"; echo "$name: the image failed" >&2; return 1; }
+        -kernel "$elf" | defmt-print -e "$elf" stdin) ||
+        { echo "$out" >&2; rm -f "$log"; echo "$name: the image failed" >&2; return 1; }
     read -r text data bss _ < <(size "$elf" | tail -1)
     python3 - "$log" "$name" "$machine" "$text" "$data" "$bss" "$flash_max" "$ram_max" "$insn_max" "$out" <<'PY'
 import re, sys

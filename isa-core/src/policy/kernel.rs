@@ -204,6 +204,34 @@ pub(super) fn mat_vec_plain(w: &[f32], b: &[f32], v: &[f32], cols: usize, out: &
     }
 }
 
+/// The input layer's columns: `z[j] += w[j * cols + at[k]] * val[k]` for each row `j` (of
+/// `z`, `w` row-major with `cols` columns) and `k` in order, the rounded product then the
+/// rounded sum: the layer's non-zero inputs `val` at their columns `at` (each below `cols`). On
+/// Arm cores with an FPU the rows go 16 at a time through `arm::cols16` (the 16 sums in
+/// registers, each weight one `vldr`), the rows left over through [`fc_cols_plain`]: the same
+/// numbers.
+#[inline]
+pub(super) fn fc_cols(w: &[f32], cols: usize, at: &[usize], val: &[f32], z: &mut [f32]) {
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    let done = arm::cols16(w, cols, at, val, z);
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    let done = 0;
+    let w = w.get(done * cols..).unwrap_or(&[]);
+    let z = z.get_mut(done..).unwrap_or(&mut []);
+    fc_cols_plain(w, cols, at, val, z);
+}
+
+/// [`fc_cols`] in plain loops.
+pub(super) fn fc_cols_plain(w: &[f32], cols: usize, at: &[usize], val: &[f32], z: &mut [f32]) {
+    for (zj, row) in z.iter_mut().zip(w.chunks_exact(cols.max(1))) {
+        let mut s = *zj;
+        for (&i, &x) in at.iter().zip(val) {
+            s += row.get(i).copied().unwrap_or(0.0) * x;
+        }
+        *zj = s;
+    }
+}
+
 /// The int8 rows of a layer: `out[r] = rows[r].requant(rows[r].bias + w[r] · v)` for each row
 /// `r` of `cols` weights (`w` row-major; over the shortest of `rows`, `out` and `w`'s whole
 /// rows), the sums wrapping (so their order does not matter). On Arm cores with the DSP
@@ -539,6 +567,92 @@ mod arm {
                 out("s28") _, out("s29") _, out("s30") _, out("s31") _,
                 options(nostack),
             );
+        }
+        16 * groups
+    }
+
+    /// One row of [`cols16`]'s block: the weight at `{p}` into s1, its product with the input
+    /// in s0 added to the row's sum in `s$acc`, and `{p}` on to the next row.
+    macro_rules! col_row {
+        ($acc:literal) => {
+            concat!(
+                "vldr s1, [{p}]\n",
+                "vmla.f32 s",
+                $acc,
+                ", s1, s0\n",
+                "add {p}, {p}, {stride}\n",
+            )
+        };
+    }
+
+    /// The rows of [`super::fc_cols`] in groups of 16: each group's sums loaded into s16-s31,
+    /// then for each non-zero input its value into s0 and the group's 16 weights of its column,
+    /// one `vldr` and one `vmla` each. Returns the number of rows done (a multiple of 16), the
+    /// caller does the rest; 0 if an entry of `at` is not below `cols`. 3 instructions per
+    /// multiply-accumulate, 5 per input and group.
+    #[inline(never)]
+    pub(super) fn cols16(
+        w: &[f32],
+        cols: usize,
+        at: &[usize],
+        val: &[f32],
+        z: &mut [f32],
+    ) -> usize {
+        let n = at.len().min(val.len());
+        if cols == 0 || n == 0 || at[..n].iter().any(|&i| i >= cols) {
+            return 0;
+        }
+        let groups = (w.len() / cols).min(z.len()) / 16;
+        for g in 0..groups {
+            let wg = &w[16 * g * cols..16 * (g + 1) * cols];
+            let zg = &mut z[16 * g..16 * (g + 1)];
+            // SAFETY: the block reads the `n <= at.len()` indices of `at` and the `n <=
+            // val.len()` floats of `val`, and for each entry `i` (below `cols`, checked above)
+            // the floats at `j * cols + i` of `wg` for the rows j < 16, all within its `16 *
+            // cols`; it reads and writes the 16 floats of `zg` (borrowed mutably, so not
+            // overlapping the others). No other memory, no stack; every register written is
+            // declared (s16-s31 are callee-saved, so the compiler saves them).
+            unsafe {
+                asm!(
+                    "vldmia {z}, {{s16-s31}}",
+                    "2:",
+                    "ldr {p}, [{at}], #4",
+                    "vldmia {val}!, {{s0}}",
+                    "add {p}, {w}, {p}, lsl #2",
+                    col_row!(16),
+                    col_row!(17),
+                    col_row!(18),
+                    col_row!(19),
+                    col_row!(20),
+                    col_row!(21),
+                    col_row!(22),
+                    col_row!(23),
+                    col_row!(24),
+                    col_row!(25),
+                    col_row!(26),
+                    col_row!(27),
+                    col_row!(28),
+                    col_row!(29),
+                    col_row!(30),
+                    col_row!(31),
+                    "subs {n}, {n}, #1",
+                    "bne.w 2b",
+                    "vstmia {z}, {{s16-s31}}",
+                    z = in(reg) zg.as_mut_ptr(),
+                    w = in(reg) wg.as_ptr(),
+                    stride = in(reg) 4 * cols,
+                    at = inout(reg) at.as_ptr() => _,
+                    val = inout(reg) val.as_ptr() => _,
+                    n = inout(reg) n => _,
+                    p = out(reg) _,
+                    out("s0") _, out("s1") _,
+                    out("s16") _, out("s17") _, out("s18") _, out("s19") _,
+                    out("s20") _, out("s21") _, out("s22") _, out("s23") _,
+                    out("s24") _, out("s25") _, out("s26") _, out("s27") _,
+                    out("s28") _, out("s29") _, out("s30") _, out("s31") _,
+                    options(nostack),
+                );
+            }
         }
         16 * groups
     }

@@ -4,7 +4,6 @@ use core::mem::size_of;
 
 use cortex_m_rt::{entry, exception, ExceptionFrame};
 use cortex_m_semihosting::debug::{self, EXIT_FAILURE, EXIT_SUCCESS};
-use cortex_m_semihosting::hprintln;
 use isa_core::env::ActionMask;
 use isa_core::policy::{AgentState, PolicyFile, PolicyRef};
 use isa_tests::trace::Trace;
@@ -19,21 +18,13 @@ use stack::{paint_stack, stack_used};
 
 
 #[panic_handler]
-fn panic(info: &core::panic::PanicInfo) -> ! {
-    hprintln!("panic: {}", info);
-    debug::exit(EXIT_FAILURE);
-    loop {
-        cortex_m::asm::wfi();
-    }
+fn panic(_info: &core::panic::PanicInfo) -> ! {
+    fail("panic")
 }
 
 #[exception]
 unsafe fn HardFault(_frame: &ExceptionFrame) -> ! {
-    hprintln!("hard fault");
-    debug::exit(EXIT_FAILURE);
-    loop {
-        cortex_m::asm::wfi();
-    }
+    fail("hard fault")
 }
 
 /// Everything the agent changes while it runs.
@@ -111,15 +102,15 @@ fn main() -> ! {
             .and_then(|()| policy.act(&mut m.state, input, ActionMask(d.avail), None));
         isa_decision_end();
         match decided {
-            Ok(a) if a == d.action => {}
-            Ok(_) => mismatches += 1,
+            Ok(a) => markers::log_decision(r, a, d.action, &mut mismatches),
             Err(_) => fail("a decision failed"),
         }
     }
     let stack = stack_used();
-    hprintln!(
-        "agent {}: {} decisions, {} differ from the host's; mutable state {} bytes \
-         (recurrent state {}, goal, observation and input buffers {}); stack used {} bytes",
+    defmt::info!(
+        "agent {=usize}: {=usize} decisions, {=usize} differ from the host's; mutable state \
+         {=usize} bytes (recurrent state {=usize}, goal, observation and input buffers \
+         {=usize}); stack used {=usize} bytes",
         agent,
         records,
         mismatches,

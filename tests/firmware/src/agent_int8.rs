@@ -4,7 +4,6 @@ use core::mem::size_of;
 
 use cortex_m_rt::{entry, exception, ExceptionFrame};
 use cortex_m_semihosting::debug::{self, EXIT_FAILURE, EXIT_SUCCESS};
-use cortex_m_semihosting::hprintln;
 use isa_core::env::ActionMask;
 use isa_core::policy::quant::{QAgentState, QRow, QuantRef};
 use isa_core::task::TaskId;
@@ -73,7 +72,7 @@ fn main() -> ! {
     let mut input = [0i8; I];
     let input = &mut input[..h.input];
     let mut mismatches = 0usize;
-    for d in TRACE.iter() {
+    for (r, d) in TRACE.iter().enumerate() {
         if d.first {
             state.reset();
         }
@@ -83,15 +82,14 @@ fn main() -> ! {
             .and_then(|()| policy.act(&mut state, input, ActionMask(d.avail)));
         isa_decision_end();
         match decided {
-            Ok(a) if a == d.action => {}
-            Ok(_) => mismatches += 1,
+            Ok(a) => markers::log_decision(r, a, d.action, &mut mismatches),
             Err(_) => fail("a decision failed"),
         }
     }
     let stack = stack_used();
-    hprintln!(
-        "agent-int8 {}: {} decisions, {} differ from the host's; recurrent state {} bytes; \
-         stack used {} bytes",
+    defmt::info!(
+        "agent-int8 {=usize}: {=usize} decisions, {=usize} differ from the host's; recurrent \
+         state {=usize} bytes; stack used {=usize} bytes",
         TRACE_AGENT,
         TRACE.len(),
         mismatches,

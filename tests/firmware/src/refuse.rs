@@ -1,7 +1,7 @@
 //! The int8 agent's checks of a policy file before it starts, and the log line of a refusal
 //! (shared by `agent-int8` and `refusals-int8`).
 
-use cortex_m_semihosting::hprintln;
+use defmt_semihosting as _;
 use isa_core::policy::quant::QuantFile;
 use isa_core::policy::PolicyError;
 use isa_core::task::TaskId;
@@ -28,25 +28,25 @@ pub fn accept(bytes: &[u8], task: TaskId, max_hidden: usize) -> Result<QuantFile
     Ok(file)
 }
 
-/// Logs why a policy was refused (the refusals this image meets spelled out; any other by
-/// a generic line, which keeps every error message's text out of the flash).
+/// Logs why a policy was refused, through defmt (the refusals this image meets spelled out;
+/// any other by the error's `defmt::Format`, its variant and fields).
 pub fn log_refusal(e: &PolicyError) {
     match *e {
-        PolicyError::NotQuantized(v) => hprintln!(
-            "agent-int8: refused: policy file version {} holds an f32 network; this agent runs only int8 policies (version 3)",
+        PolicyError::NotQuantized(v) => defmt::error!(
+            "agent-int8: refused: policy file version {=u16} holds an f32 network; this agent runs only int8 policies (version 3)",
             v
         ),
-        PolicyError::WrongTask { expected, found } => hprintln!(
-            "agent-int8: refused: policy was trained on {}, not {}",
+        PolicyError::WrongTask { expected, found } => defmt::error!(
+            "agent-int8: refused: policy was trained on {=str}, not {=str}",
             found.name(),
             expected.name()
         ),
-        PolicyError::Capacity { what, got, max } => hprintln!(
-            "agent-int8: refused: policy {} is {}, this build holds at most {}",
+        PolicyError::Capacity { what, got, max } => defmt::error!(
+            "agent-int8: refused: policy {=str} is {=usize}, this build holds at most {=usize}",
             what,
             got,
             max
         ),
-        _ => hprintln!("agent-int8: refused: the policy file is damaged or not a policy"),
+        _ => defmt::error!("agent-int8: refused: the policy file is damaged or not a policy: {}", e),
     }
 }

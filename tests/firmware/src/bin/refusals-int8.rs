@@ -1,14 +1,15 @@
 //! The int8 agent's refusals, on the Cortex-M0: `refusals-int8 WHAT` meets a bad policy and
 //! must refuse to start, saying why: `version` (the f32 form of the navigation policy, format
 //! version 1: only its header is read), `task` (the int8 file, asked for unlock) or `size`
-//! (the int8 file, on a build of 8 units). Prints `agent-int8: refused: REASON` and exits 3
+//! (the int8 file, on a build of 8 units). Logs `agent-int8: refused: REASON` (defmt) and exits 3
 //! (1 if the bad policy was accepted, 2 on a bad command line). A separate image, so that the
 //! agent's own carries no command-line parsing.
 #![no_std]
 #![no_main]
 
+// The critical section of the defmt logger is cortex-m's (single core).
+use cortex_m as _;
 use cortex_m_rt::{entry, exception, ExceptionFrame};
-use cortex_m_semihosting::hprintln;
 use isa_core::task::TaskId;
 
 #[path = "../refuse.rs"]
@@ -54,7 +55,7 @@ fn main() -> ! {
         "task" => accept(POLICY, TaskId::Unlock, H).err(),
         "size" => accept(POLICY, TaskId::Navigation, 8).err(),
         _ => {
-            hprintln!("refusals-int8: refuse what? version, task or size");
+            defmt::error!("refusals-int8: refuse what? version, task or size");
             semihosting::process::exit(2)
         }
     };
@@ -64,7 +65,7 @@ fn main() -> ! {
             semihosting::process::exit(3)
         }
         None => {
-            hprintln!("refusals-int8: a bad policy was accepted");
+            defmt::error!("refusals-int8: a bad policy was accepted");
             semihosting::process::exit(1)
         }
     }
