@@ -381,8 +381,8 @@ const POLICY_NUMBERS_FNV: u32 = 0xa066_6d32;
 const POLICY_3M: &[u8] = include_bytes!("../../firmware-sim/tests/fixtures/3m-goal.isa");
 const TRACE_3M: &[u8] = include_bytes!("../../firmware-sim/tests/fixtures/3m-goal-agent0.trace");
 
-/// [`POLICY_NUMBERS_FNV`] of the 3m policy over its trace, as the host computes it
-/// ([`f32_numbers_fnv_3m`]; `tests/tests/host.rs` prints it when it differs).
+/// The hash of [`policy_numbers_match_the_host`] for the 3m policy over its trace, as the host
+/// computes it ([`f32_numbers_fnv_3m`]; `tests/tests/host.rs` prints it when it differs).
 pub const POLICY_NUMBERS_3M_FNV: u32 = 0x3f76_1ec7;
 
 /// FNV-1a (32 bits) of the bits of every logit and hidden value of `policy`'s forward pass
@@ -423,8 +423,9 @@ pub fn policy_numbers_match_the_host() -> CaseResult {
     )
 }
 
-/// [`f32_numbers_fnv`] of the 3m policy (hidden 64: the general path, whose matrix-vector
-/// products are blocks of assembly on Arm and loops elsewhere).
+/// FNV-1a (32 bits) of every logit and hidden value of the 3m policy's forward pass over its
+/// trace (hidden 64: the general path, whose matrix-vector products are blocks of assembly on
+/// Arm and loops elsewhere).
 pub fn f32_numbers_fnv_3m() -> Result<u32, &'static str> {
     f32_numbers_fnv::<29_257, 64, 55>(POLICY_3M, TRACE_3M)
 }
