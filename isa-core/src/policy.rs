@@ -48,10 +48,12 @@
 //! The forward pass has a fixed-size path for hidden size 12 (the trainer's), whose dot
 //! products are a few lines of Arm assembly on Cortex-M cores with an FPU and plain loops
 //! elsewhere: the same numbers bit for bit on every target. On an emulated Cortex-M4 one
-//! decision of the navigation policy takes about 2,930 instructions (`tests/firmware`).
+//! decision of the navigation policy takes about 2,990 instructions (`tests/firmware`).
 //! Other sizes, such as the skirmish presets' 64, take a general path over arrays of the
-//! hidden capacity `H`: a 3m decision at hidden 64 (29,257 parameters) takes about 9 µs on
-//! the host (`firmware-sim`).
+//! hidden capacity `H`, whose matrix-vector products and input layer are blocks of 16 rows of
+//! Arm assembly on the same cores (plain loops elsewhere, the same numbers): a 3m decision at
+//! hidden 64 (29,257 parameters) takes about 52,600 instructions on the emulated Cortex-M4 and
+//! about 9 µs on the host (`firmware-sim`).
 
 use core::fmt;
 
@@ -774,8 +776,8 @@ pub fn tanh(x: f32) -> f32 {
     1.0 - 2.0 / (exp(2.0 * x) + 1.0)
 }
 
-/// The hidden size of [`forward_fixed`], the trainer's (and the only one its kernels have
-/// assembly for). Other sizes take the general path, which computes the same numbers.
+/// The hidden size of [`forward_fixed`], the trainer's. Other sizes take the general path,
+/// which computes the same numbers.
 const FIXED_HIDDEN: usize = 12;
 
 /// The actor's parameters for [`FIXED_HIDDEN`] units, as fixed-size arrays.

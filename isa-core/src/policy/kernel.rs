@@ -10,7 +10,9 @@
 //! 12 weights takes 12 loads for 12 multiply-accumulates. One `vldmia` loads the whole row
 //! into consecutive registers, halving the instructions of every dot product. Both versions
 //! accumulate column by column with a rounded product then a rounded sum (`vmla.f32` is not
-//! fused), which is exactly what `acc += w * v` computes on every target.
+//! fused), which is exactly what `acc += w * v` computes on every target. The general path
+//! (any hidden size) has two more kernels, [`mat_vec`] and [`fc_cols`], which keep 16 rows'
+//! sums in s16-s31 while the weights stream past them.
 //!
 //! The activations trade the crate's general [`exp`](super::exp) (range reduction by ln 2
 //! and a degree-6 polynomial) for one cheaper in instructions and as accurate for a gate:

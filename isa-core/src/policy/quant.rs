@@ -51,9 +51,11 @@
 //! `sat16(rshr(d_j · inv, 28))` in Q12: `(h_j - mean) / sqrt(var + eps)`.
 //!
 //! The greedy action is the highest logit among the available actions, the lowest index on
-//! ties. Every sum is taken in the order written here, in wrapping two's-complement
-//! arithmetic (a file from the exporter never wraps), so every target computes the same
-//! integers bit for bit, and nothing panics on any file the parser accepts.
+//! ties. Every sum is taken in wrapping two's-complement arithmetic (a file from the exporter
+//! never wraps), in which order changes nothing: every target computes the same integers bit
+//! for bit (on cores with the DSP extension the dot products of the general path take their
+//! products two at a time, `smlad`: the private `kernel` module), and nothing panics on any
+//! file the parser accepts.
 //!
 //! # The file (version 3, every number little-endian)
 //!
