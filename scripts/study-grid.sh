@@ -46,6 +46,8 @@ report)
         "$ISA" plot "$t"*/ --smooth 1 --out "$OUT/report/curves-$task.png" \
             --title "$task: greedy test success rate, each variant's seeds" \
             > "$OUT/report/curves-$task.txt"
+        # The README's pictures.
+        cp "$OUT/report/$task.png" "docs/study-$task.png"
     done
     ;;
 *)

@@ -317,3 +317,20 @@ fn the_sample_efficiency_table_gives_the_quartiles_of_each_milestone() {
     assert_eq!(se["goal_phase_step"]["median"], 1500.0);
     assert!(se["first_step_at_0_9"]["median"].is_null());
 }
+
+#[test]
+fn the_readme_study_table_is_what_isa_report_says_of_results_study_grid() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let runs = report::read_sweep(&root.join("results/study-grid")).unwrap();
+    // The sample-efficiency table depends on no resampling: few resamples will do.
+    let md = report::analyse(&runs, 20, 0).unwrap().markdown(20);
+    let start = md
+        .find("| task | method | runs |")
+        .expect("a sample-efficiency table");
+    let table = &md[start..start + md[start..].find("\n\n").unwrap()];
+    let readme = fs::read_to_string(root.join("host-trainer/README.md")).unwrap();
+    assert!(
+        readme.contains(table),
+        "host-trainer/README.md's study table is not `isa report results/study-grid`'s:\n{table}"
+    );
+}

@@ -94,22 +94,8 @@ impl<'a> Isa<'a> {
                 Ok(())
             }
             (Algo::Isa, Some(goal)) => {
-                if success && self.cfg.success_credit == SuccessCredit::Reached {
-                    let mut reached = std::mem::take(&mut self.reached);
-                    let r = self.reached_rewards(
-                        state,
-                        next_state,
-                        goal,
-                        actions,
-                        team,
-                        &mut reached,
-                        out,
-                    );
-                    self.reached = reached;
-                    r
-                } else {
-                    self.goal_rewards(state, next_state, goal, actions, team, out)
-                }
+                let reached = success && self.cfg.success_credit == SuccessCredit::Reached;
+                self.goal_rewards(state, next_state, goal, actions, team, reached, out)
             }
             (Algo::Isa, None) => self.exploration_rewards(next_state, actions, team, out),
         }
@@ -152,7 +138,10 @@ impl<'a> Isa<'a> {
     }
 
     /// Each agent's Equation (4) credit plus the weighted team reward ("w/o Eq. 4": the common
-    /// part ungated; "individual goal": the distance change on the whole g_i, ungated).
+    /// part ungated; "individual goal": the distance change on the whole g_i, ungated). With
+    /// `reached` (a success step under `success_credit = "reached"`), each agent's credit as
+    /// if s' held the goal's values on D^c and on the agent's D^(i-c) (its distances 0).
+    #[allow(clippy::too_many_arguments)]
     fn goal_rewards(
         &mut self,
         state: &[f32],
@@ -160,44 +149,32 @@ impl<'a> Isa<'a> {
         goal: &EpisodeGoal,
         actions: &[usize],
         team: f32,
+        reached: bool,
         out: &mut [f32],
     ) -> Result<()> {
+        let mut filled = std::mem::take(&mut self.reached);
         for (i, r) in out.iter_mut().enumerate() {
-            *r = self.goal_reward_of(i, state, next_state, goal, actions, team)?;
+            let next = if reached {
+                let special = *self
+                    .scopes
+                    .d_special(i)
+                    .context("agent beyond the scopes")?;
+                filled.resize(next_state.len(), 0.0);
+                goal_filled(
+                    next_state,
+                    self.scopes.d_c(),
+                    &goal.common,
+                    &special,
+                    &goal.special[i],
+                    &mut filled,
+                )?;
+                &filled[..]
+            } else {
+                next_state
+            };
+            *r = self.goal_reward_of(i, state, next, goal, actions, team)?;
         }
-        Ok(())
-    }
-
-    /// [`Self::goal_rewards`] on a success step with `success_credit = "reached"`: each agent's
-    /// credit as if s' held the goal's values on D^c and on the agent's D^(i-c) (its
-    /// distances 0), `scratch` holding that state.
-    #[allow(clippy::too_many_arguments)]
-    fn reached_rewards(
-        &mut self,
-        state: &[f32],
-        next_state: &[f32],
-        goal: &EpisodeGoal,
-        actions: &[usize],
-        team: f32,
-        scratch: &mut Vec<f32>,
-        out: &mut [f32],
-    ) -> Result<()> {
-        for (i, r) in out.iter_mut().enumerate() {
-            let special = *self
-                .scopes
-                .d_special(i)
-                .context("agent beyond the scopes")?;
-            scratch.resize(next_state.len(), 0.0);
-            goal_filled(
-                next_state,
-                self.scopes.d_c(),
-                &goal.common,
-                &special,
-                &goal.special[i],
-                scratch,
-            )?;
-            *r = self.goal_reward_of(i, state, scratch, goal, actions, team)?;
-        }
+        self.reached = filled;
         Ok(())
     }
 
