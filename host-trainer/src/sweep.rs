@@ -110,7 +110,12 @@ impl Plan {
                         .with_context(|| format!("`{key}`: {x} is not a name (a string)"))
                 })
                 .collect::<Result<Vec<_>>>()?;
-            if names.is_empty() {
+            // `algos = []` beside ablations: a sweep of ISA's ablations alone.
+            let ablations_alone = key == "algos"
+                && table
+                    .get("ablations")
+                    .is_some_and(|a| a.as_array().is_some_and(|a| !a.is_empty()));
+            if names.is_empty() && !ablations_alone {
                 bail!("`{key}` is empty");
             }
             Ok(Some(names))
@@ -576,6 +581,17 @@ mod tests {
             p.runs[6].config.gamma,
             TrainConfig::preset(TaskId::M3).gamma
         );
+    }
+
+    #[test]
+    fn a_sweep_may_hold_ablations_alone() {
+        let p =
+            Plan::parse("tasks = [\"shooting\"]\nalgos = []\nablations = [\"no-eq4\"]\n").unwrap();
+        let names: Vec<String> = p.runs.iter().map(SweepRun::name).collect();
+        assert_eq!(names, ["shooting/isa-no-eq4/seed-0"]);
+        let e = |t: &str| format!("{:#}", Plan::parse(t).unwrap_err());
+        assert!(e("algos = []").contains("`algos` is empty"));
+        assert!(e("algos = []\nablations = []").contains("is empty"));
     }
 
     #[test]
