@@ -75,7 +75,7 @@ impl Ablation {
 }
 
 /// The special term of Equation (5)'s exploration bonus (issue 19's study switch).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum SpecialBonus {
     /// As the spec and the paper write it: beta_1 / sqrt(N^(i-c)_i), agent i's own count of
@@ -92,18 +92,8 @@ pub enum SpecialBonus {
 /// The special term the reference code's table mix-up gives (`isa-algorithm.md`, section 4).
 pub const REFERENCE_SPECIAL_BONUS: f32 = 0.4;
 
-impl SpecialBonus {
-    /// The name used in configuration files.
-    pub fn name(self) -> &'static str {
-        match self {
-            SpecialBonus::Count => "count",
-            SpecialBonus::Reference => "reference",
-        }
-    }
-}
-
 /// How phase C's goal-conditioned actor starts (issue 19's study switch).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum GoalInit {
     /// A fresh network, initialised as the exploration policy's was (the spec's).
@@ -115,19 +105,9 @@ pub enum GoalInit {
     Exploration,
 }
 
-impl GoalInit {
-    /// The name used in configuration files.
-    pub fn name(self) -> &'static str {
-        match self {
-            GoalInit::Fresh => "fresh",
-            GoalInit::Exploration => "exploration",
-        }
-    }
-}
-
 /// Equation (4)'s credit on the step that ends an episode in success (issue 19's study
 /// switch).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum SuccessCredit {
     /// As on every step: the distances of s' to the goal as measured (the spec's Eq. 4).
@@ -138,16 +118,6 @@ pub enum SuccessCredit {
     /// started from, however it got to success. (Not the paper's: offered to measure a task
     /// whose success state is not unique, as shooting's shot count beyond 51.)
     Reached,
-}
-
-impl SuccessCredit {
-    /// The name used in configuration files.
-    pub fn name(self) -> &'static str {
-        match self {
-            SuccessCredit::Distance => "distance",
-            SuccessCredit::Reached => "reached",
-        }
-    }
 }
 
 fn default_update_chunk() -> usize {

@@ -371,46 +371,29 @@ impl Learner {
     /// same logits on the inputs they share. The critic and the optimisers are left alone.
     /// Shapes that do not fit (another hidden size, fewer inputs) are an error.
     pub fn warm_start_actor(&mut self, from: &Learner) -> Result<()> {
-        let theirs = from
-            .actor_vars
-            .data()
-            .lock()
-            .map_err(|_| err!("a parameter lock was poisoned"))?
-            .iter()
-            .map(|(name, var)| (name.clone(), var.as_tensor().clone()))
-            .collect::<Vec<_>>();
-        let ours = self
-            .actor_vars
-            .data()
-            .lock()
-            .map_err(|_| err!("a parameter lock was poisoned"))?
-            .iter()
-            .map(|(name, var)| (name.clone(), var.as_tensor().dims().to_vec()))
-            .collect::<std::collections::HashMap<_, _>>();
-        for (name, t) in theirs {
+        let ours: std::collections::HashMap<String, Vec<usize>> = named_tensors(&self.actor_vars)?
+            .into_iter()
+            .map(|(name, t)| (name, t.dims().to_vec()))
+            .collect();
+        for (name, t) in named_tensors(&from.actor_vars)? {
             let Some(dims) = ours.get(&name) else {
                 bail!("warm start: the actor has no parameter `{name}`");
             };
-            let value = if name == "actor.fc.weight" {
-                let (&[h, wide], &[h2, narrow]) = (dims.as_slice(), t.dims()) else {
-                    bail!("warm start: `{name}` is not a matrix");
-                };
-                if h != h2 || narrow > wide {
-                    bail!(
-                        "warm start: `{name}` of shape {:?} does not fit {dims:?}",
-                        t.dims()
-                    );
+            // The input layer: `from`'s columns first, the inputs it lacks weighted 0.
+            let value = match (name.as_str(), t.dims(), dims.as_slice()) {
+                ("actor.fc.weight", &[h, narrow], &[h2, wide]) if h == h2 && narrow < wide => {
+                    let zeros =
+                        candle_core::Tensor::zeros((h, wide - narrow), t.dtype(), t.device())?;
+                    candle_core::Tensor::cat(&[&t, &zeros], 1)?
                 }
-                let zeros = candle_core::Tensor::zeros((h, wide - narrow), t.dtype(), t.device())?;
-                candle_core::Tensor::cat(&[&t, &zeros], 1)?
-            } else if t.dims() == dims.as_slice() {
-                t
-            } else {
+                _ => t,
+            };
+            if value.dims() != dims.as_slice() {
                 bail!(
                     "warm start: `{name}` of shape {:?} does not fit {dims:?}",
-                    t.dims()
+                    value.dims()
                 );
-            };
+            }
             self.actor_vars.set_one(&name, value)?;
         }
         Ok(())
@@ -427,13 +410,7 @@ impl Learner {
     pub fn save(&self, path: &std::path::Path) -> Result<()> {
         let mut tensors = std::collections::HashMap::new();
         for vars in [&self.actor_vars, &self.critic_vars] {
-            let data = vars
-                .data()
-                .lock()
-                .map_err(|_| err!("a parameter lock was poisoned"))?;
-            for (name, var) in data.iter() {
-                tensors.insert(name.clone(), var.as_tensor().clone());
-            }
+            tensors.extend(named_tensors(vars)?);
         }
         crate::weights::save(path, &tensors)
     }
@@ -641,4 +618,16 @@ pub fn clip_grad_norm(grads: &mut GradStore, vars: &[Var], max_norm: f64) -> Res
         }
     }
     Ok(norm)
+}
+
+/// Every parameter of `vars`, by its registered name (the tensors share the variables'
+/// storage).
+fn named_tensors(vars: &VarMap) -> Result<Vec<(String, candle_core::Tensor)>> {
+    Ok(vars
+        .data()
+        .lock()
+        .map_err(|_| err!("a parameter lock was poisoned"))?
+        .iter()
+        .map(|(name, var)| (name.clone(), var.as_tensor().clone()))
+        .collect())
 }
