@@ -19,6 +19,7 @@
 //!   isa-core) and its report;
 //! - [`heatmap`]: the score heat maps (the paper's Fig. 4a/4b);
 //! - [`config`]: the training configuration, its presets and its checks;
+//! - [`qmix`]: the QMIX baseline's maths, mixer, replay buffer and learner (pymarl2's);
 //! - [`train`]: Algorithm 1 (`isa train`, `isa bench`), its run directory and checkpoints;
 //! - [`seeds`]: one configuration over several seeds into one folder;
 //! - [`export`]: a trained run's policy as an `.isa` file;
@@ -51,6 +52,7 @@ pub mod memory;
 pub mod net;
 pub mod plot;
 pub mod ppo;
+pub mod qmix;
 pub mod render;
 pub mod replay;
 pub mod report;
