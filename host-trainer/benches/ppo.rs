@@ -61,6 +61,7 @@ fn sequences(sh: &Shapes, rng: &mut Rng) -> Vec<Sequence> {
         for _ in 0..sh.agents {
             seqs.push(Sequence {
                 inputs: (0..len * sh.input).map(|_| rng.next_f32() * 4.0).collect(),
+                critic_inputs: Vec::new(),
                 actions: (0..len).map(|_| rng.below(sh.actions as u32)).collect(),
                 avail: vec![1.0; len * sh.actions],
                 log_probs: vec![-(sh.actions as f32).ln(); len],

@@ -30,6 +30,10 @@ pub enum Algo {
     Isa,
     /// The IPPO baseline: the same learner on the team reward alone, no scope phase, no goals.
     Ippo,
+    /// The MAPPO baseline: IPPO with a centralised critic V(s) on the agent-specific global
+    /// state (the environment's state, the agent's observation and its one-hot id); the
+    /// actor is IPPO's, decentralised.
+    Mappo,
 }
 
 /// The ablations of ISA (the spec's section 6, the paper's Fig. 4c).
@@ -57,7 +61,21 @@ impl Algo {
         match self {
             Algo::Isa => "isa",
             Algo::Ippo => "ippo",
+            Algo::Mappo => "mappo",
         }
+    }
+
+    /// Whether the algorithm is a baseline of the PPO learner on the team reward alone (IPPO,
+    /// MAPPO): no scope phase, no goals, one policy (phase `team`, stored as the exploration
+    /// policy's file).
+    pub fn is_baseline(self) -> bool {
+        matches!(self, Algo::Ippo | Algo::Mappo)
+    }
+
+    /// Whether the critic is centralised: V(s) on the global state (MAPPO) rather than
+    /// V(tau_i) on the actor's input.
+    pub fn central_critic(self) -> bool {
+        self == Algo::Mappo
     }
 }
 
@@ -128,7 +146,8 @@ fn default_update_chunk() -> usize {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainConfig {
-    /// The algorithm (`isa`, or the `ippo` baseline); runs written before it existed are ISA.
+    /// The algorithm (`isa`, or the `ippo` or `mappo` baseline); runs written before it
+    /// existed are ISA.
     #[serde(default)]
     pub algo: Algo,
     /// The ablation of ISA (`none` for the full method).
@@ -213,12 +232,12 @@ pub struct TrainConfig {
 }
 
 impl TrainConfig {
-    /// The method's name: `isa`, `ippo`, or `isa-` and the ablation (`isa-no-eq4`).
+    /// The method's name: `isa`, `ippo`, `mappo`, or `isa-` and the ablation (`isa-no-eq4`).
     pub fn method(&self) -> String {
         match (self.algo, self.ablation) {
             (Algo::Isa, Ablation::None) => "isa".to_string(),
             (Algo::Isa, a) => format!("isa-{}", a.name()),
-            (Algo::Ippo, _) => "ippo".to_string(),
+            (baseline, _) => baseline.name().to_string(),
         }
     }
 
@@ -378,10 +397,11 @@ impl TrainConfig {
 
     /// Checks every key against its range ([`RANGES`]) and the keys that bound one another.
     pub fn validate(&self) -> Result<()> {
-        if self.algo == Algo::Ippo && self.ablation != Ablation::None {
+        if self.algo != Algo::Isa && self.ablation != Ablation::None {
             bail!(
-                "the ablation `{}` is one of ISA; the `ippo` baseline has none",
-                self.ablation.name()
+                "the ablation `{}` is one of ISA; the `{}` baseline has none",
+                self.ablation.name(),
+                self.algo.name()
             );
         }
         for range in RANGES {

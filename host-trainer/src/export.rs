@@ -29,11 +29,12 @@ use isa_core::task::TaskId;
 pub enum Which {
     /// The goal-conditioned policy (phase C) at the end of the run.
     Goal,
-    /// The exploration policy (phase B) at the end of its phase; an IPPO run's only policy.
+    /// The exploration policy (phase B) at the end of its phase; an IPPO or MAPPO run's only
+    /// policy.
     Explore,
     /// The goal-conditioned policy as it was at its best greedy test.
     GoalBest,
-    /// The exploration (or IPPO) policy as it was at its best greedy test.
+    /// The exploration (or IPPO or MAPPO) policy as it was at its best greedy test.
     ExploreBest,
 }
 
@@ -247,11 +248,16 @@ const NO_BEST_YET: &str = "the run has held no greedy test of this policy yet, o
 /// The networks file of run `run`'s `which` policy; an error naming why when it is missing.
 pub fn policy_path(run: &Path, which: Which) -> Result<PathBuf> {
     let path = run.join(which.file());
-    if !path.exists() && which.with_goal() && run_algo(run) == Some(Algo::Ippo) {
+    let baseline = run_algo(run).filter(|a| a.is_baseline());
+    if let (false, true, Some(algo)) = (path.exists(), which.with_goal(), baseline) {
         bail!(
-            "{} is an IPPO baseline run: it has no goal-conditioned policy, only the one \
+            "{} is {} baseline run: it has no goal-conditioned policy, only the one \
              trained on the team reward (`--policy explore` or `--policy explore-best`)",
-            run.display()
+            run.display(),
+            match algo {
+                Algo::Mappo => "a MAPPO",
+                _ => "an IPPO",
+            }
         );
     }
     if !path.exists() {
@@ -269,10 +275,10 @@ pub fn policy_path(run: &Path, which: Which) -> Result<PathBuf> {
 }
 
 /// The policy a command takes from `run` when none is named: the goal-conditioned one, or,
-/// for an IPPO baseline run, its only policy (trained on the team reward, stored as the
+/// for an IPPO or MAPPO baseline run, its only policy (trained on the team reward, stored as the
 /// exploration policy's file).
 pub fn default_policy(run: &Path) -> Which {
-    if run_algo(run) == Some(Algo::Ippo) {
+    if run_algo(run).is_some_and(Algo::is_baseline) {
         Which::Explore
     } else {
         Which::Goal

@@ -55,8 +55,21 @@ pub const CHUNK_SEQUENCES: usize = 32;
 pub struct Chunk {
     /// The inputs.
     pub batch: Batch,
+    /// A centralised critic's inputs (MAPPO's V(s)), of the same sequences and steps as
+    /// `batch`; `None` when the critic reads `batch`.
+    pub critic_batch: Option<Batch>,
     /// The losses' targets.
     pub targets: Targets,
+}
+
+impl Chunk {
+    /// The inputs of `loss`'s network: the critic's own when it has them, else `batch`.
+    pub fn inputs(&self, loss: Loss) -> &Batch {
+        match (loss, &self.critic_batch) {
+            (Loss::Critic { .. }, Some(critic)) => critic,
+            _ => &self.batch,
+        }
+    }
 }
 
 /// One update's batch, shared by every epoch and by both networks, cut into a fixed partition
@@ -77,6 +90,8 @@ pub struct UpdateBatch {
     chunks: Vec<Chunk>,
     per_chunk: usize,
     input: usize,
+    /// The centralised critic's input width, `None` when the critic reads the actor's input.
+    critic_input: Option<usize>,
     n_actions: usize,
     sequences: usize,
     cells: usize,
@@ -106,6 +121,7 @@ impl UpdateBatch {
             chunks: Vec::new(),
             per_chunk: CHUNK_SEQUENCES,
             input,
+            critic_input: None,
             n_actions: 0,
             sequences: 0,
             cells: 0,
@@ -114,22 +130,32 @@ impl UpdateBatch {
 
     /// Cuts `seqs` (each sequence's inputs, `len * input` values, given longest first) into
     /// chunks of `per_chunk` sequences, reusing this batch's buffers; every cell's targets are
-    /// then written with [`UpdateBatch::set`]. Errors on a ragged input, a wrong order or a
-    /// chunk of no sequence (the batch is left empty).
+    /// then written with [`UpdateBatch::set`]. With `critic`, `(width, inputs)`, the critic
+    /// reads inputs of its own (a centralised critic): one per sequence, `len * width` values
+    /// of the same `len`, cut into the same chunks. Errors on a ragged input, a wrong order,
+    /// critic inputs that do not match the sequences or a chunk of no sequence (the batch is
+    /// left empty).
     pub fn refill(
         &mut self,
         input: usize,
         n_actions: usize,
         per_chunk: usize,
         seqs: &[&[f32]],
+        critic: Option<(usize, &[&[f32]])>,
     ) -> Result<(), String> {
         (self.input, self.n_actions, self.sequences, self.cells) = (input, n_actions, 0, 0);
+        self.critic_input = critic.map(|(w, _)| w);
         // The whole batch is checked first, so that the chunks' own checks cannot fail; a
         // refused batch holds no chunk (none of an earlier batch is left to compute on).
-        let checked = Batch::check(input, seqs).and_then(|()| match per_chunk {
-            0 => Err("update batch: a chunk holds at least 1 sequence".to_string()),
-            _ => Ok(()),
-        });
+        let checked = Batch::check(input, seqs)
+            .and_then(|()| match critic {
+                Some((width, critic_seqs)) => check_critic(input, seqs, width, critic_seqs),
+                None => Ok(()),
+            })
+            .and_then(|()| match per_chunk {
+                0 => Err("update batch: a chunk holds at least 1 sequence".to_string()),
+                _ => Ok(()),
+            });
         if let Err(e) = checked {
             self.chunks.clear();
             return Err(e);
@@ -141,6 +167,7 @@ impl UpdateBatch {
         while self.chunks.len() < k {
             self.chunks.push(Chunk {
                 batch: Batch::empty(input),
+                critic_batch: None,
                 targets: Targets::default(),
             });
         }
@@ -149,6 +176,17 @@ impl UpdateBatch {
             mine.clear();
             mine.extend(seqs.iter().skip(c * cs).take(cs));
             chunk.batch.refill(input, &mine)?;
+            match critic {
+                Some((width, critic_seqs)) => {
+                    mine.clear();
+                    mine.extend(critic_seqs.iter().skip(c * cs).take(cs));
+                    let batch = chunk
+                        .critic_batch
+                        .get_or_insert_with(|| Batch::empty(width));
+                    batch.refill(width, &mine)?;
+                }
+                None => chunk.critic_batch = None,
+            }
             chunk
                 .targets
                 .resize(chunk.batch.b * chunk.batch.t, n_actions);
@@ -206,6 +244,15 @@ impl UpdateBatch {
         self.input
     }
 
+    /// Input features of `loss`'s network: a centralised critic's own width, else
+    /// [`UpdateBatch::input`].
+    pub fn input_of(&self, loss: Loss) -> usize {
+        match (loss, self.critic_input) {
+            (Loss::Critic { .. }, Some(width)) => width,
+            _ => self.input,
+        }
+    }
+
     /// Sequences in all.
     pub fn sequences(&self) -> usize {
         self.sequences
@@ -220,6 +267,34 @@ impl UpdateBatch {
     pub fn chunk_cells(&self) -> Vec<usize> {
         self.chunks.iter().map(|c| c.batch.cells()).collect()
     }
+}
+
+/// What [`UpdateBatch::refill`] checks of a centralised critic's inputs: a width of at least
+/// 1, one sequence of them per sequence of `seqs`, each of the same number of steps.
+fn check_critic(
+    input: usize,
+    seqs: &[&[f32]],
+    width: usize,
+    critic: &[&[f32]],
+) -> Result<(), String> {
+    Batch::check(width, critic)?;
+    if critic.len() != seqs.len() {
+        return Err(format!(
+            "update batch: {} sequences of critic inputs for {} sequences",
+            critic.len(),
+            seqs.len()
+        ));
+    }
+    for (k, (s, c)) in seqs.iter().zip(critic).enumerate() {
+        if s.len() / input != c.len() / width {
+            return Err(format!(
+                "update batch: sequence {k} has {} steps, its critic inputs {}",
+                s.len() / input,
+                c.len() / width
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// One chunk's buffers and results in a network's [`Workspace`].
@@ -355,7 +430,8 @@ impl CustomOp1 for Objective {
             .resize_with(data.chunks().len(), ChunkWork::default);
         let started = std::time::Instant::now();
         for_each_chunk(self.threads, data.chunks(), &mut w.chunks, |chunk, cw| {
-            kernel::forward(dims, p, &chunk.batch, &mut cw.tape);
+            let batch = chunk.inputs(loss);
+            kernel::forward(dims, p, batch, &mut cw.tape);
             match loss {
                 Loss::Actor {
                     n_actions,
@@ -363,7 +439,7 @@ impl CustomOp1 for Objective {
                     ent_coef,
                 } => {
                     cw.actor = kernel::actor_loss(
-                        &chunk.batch,
+                        batch,
                         n_actions,
                         &chunk.targets,
                         clip,
@@ -373,17 +449,12 @@ impl CustomOp1 for Objective {
                     );
                 }
                 Loss::Critic { clip } => {
-                    cw.critic = kernel::critic_loss(
-                        &chunk.batch,
-                        &chunk.targets,
-                        clip,
-                        cells,
-                        &mut cw.tape,
-                    );
+                    cw.critic =
+                        kernel::critic_loss(batch, &chunk.targets, clip, cells, &mut cw.tape);
                 }
             }
             cw.grad.resize(p.len(), 0.0);
-            kernel::backward(dims, p, &chunk.batch, &mut cw.tape, &mut cw.grad);
+            kernel::backward(dims, p, batch, &mut cw.tape, &mut cw.grad);
         });
         w.pass_seconds += started.elapsed().as_secs_f64();
         // The reduction, in the chunks' fixed order.
@@ -462,10 +533,10 @@ pub fn objective(
     } else if dims.output != 1 {
         candle_core::bail!("ppo objective: a critic has 1 output, not {}", dims.output);
     }
-    if data.input != dims.input {
+    if data.input_of(loss) != dims.input {
         candle_core::bail!(
             "ppo objective: the batch has {} input features, the network {}",
-            data.input,
+            data.input_of(loss),
             dims.input
         );
     }

@@ -1,5 +1,7 @@
 //! The network input layout: `[obs_i, onehot(prev, A), onehot(i, N), g_i]` per agent, as the
-//! trainer, `isa eval`, `isa explain`, `isa render` and the decentralised agents build it.
+//! trainer, `isa eval`, `isa explain`, `isa render` and the decentralised agents build it;
+//! and a centralised critic's (MAPPO's V(s) on its agent-specific global state, training
+//! only): `[s, obs_i, onehot(i, N)]`.
 
 use isa_core::env::MultiAgentEnv;
 use isa_core::task::Task;
@@ -15,6 +17,8 @@ pub struct Features {
     pub n_actions: usize,
     /// Values of one agent's observation.
     pub obs_dim: usize,
+    /// Values of the environment's global state.
+    pub state_dim: usize,
     /// Padded goal length G (the goal-conditioned policy's input only).
     pub goal_len: usize,
 }
@@ -27,6 +31,7 @@ impl Features {
             n_agents: env.n_agents(),
             n_actions: env.n_actions(),
             obs_dim: env.obs_dim(),
+            state_dim: env.state_dim(),
             goal_len,
         }
     }
@@ -34,6 +39,31 @@ impl Features {
     /// Values of one agent's input, with or without the goal.
     pub fn width(&self, with_goal: bool) -> usize {
         self.obs_dim + self.n_actions + self.n_agents + if with_goal { self.goal_len } else { 0 }
+    }
+
+    /// Values of one agent's centralised-critic input (MAPPO's agent-specific global state):
+    /// the global state, the agent's observation and its one-hot id.
+    pub fn central_width(&self) -> usize {
+        self.state_dim + self.obs_dim + self.n_agents
+    }
+
+    /// Every agent's centralised-critic input `[s, obs_i, onehot(i, N)]` of one environment
+    /// into `x` (agent-major; `s` is the environment's [`MultiAgentEnv::write_state`], the
+    /// same for every agent).
+    pub fn write_central_inputs(&self, env: &Task, x: &mut Vec<f32>) -> Result<()> {
+        let start = x.len();
+        x.resize(start + self.state_dim, 0.0);
+        env.write_state(&mut x[start..])?;
+        for i in 0..self.n_agents {
+            if i > 0 {
+                x.extend_from_within(start..start + self.state_dim);
+            }
+            let at = x.len();
+            x.resize(at + self.obs_dim, 0.0);
+            env.write_obs(i, &mut x[at..])?;
+            x.extend((0..self.n_agents).map(|j| (i == j) as u8 as f32));
+        }
+        Ok(())
     }
 
     /// Every agent's input of one environment into `x` (agent-major), and, when asked, its

@@ -9,6 +9,8 @@
 //!   gradient and Adam's two moments);
 //! - the episode buffer: `buffer_episodes x agents x episode_limit` steps, each the input
 //!   width plus the action mask and 8 values (action, log-probability, value, rewards, ...);
+//!   for MAPPO also its critic's inputs (the state, the agent's observation and its id),
+//!   counted as the goal (which its actor does not have) and `obs + agents` more;
 //! - the update's tapes: for each of the four networks (a learner keeps its chunks' tapes
 //!   between updates, [`crate::fused::Workspace`]), `buffer_episodes x agents x
 //!   episode_limit` cells of `12 H + I` floats (the GRU's gates and states, the fc and norm
@@ -92,7 +94,12 @@ pub fn estimate(task: TaskId, cfg: &TrainConfig) -> Result<Estimate> {
     let per_net = mul(&[h, input + 6 * h + 9 + actions]).saturating_add(actions);
     let networks = mul(&[4, 4, per_net, f]);
     let steps = mul(&[cfg.buffer_episodes as u64, n, limit]);
-    let buffer = mul(&[steps, input + 2 * actions + 8, f]);
+    let central = if cfg.algo.central_critic() {
+        env.obs_dim() as u64 + n
+    } else {
+        0
+    };
+    let buffer = mul(&[steps, input + central + 2 * actions + 8, f]);
     let tapes = mul(&[4, steps, 12u64.saturating_mul(h).saturating_add(input), f]);
     let rows_per_agent = (cfg.scope_transitions as u64)
         .saturating_add(mul(&[cfg.scope_episodes_per_draw as u64, limit + 1]));

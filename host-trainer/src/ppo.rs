@@ -226,6 +226,10 @@ pub struct PpoParams {
 pub struct Sequence {
     /// Network inputs, `len * input` values.
     pub inputs: Vec<f32>,
+    /// A centralised critic's inputs, `len * critic_input` values (MAPPO's V(s) on the
+    /// agent-specific global state `[s, o_i, onehot(i, N)]`); empty when the critic reads
+    /// `inputs`.
+    pub critic_inputs: Vec<f32>,
     /// Actions taken.
     pub actions: Vec<u32>,
     /// Availability, `len * n_actions` values of 0.0 or 1.0.
@@ -289,6 +293,9 @@ pub struct Learner {
     pub value_norm: ValueNorm,
     actor_work: Arc<Mutex<Workspace>>,
     critic_work: Arc<Mutex<Workspace>>,
+    /// Whether the critic reads each sequence's `critic_inputs` (centralised) rather than its
+    /// `inputs`.
+    central: bool,
     /// The last update's batch, whose buffers the next update refills.
     update_data: Option<Arc<UpdateBatch>>,
     n_actions: usize,
@@ -307,13 +314,48 @@ impl std::fmt::Debug for Learner {
 
 impl Learner {
     /// A fresh learner for inputs of `input` features, `n_actions` actions and hidden size
-    /// `hidden`, initialised from `rng`.
+    /// `hidden`, initialised from `rng`; the critic reads the actor's input (IPPO's
+    /// decentralised V(tau_i)).
     pub fn new(
         input: usize,
         hidden: usize,
         n_actions: usize,
         learning_rate: f64,
         adam_eps: f64,
+        rng: &mut Rng,
+    ) -> Result<Self> {
+        Self::build(
+            input,
+            None,
+            hidden,
+            n_actions,
+            (learning_rate, adam_eps),
+            rng,
+        )
+    }
+
+    /// [`Learner::new`] with a centralised critic (MAPPO's V(s)): it reads `critic_input`
+    /// features of its own, each sequence's [`Sequence::critic_inputs`]. The actor and the
+    /// critic draw their weights from `rng` as [`Learner::new`]'s do.
+    pub fn centralised(
+        input: usize,
+        critic_input: usize,
+        hidden: usize,
+        n_actions: usize,
+        learning_rate: f64,
+        adam_eps: f64,
+        rng: &mut Rng,
+    ) -> Result<Self> {
+        let (lr, eps) = (learning_rate, adam_eps);
+        Self::build(input, Some(critic_input), hidden, n_actions, (lr, eps), rng)
+    }
+
+    fn build(
+        input: usize,
+        critic_input: Option<usize>,
+        hidden: usize,
+        n_actions: usize,
+        (learning_rate, adam_eps): (f64, f64),
         rng: &mut Rng,
     ) -> Result<Self> {
         let device = Device::Cpu;
@@ -335,7 +377,7 @@ impl Learner {
             &mut critic_vars,
             "critic",
             NetShape {
-                input,
+                input: critic_input.unwrap_or(input),
                 hidden,
                 output: 1,
             },
@@ -359,6 +401,7 @@ impl Learner {
             value_norm: ValueNorm::default(),
             actor_work: Arc::default(),
             critic_work: Arc::default(),
+            central: critic_input.is_some(),
             update_data: None,
             n_actions,
             device,
@@ -402,6 +445,12 @@ impl Learner {
     /// The device tensors live on.
     pub fn device(&self) -> &Device {
         &self.device
+    }
+
+    /// The centralised critic's input width (each sequence's [`Sequence::critic_inputs`]), or
+    /// `None` when the critic reads the actor's input.
+    pub fn critic_input(&self) -> Option<usize> {
+        self.central.then(|| self.critic.shape().input)
     }
 
     /// Writes the actor's and the critic's parameters to one policy file
@@ -497,15 +546,18 @@ impl Learner {
         Ok(stats)
     }
 
-    /// Refuses sequences whose parts disagree in length or that hold an action the policy
-    /// does not have.
+    /// Refuses sequences whose parts disagree in length (a centralised critic's inputs too;
+    /// without one, `critic_inputs` is empty) or that hold an action the policy does not
+    /// have.
     fn check<S: Borrow<Sequence>>(&self, sequences: &[S]) -> Result<()> {
         let input = self.actor.shape().input;
+        let critic_input = self.critic_input().unwrap_or(0);
         let a_n = self.n_actions;
         for (k, s) in sequences.iter().enumerate() {
             let s = s.borrow();
             let len = s.len();
             if s.inputs.len() != len * input
+                || s.critic_inputs.len() != len * critic_input
                 || s.avail.len() != len * a_n
                 || s.log_probs.len() != len
                 || s.values.len() != len
@@ -528,13 +580,15 @@ impl Learner {
         let input = self.actor.shape().input;
         let a_n = self.n_actions;
         let inputs: Vec<&[f32]> = order.iter().map(|s| s.inputs.as_slice()).collect();
+        let critic_inputs: Vec<&[f32]> = order.iter().map(|s| s.critic_inputs.as_slice()).collect();
+        let critic = self.critic_input().map(|w| (w, critic_inputs.as_slice()));
         // The previous update's buffers, refilled (the ops holding them are gone by now).
         let mut data = self
             .update_data
             .take()
             .and_then(|d| Arc::try_unwrap(d).ok())
             .unwrap_or_else(|| UpdateBatch::empty(input));
-        data.refill(input, a_n, p.chunk, &inputs)
+        data.refill(input, a_n, p.chunk, &inputs, critic)
             .map_err(crate::Error::Message)?;
         // GAE per sequence, then advantages normalised over every real step.
         let mut advantages: Vec<Vec<f32>> = Vec::with_capacity(order.len());

@@ -4,7 +4,8 @@
 //! The sweep file is TOML with the keys (each optional; an unknown key or value is an error
 //! naming it):
 //! - `tasks`: task names (default `["navigation"]`);
-//! - `algos`: `"isa"` and/or `"ippo"` (default `["isa"]`), each a method of its own;
+//! - `algos`: any of `"isa"`, `"ippo"` and `"mappo"` (default `["isa"]`), each a method of
+//!   its own;
 //! - `ablations`: ISA's ablations (`"no-scope"`, `"individual-goal"`, `"no-eq4"`, `"no-eq5"`;
 //!   `"none"` is the full method), each adding the method `isa-{ablation}` (default: none);
 //! - `seeds`: a list of seeds, or a seed list as `isa train --seeds` reads it (`"0..5"`)
@@ -584,6 +585,21 @@ mod tests {
     }
 
     #[test]
+    fn mappo_is_a_method_of_its_own() {
+        let p = Plan::parse("tasks = [\"3m\"]\nalgos = [\"ippo\", \"mappo\"]\n").unwrap();
+        let names: Vec<String> = p.runs.iter().map(SweepRun::name).collect();
+        assert_eq!(names, ["3m/ippo/seed-0", "3m/mappo/seed-0"]);
+        assert_eq!(p.runs[1].config.algo, Algo::Mappo);
+        // Beside ISA's ablations, which stay ISA's.
+        let p = Plan::parse("algos = [\"mappo\"]\nablations = [\"no-eq5\"]\n").unwrap();
+        let names: Vec<String> = p.runs.iter().map(SweepRun::name).collect();
+        assert_eq!(
+            names,
+            ["navigation/mappo/seed-0", "navigation/isa-no-eq5/seed-0"]
+        );
+    }
+
+    #[test]
     fn a_sweep_may_hold_ablations_alone() {
         let p =
             Plan::parse("tasks = [\"shooting\"]\nalgos = []\nablations = [\"no-eq4\"]\n").unwrap();
@@ -599,7 +615,7 @@ mod tests {
         let e = |t: &str| format!("{:#}", Plan::parse(t).unwrap_err());
         assert!(e("task = [\"navigation\"]").contains("unknown key `task`"));
         assert!(e("tasks = [\"navigatoin\"]").contains("unknown task `navigatoin`"));
-        assert!(e("algos = [\"mappo\"]").contains("`algos`: unknown value `mappo`"));
+        assert!(e("algos = [\"coma\"]").contains("`algos`: unknown value `coma`"));
         assert!(e("ablations = [\"no-eq6\"]").contains("`ablations`: unknown value `no-eq6`"));
         assert!(e("seeds = [0, -1]").contains("`seeds`: -1 is not a seed"));
         assert!(e("seeds = [1, 1]").contains("seed 1 appears twice"));

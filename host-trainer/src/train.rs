@@ -27,7 +27,7 @@ use isa_core::env::MultiAgentEnv;
 use isa_core::rng::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Algo, GoalInit, TrainConfig, ValidConfig};
+use crate::config::{GoalInit, TrainConfig, ValidConfig};
 use crate::error::{bail, Context, Result};
 use crate::input::Features;
 use crate::ppo::PpoParams;
@@ -270,9 +270,10 @@ impl<'a> Run<'a> {
             },
             start,
             steps,
-            phase: match cfg.algo {
-                Algo::Isa => Phase::Explore,
-                Algo::Ippo => Phase::Team,
+            phase: if cfg.algo.is_baseline() {
+                Phase::Team
+            } else {
+                Phase::Explore
             },
             rng,
             test_rng: Rng::with_stream(opts.seed, 1_001),
@@ -465,7 +466,7 @@ impl<'a> Run<'a> {
         self.steps = st.steps;
         self.phase = match st.phase {
             Phase::Explore | Phase::Goal => st.phase,
-            Phase::Team if self.cfg.algo == Algo::Ippo => Phase::Team,
+            Phase::Team if self.cfg.algo.is_baseline() => Phase::Team,
             other => bail!(
                 "the checkpoint's phase `{}` is not one of this run's",
                 other.name()

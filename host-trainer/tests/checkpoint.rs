@@ -589,13 +589,15 @@ fn no_checkpoint_is_written_with_every_0() {
 }
 
 #[test]
-fn the_baseline_and_the_unscoped_ablation_resume_too() {
+fn the_baselines_and_the_unscoped_ablation_resume_too() {
     use host_trainer::config::{Ablation, Algo};
-    // IPPO (no scope phase, team reward) and w/o influence scope (whole-state counts);
-    // each stopped once and resumed. (A counter grown to several shards restores through
-    // the same entries; `train.rs`'s `growing_counts_stay_exact` checks that.)
+    // IPPO (no scope phase, team reward), MAPPO (the same with the critic's own inputs in
+    // the episode buffer and the episodes in flight) and w/o influence scope (whole-state
+    // counts); each stopped once and resumed. (A counter grown to several shards restores
+    // through the same entries; `train.rs`'s `growing_counts_stay_exact` checks that.)
     for (algo, ablation, steps, stop_at) in [
         (Algo::Ippo, Ablation::None, 3_000, 1_800),
+        (Algo::Mappo, Ablation::None, 3_000, 1_800),
         (Algo::Isa, Ablation::NoScope, 11_000, 5_800),
     ] {
         let options = |out: &Path| {

@@ -409,28 +409,53 @@ fn a_closed_pipe_is_not_a_panic() {
     assert!(!err.contains("panicked"), "{err}");
 }
 
-/// An IPPO baseline run's only policy is taken without `--policy`: `eval`, `export` and
-/// `render` play it (it is stored as the exploration policy's file).
-#[test]
-fn an_ippo_run_is_evaluated_exported_and_drawn_by_default() {
-    use host_trainer::config::Algo;
-    use host_trainer::train::{train, TrainOptions};
+/// A baseline run (`isa train --algo ALGO` on 3m, a tiny configuration) writes its metrics and
+/// its only policy, which is taken without `--policy`: `eval`, `export` and `render` play it
+/// (it is stored as the exploration policy's file); its goal-conditioned policy is refused,
+/// naming the baseline (`article` and its name: "an IPPO").
+fn a_baseline_run_is_evaluated_exported_and_drawn_by_default(algo: &str, article: &str) {
     use isa_core::task::TaskId;
-    let dir = scratch("ippo-run");
-    let mut config = common::tiny(TaskId::M3, 3, 600);
-    config.algo = Algo::Ippo;
-    config.test_interval = 500;
-    train(&TrainOptions {
-        task: TaskId::M3,
-        seed: 0,
-        config: config.try_into().unwrap(),
-        out: dir.clone(),
-        progress: false,
-        shared_bars: None,
-        threads: 1,
-    })
-    .unwrap();
+    let dir = scratch(&format!("{algo}-run"));
+    let mut config = toml::Table::try_from(common::tiny(TaskId::M3, 3, 600)).unwrap();
+    config.remove("algo");
+    config.insert("test_interval".into(), 500.into());
+    let config_file = dir.with_extension("toml");
+    std::fs::write(&config_file, toml::to_string(&config).unwrap()).unwrap();
     let run = dir.to_str().unwrap();
+    let train = [
+        "train",
+        "--task",
+        "3m",
+        "--algo",
+        algo,
+        "--config",
+        config_file.to_str().unwrap(),
+        "--threads",
+        "1",
+        "--no-progress",
+        "--out",
+        run,
+    ];
+    let out = isa(&train, "");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let csv = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    assert!(
+        csv.lines()
+            .skip(1)
+            .all(|l| l.split(',').nth(1) == Some("team")),
+        "{csv}"
+    );
+    assert_eq!(
+        csv.lines().count(),
+        4,
+        "a header, tests at steps 0, 500 and 600: {csv}"
+    );
+    let written = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    assert!(written.contains(&format!("algo = \"{algo}\"")), "{written}");
     let policy = dir.join("p.isa");
     let picture = dir.join("e.png");
     for (args, needle) in [
@@ -494,10 +519,52 @@ fn an_ippo_run_is_evaluated_exported_and_drawn_by_default() {
     let text = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(
-        text.contains("is an IPPO baseline run: it has no goal-conditioned policy"),
+        text.contains(&format!(
+            "is {article} baseline run: it has no goal-conditioned policy"
+        )),
         "{text}"
     );
     std::fs::remove_dir_all(&dir).ok();
+    std::fs::remove_file(&config_file).ok();
+}
+
+#[test]
+fn an_ippo_run_is_evaluated_exported_and_drawn_by_default() {
+    a_baseline_run_is_evaluated_exported_and_drawn_by_default("ippo", "an IPPO");
+}
+
+/// MAPPO's actor is decentralised (its centralised critic is for training only): it is
+/// exported and played as IPPO's is.
+#[test]
+fn a_mappo_run_is_evaluated_exported_and_drawn_by_default() {
+    a_baseline_run_is_evaluated_exported_and_drawn_by_default("mappo", "a MAPPO");
+}
+
+/// `--algo mappo` with one of ISA's ablations is refused before anything is written.
+#[test]
+fn mappo_with_an_ablation_is_refused() {
+    let dir = scratch("mappo-ablation");
+    let out = isa(
+        &[
+            "train",
+            "--task",
+            "3m",
+            "--algo",
+            "mappo",
+            "--ablation",
+            "no-eq4",
+            "--out",
+            dir.to_str().unwrap(),
+        ],
+        "",
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("the ablation `no-eq4` is one of ISA; the `mappo` baseline has none"),
+        "{err}"
+    );
+    assert!(!dir.join("metrics.csv").exists(), "nothing is written");
 }
 
 /// Two `isa train --out D` at once: the second fails at once, naming the first (its pid),

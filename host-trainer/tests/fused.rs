@@ -116,7 +116,7 @@ fn fused_batch(seqs: &[Seq], n_actions: usize) -> Result<Arc<UpdateBatch>> {
     order.sort_by_key(|s| std::cmp::Reverse(s.actions.len()));
     let inputs: Vec<&[f32]> = order.iter().map(|s| s.inputs.as_slice()).collect();
     let mut data = UpdateBatch::empty(INPUT);
-    data.refill(INPUT, n_actions, CHUNK_SEQUENCES, &inputs)
+    data.refill(INPUT, n_actions, CHUNK_SEQUENCES, &inputs, None)
         .map_err(anyhow::Error::msg)?;
     for (k, s) in order.iter().enumerate() {
         for t in 0..s.actions.len() {
@@ -823,12 +823,98 @@ fn an_update_batch_cuts_its_sequences_into_consecutive_chunks() -> Result<()> {
     // A refused refill leaves no chunk of the batch before it.
     let long: Vec<f32> = vec![0.0; 2 * INPUT];
     let err = data
-        .refill(INPUT, 3, CHUNK_SEQUENCES, &[&long[..INPUT], &long])
+        .refill(INPUT, 3, CHUNK_SEQUENCES, &[&long[..INPUT], &long], None)
         .unwrap_err();
     assert!(err.contains("longer than the one before"), "{err}");
     assert!(data.chunks().is_empty() && data.cells() == 0);
-    let err = data.refill(INPUT, 3, 0, &[&long]).unwrap_err();
+    let err = data.refill(INPUT, 3, 0, &[&long], None).unwrap_err();
     assert!(err.contains("at least 1 sequence"), "{err}");
+    Ok(())
+}
+
+/// A centralised critic's inputs (MAPPO's V(s)) go into the same chunks as the actor's, the
+/// critic's loss reads them (the actor's does not), and inputs that do not match the
+/// sequences are refused.
+#[test]
+fn a_centralised_critic_reads_its_own_chunked_inputs() -> Result<()> {
+    let mut rng = Rng::new(31);
+    let lens: Vec<usize> = (0..CHUNK_SEQUENCES + 3).map(|k| 40 - k).collect();
+    let seqs = sequences_of(&lens, 3, &mut rng);
+    let width = 5;
+    let critic: Vec<Vec<f32>> = lens
+        .iter()
+        .map(|&l| (0..l * width).map(|_| rng.next_f32()).collect())
+        .collect();
+    let inputs: Vec<&[f32]> = seqs.iter().map(|s| s.inputs.as_slice()).collect();
+    let critic_inputs: Vec<&[f32]> = critic.iter().map(Vec::as_slice).collect();
+    let mut data = UpdateBatch::empty(INPUT);
+    let with = Some((width, critic_inputs.as_slice()));
+    data.refill(INPUT, 3, CHUNK_SEQUENCES, &inputs, with)
+        .map_err(anyhow::Error::msg)?;
+    let critic_loss = Loss::Critic { clip: 0.2 };
+    assert_eq!(data.input_of(critic_loss), width);
+    let second = &data.chunks()[1];
+    let own = second.inputs(critic_loss);
+    assert_eq!((own.b, own.t, own.input), (3, 40 - CHUNK_SEQUENCES, width));
+    let actor_loss = Loss::Actor {
+        n_actions: 3,
+        clip: 0.2,
+        ent_coef: 0.0,
+    };
+    assert_eq!(second.inputs(actor_loss).input, INPUT);
+    // A critic of the actor's input width does not fit the batch's critic inputs.
+    let (_varmap, net) = network(1, "critic", 32)?;
+    let work = Arc::new(Mutex::new(Workspace::default()));
+    let data = Arc::new(data);
+    let err = objective(
+        &net.flat_parameters()?,
+        net.dims(),
+        critic_loss,
+        &data,
+        &work,
+        1,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains(&format!("the batch has {width} input features")),
+        "{err}"
+    );
+    let mut data = Arc::try_unwrap(data).unwrap();
+    // The same batch without critic inputs: the critic reads the actor's.
+    let mut plain = data.clone();
+    plain
+        .refill(INPUT, 3, CHUNK_SEQUENCES, &inputs, None)
+        .map_err(anyhow::Error::msg)?;
+    assert_eq!(plain.input_of(critic_loss), INPUT);
+    assert!(plain.chunks().iter().all(|c| c.critic_batch.is_none()));
+    // Critic inputs of one step too few, or one sequence short, are refused.
+    let short: Vec<&[f32]> = critic_inputs
+        .iter()
+        .enumerate()
+        .map(|(k, c)| if k == 4 { &c[width..] } else { *c })
+        .collect();
+    let err = data
+        .refill(INPUT, 3, CHUNK_SEQUENCES, &inputs, Some((width, &short)))
+        .unwrap_err();
+    assert!(
+        err.contains("sequence 4 has 36 steps, its critic inputs 35"),
+        "{err}"
+    );
+    let err = data
+        .refill(
+            INPUT,
+            3,
+            CHUNK_SEQUENCES,
+            &inputs,
+            Some((width, &critic_inputs[1..])),
+        )
+        .unwrap_err();
+    assert!(
+        err.contains("34 sequences of critic inputs for 35"),
+        "{err}"
+    );
+    assert!(data.chunks().is_empty());
     Ok(())
 }
 

@@ -276,6 +276,7 @@ fn fuzz_the_configuration_loader() {
         "goal_init",
         "special_bonus",
         "ippo",
+        "mappo",
         "isa",
         "no-eq4",
     ]);

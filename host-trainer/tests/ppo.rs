@@ -157,6 +157,7 @@ fn clipped_losses() -> Result<()> {
 fn sequence(reward: f32) -> host_trainer::ppo::Sequence {
     host_trainer::ppo::Sequence {
         inputs: vec![0.5; 3 * 4],
+        critic_inputs: Vec::new(),
         actions: vec![0, 1, 2],
         avail: vec![1.0; 3 * 3],
         log_probs: vec![-(3.0f32).ln(); 3],
@@ -209,18 +210,18 @@ fn a_nan_in_the_loss_stops_the_update() -> Result<()> {
     Ok(())
 }
 
-/// Updates on 1, 2 and 3 threads leave the same weights, optimiser state and statistics, bit
-/// for bit, on a batch of several chunks.
-#[test]
-fn an_update_gives_the_same_bits_on_any_number_of_threads() -> Result<()> {
-    use host_trainer::ppo::Learner;
-    let mut rng = isa_core::rng::Rng::new(3);
-    // 80 sequences of ragged lengths: three chunks.
-    let seqs: Vec<host_trainer::ppo::Sequence> = (0..80)
+/// 80 sequences of ragged lengths (three chunks of 32) of 4 inputs and 3 actions; with
+/// `critic` inputs of that many features each (a centralised critic's).
+fn ragged_sequences(
+    critic: usize,
+    rng: &mut isa_core::rng::Rng,
+) -> Vec<host_trainer::ppo::Sequence> {
+    (0..80)
         .map(|k| {
             let len = 1 + (k * 7) % 11;
             host_trainer::ppo::Sequence {
                 inputs: (0..len * 4).map(|_| rng.next_f32() - 0.5).collect(),
+                critic_inputs: (0..len * critic).map(|_| rng.next_f32() - 0.5).collect(),
                 actions: (0..len).map(|_| rng.below(3)).collect(),
                 avail: vec![1.0; len * 3],
                 log_probs: vec![-(3.0f32).ln(); len],
@@ -232,45 +233,121 @@ fn an_update_gives_the_same_bits_on_any_number_of_threads() -> Result<()> {
                 terminal: k % 3 == 0,
             }
         })
-        .collect();
+        .collect()
+}
+
+/// A learner of 4 inputs, hidden 8 and 3 actions, seed 0; its critic centralised on `critic`
+/// inputs of its own (0: the actor's).
+fn learner(critic: usize) -> Result<host_trainer::ppo::Learner> {
+    use host_trainer::ppo::Learner;
+    let rng = &mut isa_core::rng::Rng::new(0);
+    Ok(match critic {
+        0 => Learner::new(4, 8, 3, 1e-2, 1e-5, rng)?,
+        w => Learner::centralised(4, w, 8, 3, 1e-2, 1e-5, rng)?,
+    })
+}
+
+/// Every parameter's bits, actor then critic, in name order.
+fn parameter_bits(learner: &host_trainer::ppo::Learner) -> Result<Vec<u32>> {
+    let mut bits = Vec::new();
+    for vars in [&learner.actor_vars, &learner.critic_vars] {
+        let data = vars.data().lock().unwrap();
+        let mut names: Vec<&String> = data.keys().collect();
+        names.sort();
+        for name in names {
+            let v = data[name].as_tensor().flatten_all()?.to_vec1::<f32>()?;
+            bits.extend(v.iter().map(|x| x.to_bits()));
+        }
+    }
+    Ok(bits)
+}
+
+fn stat_bits(s: &host_trainer::ppo::UpdateStats) -> [u32; 5] {
+    [
+        s.policy_loss,
+        s.value_loss,
+        s.entropy,
+        s.approx_kl,
+        s.clipfrac,
+    ]
+    .map(f32::to_bits)
+}
+
+/// Updates on 1, 2 and 3 threads leave the same weights, optimiser state and statistics, bit
+/// for bit, on a batch of several chunks; with a critic on inputs of `critic` features of its
+/// own (0: the actor's).
+fn same_bits_on_any_number_of_threads(critic: usize) -> Result<()> {
+    let seqs = ragged_sequences(critic, &mut isa_core::rng::Rng::new(3));
     let mut outcomes = Vec::new();
     for threads in [1, 2, 3] {
-        let mut learner = Learner::new(4, 8, 3, 1e-2, 1e-5, &mut isa_core::rng::Rng::new(0))?;
+        let mut learner = learner(critic)?;
         let p = host_trainer::ppo::PpoParams {
             threads,
             ..params()
         };
         let mut stats = Vec::new();
         for _ in 0..2 {
-            let s = learner.update(&seqs, &p)?;
-            stats.push(
-                [
-                    s.policy_loss,
-                    s.value_loss,
-                    s.entropy,
-                    s.approx_kl,
-                    s.clipfrac,
-                ]
-                .map(f32::to_bits),
-            );
+            stats.push(stat_bits(&learner.update(&seqs, &p)?));
         }
-        let mut bits = Vec::new();
-        for vars in [&learner.actor_vars, &learner.critic_vars] {
-            let data = vars.data().lock().unwrap();
-            let mut names: Vec<&String> = data.keys().collect();
-            names.sort();
-            for name in names {
-                let v = data[name].as_tensor().flatten_all()?.to_vec1::<f32>()?;
-                bits.extend(v.iter().map(|x| x.to_bits()));
-            }
-        }
-        outcomes.push((threads, stats, bits));
+        outcomes.push((threads, stats, parameter_bits(&learner)?));
     }
     let (_, stats, bits) = &outcomes[0];
     for (threads, s, b) in &outcomes[1..] {
         assert_eq!(s, stats, "{threads} threads: other statistics than 1");
         assert!(b == bits, "{threads} threads: other weights than 1");
     }
+    Ok(())
+}
+
+#[test]
+fn an_update_gives_the_same_bits_on_any_number_of_threads() -> Result<()> {
+    same_bits_on_any_number_of_threads(0)
+}
+
+#[test]
+fn a_centralised_critics_update_gives_the_same_bits_on_any_number_of_threads() -> Result<()> {
+    same_bits_on_any_number_of_threads(6)
+}
+
+/// A centralised critic (MAPPO's) trains on each sequence's `critic_inputs` and the actor on
+/// its `inputs`: other critic inputs change the value loss and the critic's weights but
+/// leave the actor's losses and weights bit for bit (the advantages come from the stored
+/// values, not from the critic being trained); sequences whose critic inputs do not fit
+/// the critic are refused.
+#[test]
+fn a_centralised_critic_reads_its_own_inputs_and_the_actor_its_own() -> Result<()> {
+    let seqs = ragged_sequences(6, &mut isa_core::rng::Rng::new(3));
+    let mut other = seqs.clone();
+    let mut rng = isa_core::rng::Rng::new(11);
+    for s in &mut other {
+        s.critic_inputs.iter_mut().for_each(|x| *x = rng.next_f32());
+    }
+    let (mut a, mut b) = (learner(6)?, learner(6)?);
+    assert_eq!(a.critic_input(), Some(6));
+    assert_eq!(learner(0)?.critic_input(), None);
+    let (sa, sb) = (a.update(&seqs, &params())?, b.update(&other, &params())?);
+    assert_eq!(sa.policy_loss.to_bits(), sb.policy_loss.to_bits());
+    assert_eq!(sa.entropy.to_bits(), sb.entropy.to_bits());
+    assert_ne!(sa.value_loss, sb.value_loss);
+    let actor = |l: &host_trainer::ppo::Learner| -> Result<Vec<u32>> {
+        let n = l.actor_vars.all_vars().iter().map(|v| v.elem_count()).sum();
+        Ok(parameter_bits(l)?[..n].to_vec())
+    };
+    assert!(
+        actor(&a)? == actor(&b)?,
+        "the actor does not read the critic's inputs"
+    );
+    assert!(parameter_bits(&a)? != parameter_bits(&b)?);
+    // Critic inputs missing, or of the actor's width, are refused.
+    let mut wrong = seqs.clone();
+    wrong[5].critic_inputs.clear();
+    let err = a.update(&wrong, &params()).unwrap_err().to_string();
+    assert!(err.contains("sequence 5 has inconsistent lengths"), "{err}");
+    let err = learner(0)?
+        .update(&seqs, &params())
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("inconsistent lengths"), "{err}");
     Ok(())
 }
 

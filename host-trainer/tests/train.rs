@@ -137,9 +137,13 @@ fn bench_times_a_rollout_batch_and_an_update() {
 }
 
 #[test]
-fn the_ippo_baseline_and_the_unscoped_ablation_skip_the_scope_phase() {
+fn the_baselines_and_the_unscoped_ablation_skip_the_scope_phase() {
     use host_trainer::config::{Ablation, Algo};
-    for (algo, ablation) in [(Algo::Ippo, Ablation::None), (Algo::Isa, Ablation::NoScope)] {
+    for (algo, ablation) in [
+        (Algo::Ippo, Ablation::None),
+        (Algo::Mappo, Ablation::None),
+        (Algo::Isa, Ablation::NoScope),
+    ] {
         let dir = std::env::temp_dir().join(format!(
             "isa-train-{}-{}-{}",
             algo.name(),
@@ -180,7 +184,7 @@ fn the_ippo_baseline_and_the_unscoped_ablation_skip_the_scope_phase() {
             first.starts_with("0,"),
             "the first test is at step 0: {first}"
         );
-        if algo == Algo::Ippo {
+        if algo.is_baseline() {
             assert!(
                 csv.lines()
                     .skip(1)
@@ -191,7 +195,23 @@ fn the_ippo_baseline_and_the_unscoped_ablation_skip_the_scope_phase() {
             let err = host_trainer::export::policy_path(&dir, host_trainer::export::Which::Goal)
                 .unwrap_err()
                 .to_string();
-            assert!(err.contains("IPPO baseline run"), "{err}");
+            let name = algo.name().to_uppercase();
+            assert!(err.contains(&format!(" {name} baseline run")), "{err}");
+            // MAPPO's critic reads the global state, the agent's observation and its id,
+            // IPPO's the actor's input (the observation, the previous action and the id).
+            let explore = dir.join(host_trainer::train::EXPLORE_POLICY);
+            let saved =
+                candle_core::safetensors::load(&explore, &candle_core::Device::Cpu).unwrap();
+            let critic = saved["critic.fc.weight"].dims()[1];
+            let actor = saved["actor.fc.weight"].dims()[1];
+            let env = host_trainer::task::make_task(TaskId::Navigation, Some(2)).unwrap();
+            let obs = isa_core::env::MultiAgentEnv::obs_dim(&env);
+            let central = if algo == Algo::Mappo {
+                dims + obs + 2
+            } else {
+                actor
+            };
+            assert_eq!(critic, central, "{}", algo.name());
         } else {
             assert!(csv
                 .lines()
@@ -206,12 +226,19 @@ fn the_ippo_baseline_and_the_unscoped_ablation_skip_the_scope_phase() {
 }
 
 #[test]
-fn an_ablation_of_the_baseline_is_refused() {
-    let mut config = tiny(TaskId::Navigation, 2, 900);
-    config.algo = host_trainer::config::Algo::Ippo;
-    config.ablation = host_trainer::config::Ablation::NoEq4;
-    let err = config.validate().unwrap_err().to_string();
-    assert!(err.contains("`no-eq4` is one of ISA"), "{err}");
+fn an_ablation_of_a_baseline_is_refused() {
+    use host_trainer::config::{Ablation, Algo};
+    for algo in [Algo::Ippo, Algo::Mappo] {
+        let mut config = tiny(TaskId::Navigation, 2, 900);
+        config.algo = algo;
+        config.ablation = Ablation::NoEq4;
+        let err = config.validate().unwrap_err().to_string();
+        let want = format!(
+            "`no-eq4` is one of ISA; the `{}` baseline has none",
+            algo.name()
+        );
+        assert!(err.contains(&want), "{err}");
+    }
 }
 
 #[test]
@@ -299,7 +326,18 @@ fn every_builtin_task_trains() {
 /// bit on 1, 2 and 3 update threads, with update batches of several chunks.
 #[test]
 fn a_run_is_the_same_on_any_number_of_update_threads() {
+    same_on_any_number_of_update_threads(host_trainer::config::Algo::Isa);
+}
+
+/// The same of a MAPPO run: its centralised critic's inputs are chunked as the actor's.
+#[test]
+fn a_mappo_run_is_the_same_on_any_number_of_update_threads() {
+    same_on_any_number_of_update_threads(host_trainer::config::Algo::Mappo);
+}
+
+fn same_on_any_number_of_update_threads(algo: host_trainer::config::Algo) {
     let mut cfg = tiny(TaskId::Navigation, 4, 1_500);
+    cfg.algo = algo;
     // 24 episodes of 4 agents: 96 sequences, three chunks of the update's partition.
     cfg.buffer_episodes = 24;
     cfg.episodes_per_update = 8;
@@ -309,7 +347,8 @@ fn a_run_is_the_same_on_any_number_of_update_threads() {
     let mut seen: Vec<Outputs> = Vec::new();
     for threads in [1, 2, 3] {
         let dir = std::env::temp_dir().join(format!(
-            "isa-train-threads-{threads}-{}",
+            "isa-train-threads-{}-{threads}-{}",
+            algo.name(),
             std::process::id()
         ));
         let opts = TrainOptions {

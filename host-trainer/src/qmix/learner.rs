@@ -368,6 +368,7 @@ mod tests {
             n_agents: 2,
             n_actions: 2,
             obs_dim: 1,
+            state_dim: 2,
             goal_len: 0,
         };
         let params = LearnerParams {

@@ -230,6 +230,7 @@ impl Tensors {
         for q in seqs {
             lens.push(q.len() as u64);
             s.inputs.extend_from_slice(&q.inputs);
+            s.critic_inputs.extend_from_slice(&q.critic_inputs);
             s.actions.extend_from_slice(&q.actions);
             s.avail.extend_from_slice(&q.avail);
             s.log_probs.extend_from_slice(&q.log_probs);
@@ -240,6 +241,10 @@ impl Tensors {
         }
         self.u64_flat(format!("{prefix}.len"), &lens);
         self.f32_flat(format!("{prefix}.inputs"), &s.inputs);
+        // Only a centralised critic's (MAPPO): the other runs' checkpoints are as they were.
+        if !s.critic_inputs.is_empty() {
+            self.f32_flat(format!("{prefix}.critic_inputs"), &s.critic_inputs);
+        }
         self.u32_flat(format!("{prefix}.actions"), &s.actions);
         self.f32_flat(format!("{prefix}.avail"), &s.avail);
         self.f32_flat(format!("{prefix}.log_probs"), &s.log_probs);
@@ -327,12 +332,13 @@ impl<'d> Reader<'d> {
             .map(|c| u64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
             .collect())
     }
-    /// `count` sequences of `input` features and `n_actions` actions, stored under `prefix`.
+    /// `count` sequences of `input` features, `critic_input` features of a centralised
+    /// critic's inputs (0: none) and `n_actions` actions, stored under `prefix`.
     pub(super) fn sequences(
         &self,
         prefix: &str,
         count: usize,
-        input: usize,
+        (input, critic_input): (usize, usize),
         n_actions: usize,
     ) -> Result<Vec<Sequence>> {
         let lens = self.u64_flat(&format!("{prefix}.len"))?;
@@ -343,10 +349,16 @@ impl<'d> Reader<'d> {
         let actions = self.u32_flat(&format!("{prefix}.actions"))?;
         let terminal = self.view(&format!("{prefix}.terminal"), Dtype::U8)?.data();
         let total: usize = lens.iter().map(|&l| l as usize).sum();
+        // Written only when there are some (see `Tensors::sequences`).
+        let critic_inputs = match critic_input * total {
+            0 => Vec::new(),
+            _ => get("critic_inputs")?,
+        };
         if lens.len() != count
             || bootstrap.len() != count
             || terminal.len() != count
             || inputs.len() != total * input
+            || critic_inputs.len() != total * critic_input
             || avail.len() != total * n_actions
             || [actions.len(), log_probs.len(), values.len(), rewards.len()] != [total; 4]
         {
@@ -358,6 +370,7 @@ impl<'d> Reader<'d> {
             let r = at..at + len as usize;
             out.push(Sequence {
                 inputs: inputs[r.start * input..r.end * input].to_vec(),
+                critic_inputs: critic_inputs[r.start * critic_input..r.end * critic_input].to_vec(),
                 actions: actions[r.clone()].to_vec(),
                 avail: avail[r.start * n_actions..r.end * n_actions].to_vec(),
                 log_probs: log_probs[r.clone()].to_vec(),

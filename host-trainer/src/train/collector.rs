@@ -136,7 +136,9 @@ impl Collector {
     }
 
     /// Every agent's input, action, log-probability and value in every environment at once
-    /// (the actor and critic step, their recurrent states carried forward, detached).
+    /// (the actor and critic step, their recurrent states carried forward, detached). A
+    /// centralised critic (MAPPO) steps on every agent's `[s, obs_i, onehot(i, N)]` instead of
+    /// its actor input.
     fn act(&mut self, trainee: &Trainee, features: &Features, rng: &mut Rng) -> Result<Acted> {
         let (rows, n_actions) = (self.rows, self.n_actions);
         let width = features.width(trainee.with_goal);
@@ -145,9 +147,17 @@ impl Collector {
         for s in &self.slots {
             features.write_env(&s.env, &s.prev, s.goals(), &mut x, Some(&mut avail))?;
         }
-        let xt = Tensor::from_slice(&x, (rows, width), trainee.learner.device())?;
+        let critic_x = self.critic_inputs(trainee, features, 0..self.slots.len())?;
+        let dev = trainee.learner.device();
+        let xt = Tensor::from_slice(&x, (rows, width), dev)?;
         let (logits, h_a) = trainee.learner.actor.step(&xt, &self.h_actor)?;
-        let (values, h_c) = trainee.learner.critic.step(&xt, &self.h_critic)?;
+        let (values, h_c) = match trainee.learner.critic_input() {
+            Some(cw) => {
+                let xc = Tensor::from_slice(&critic_x, (rows, cw), dev)?;
+                trainee.learner.critic.step(&xc, &self.h_critic)?
+            }
+            None => trainee.learner.critic.step(&xt, &self.h_critic)?,
+        };
         // Stored denormalised: an episode is trained on in several updates, and the value
         // statistics move between them.
         let vn = trainee.learner.value_norm;
@@ -165,12 +175,31 @@ impl Collector {
         self.h_critic = h_c.detach();
         Ok(Acted {
             x,
+            critic_x,
             avail,
             width,
             values,
             actions,
             log_probs,
         })
+    }
+
+    /// A centralised critic's inputs (`[s, obs_i, onehot(i, N)]` of every agent) of the
+    /// environments `envs`, environment-major; empty when `trainee`'s critic reads the actor's
+    /// input.
+    fn critic_inputs(
+        &self,
+        trainee: &Trainee,
+        features: &Features,
+        envs: impl IntoIterator<Item = usize>,
+    ) -> Result<Vec<f32>> {
+        let mut xc = Vec::new();
+        if trainee.learner.critic_input().is_some() {
+            for e in envs {
+                features.write_central_inputs(&self.slots[e].env, &mut xc)?;
+            }
+        }
+        Ok(xc)
     }
 
     /// Steps every environment with `acted`'s actions, rewards its agents (`isa`), appends
@@ -184,6 +213,7 @@ impl Collector {
         train_success: &mut Rolling,
     ) -> Result<(usize, Vec<usize>)> {
         let (n, n_actions, width) = (self.n, self.n_actions, acted.width);
+        let cw = acted.critic_x.len() / self.rows;
         let mut taken = 0;
         let mut timeouts: Vec<usize> = Vec::new();
         for (e, s) in self.slots.iter_mut().enumerate() {
@@ -213,6 +243,8 @@ impl Collector {
                 let seq = &mut s.seqs[i];
                 seq.inputs
                     .extend_from_slice(&acted.x[r * width..(r + 1) * width]);
+                seq.critic_inputs
+                    .extend_from_slice(&acted.critic_x[r * cw..(r + 1) * cw]);
                 seq.actions.push(a as u32);
                 seq.avail
                     .extend_from_slice(&acted.avail[r * n_actions..(r + 1) * n_actions]);
@@ -248,11 +280,20 @@ impl Collector {
         width: usize,
     ) -> Result<()> {
         let n = self.n;
-        let mut xb = Vec::new();
-        for &e in timeouts {
-            let s = &self.slots[e];
-            features.write_env(&s.env, &s.prev, s.goals(), &mut xb, None)?;
-        }
+        let (xb, width) = match trainee.learner.critic_input() {
+            Some(cw) => (
+                self.critic_inputs(trainee, features, timeouts.iter().copied())?,
+                cw,
+            ),
+            None => {
+                let mut xb = Vec::new();
+                for &e in timeouts {
+                    let s = &self.slots[e];
+                    features.write_env(&s.env, &s.prev, s.goals(), &mut xb, None)?;
+                }
+                (xb, width)
+            }
+        };
         let idx: Vec<u32> = timeouts
             .iter()
             .flat_map(|&e| (0..n).map(move |i| (e * n + i) as u32))
@@ -312,6 +353,8 @@ impl Collector {
 struct Acted {
     /// The network inputs, `width` values a row.
     x: Vec<f32>,
+    /// A centralised critic's inputs, the same rows (empty without one).
+    critic_x: Vec<f32>,
     /// The action availabilities, 0/1, `n_actions` a row.
     avail: Vec<f32>,
     /// Values of one row's input.
@@ -501,8 +544,14 @@ impl Collector {
             );
         }
         let shape = learner.actor.shape();
+        let critic_input = learner.critic_input().unwrap_or(0);
         let mut seqs = r
-            .sequences("inflight", self.slots.len() * n, shape.input, shape.output)?
+            .sequences(
+                "inflight",
+                self.slots.len() * n,
+                (shape.input, critic_input),
+                shape.output,
+            )?
             .into_iter();
         let mut state = vec![0.0f32; self.state.len()];
         for (e, (slot, rec)) in self.slots.iter_mut().zip(records).enumerate() {
@@ -581,4 +630,97 @@ pub(super) struct SlotRecord {
     /// The episode's reset seed (the grid tasks ignore it; a skirmish shuffles by it).
     #[serde(default)]
     seed: u64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Algo;
+    use crate::input::agent_input;
+    use crate::scope;
+
+    /// A MAPPO rollout on 3m: every in-flight step's critic input is `[s_t, obs_i,
+    /// onehot(i, 3)]`, `s_t` and `obs_i` the global state and agent i's observation of the
+    /// environment replayed from its reset seed through the recorded actions (what the agents
+    /// acted on, before the step), its actor input IPPO's `[obs_i, onehot(prev), onehot(i)]`,
+    /// and each stored value the critic's on those critic inputs from a zero hidden state,
+    /// denormalised.
+    #[test]
+    fn a_central_critic_steps_on_the_state_the_observation_and_the_agent_id() {
+        let task = TaskId::M3;
+        let cfg = TrainConfig {
+            algo: Algo::Mappo,
+            hidden: 8,
+            num_envs: 3,
+            ..TrainConfig::preset(task)
+        };
+        let env = make_task(task, None).unwrap();
+        let (n, n_actions, state_dim) = (env.n_agents(), env.n_actions(), env.state_dim());
+        let obs_dim = env.obs_dim();
+        let scope_cfg = cfg.scope_config(task, n, 0);
+        let report = scope::unscoped(&scope_cfg, state_dim, n_actions).unwrap();
+        let features = Features::new(&env, report.scopes.goal_len());
+        let mut rng = Rng::new(7);
+        let mut trainee = Trainee::new(&features, &cfg, false, &mut rng).unwrap();
+        assert_eq!((state_dim, obs_dim), (48, 30), "3m's state and observation");
+        assert_eq!(
+            trainee.learner.critic_input(),
+            Some(state_dim + obs_dim + n)
+        );
+        let mut isa = Isa::new(&cfg, &report.scopes, state_dim, n).unwrap();
+        let mut c = Collector::new(task, n, n_actions, cfg.num_envs, &trainee, &mut rng).unwrap();
+        let (mut time, mut success) = (TimeShares::default(), Rolling::default());
+        let steps = 5;
+        for _ in 0..steps {
+            c.step(
+                &mut trainee,
+                &mut isa,
+                &features,
+                Phase::Team,
+                &mut rng,
+                &mut time,
+                &mut success,
+            )
+            .unwrap();
+        }
+        assert!(trainee.episodes.is_empty(), "no 3m episode ends in 5 steps");
+        let (cw, width) = (state_dim + obs_dim + n, features.width(false));
+        let vn = trainee.learner.value_norm;
+        for slot in &c.slots {
+            let mut replay = make_task(task, None).unwrap();
+            replay.reset(slot.seed);
+            let mut prev = vec![None; n];
+            let mut h = trainee.learner.critic.zero_hidden(n).unwrap();
+            for t in 0..steps {
+                let mut state = vec![0.0; state_dim];
+                replay.write_state(&mut state).unwrap();
+                let mut want = Vec::new();
+                for (i, seq) in slot.seqs.iter().enumerate() {
+                    assert_eq!(seq.critic_inputs.len(), steps * cw);
+                    let got = &seq.critic_inputs[t * cw..(t + 1) * cw];
+                    assert_eq!(&got[..state_dim], state.as_slice(), "step {t} agent {i}");
+                    let mut obs = vec![0.0; obs_dim];
+                    replay.write_obs(i, &mut obs).unwrap();
+                    let (own, id) = got[state_dim..].split_at(obs_dim);
+                    assert_eq!(own, obs.as_slice(), "step {t} agent {i}");
+                    let one_hot: Vec<f32> = (0..n).map(|j| (j == i) as u8 as f32).collect();
+                    assert_eq!(id, one_hot.as_slice(), "step {t} agent {i}");
+                    let mut actor = Vec::new();
+                    agent_input(&replay, i, prev[i], None, &mut actor).unwrap();
+                    assert_eq!(&seq.inputs[t * width..(t + 1) * width], actor.as_slice());
+                    want.extend_from_slice(got);
+                }
+                let x = Tensor::from_vec(want, (n, cw), trainee.learner.device()).unwrap();
+                let (v, h_new) = trainee.learner.critic.step(&x, &h).unwrap();
+                h = h_new;
+                let v = v.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+                for (i, seq) in slot.seqs.iter().enumerate() {
+                    assert_eq!(seq.values[t].to_bits(), vn.denormalize(v[i]).to_bits());
+                }
+                let acts: Vec<u8> = slot.seqs.iter().map(|s| s.actions[t] as u8).collect();
+                replay.step(&acts).unwrap();
+                prev = acts.into_iter().map(Some).collect();
+            }
+        }
+    }
 }

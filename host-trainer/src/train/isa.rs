@@ -89,7 +89,8 @@ impl<'a> Isa<'a> {
         out: &mut [f32],
     ) -> Result<()> {
         match (self.cfg.algo, goal) {
-            (Algo::Ippo, _) => {
+            // The baselines: every agent's reward is the team's (MAPPO's shared reward).
+            (Algo::Ippo | Algo::Mappo, _) => {
                 out.fill(team);
                 Ok(())
             }
@@ -393,6 +394,8 @@ mod tests {
         // IPPO: the team reward alone, whatever the phase.
         assert_eq!(rewards(Algo::Ippo, Ablation::None, true), [0.25, 0.25]);
         assert_eq!(rewards(Algo::Ippo, Ablation::None, false), [0.25, 0.25]);
+        assert_eq!(rewards(Algo::Mappo, Ablation::None, true), [0.25, 0.25]);
+        assert_eq!(rewards(Algo::Mappo, Ablation::None, false), [0.25, 0.25]);
     }
 
     #[test]

@@ -23,22 +23,24 @@ pub(super) struct Trainee {
 }
 
 impl Trainee {
-    /// A fresh learner for the exploration policy, or (`with_goal`) the goal-conditioned one.
+    /// A fresh learner for the exploration policy, or (`with_goal`) the goal-conditioned one;
+    /// its critic centralised (on [`Features::central_width`] inputs) for MAPPO.
     pub(super) fn new(
         features: &Features,
         cfg: &TrainConfig,
         with_goal: bool,
         rng: &mut Rng,
     ) -> Result<Self> {
+        let (input, lr, eps) = (features.width(with_goal), cfg.learning_rate, cfg.adam_eps);
+        let (hidden, n_actions) = (cfg.hidden, features.n_actions);
+        let learner = if cfg.algo.central_critic() {
+            let critic_input = features.central_width();
+            Learner::centralised(input, critic_input, hidden, n_actions, lr, eps, rng)?
+        } else {
+            Learner::new(input, hidden, n_actions, lr, eps, rng)?
+        };
         Ok(Trainee {
-            learner: Learner::new(
-                features.width(with_goal),
-                cfg.hidden,
-                features.n_actions,
-                cfg.learning_rate,
-                cfg.adam_eps,
-                rng,
-            )?,
+            learner,
             with_goal,
             episodes: VecDeque::new(),
             new_episodes: 0,
@@ -170,7 +172,8 @@ impl Trainee {
         }
         learner.value_norm = rec.value_norm.into();
         let n = features.n_agents;
-        let seqs = r.sequences("episodes", rec.episodes * n, shape.input, shape.output)?;
+        let widths = (shape.input, trainee.learner.critic_input().unwrap_or(0));
+        let seqs = r.sequences("episodes", rec.episodes * n, widths, shape.output)?;
         trainee.episodes = seqs.chunks(n.max(1)).map(|c| c.to_vec()).collect();
         trainee.new_episodes = rec.new_episodes;
         trainee.last = rec.last.into();
