@@ -60,7 +60,7 @@ pub struct ReportOptions {
 pub struct RunRecord {
     /// Its task (its folder's).
     pub task: TaskId,
-    /// Its method (its folder's: `isa`, `ippo`, `isa-no-eq4`, ...).
+    /// Its method (its folder's: `isa`, `ippo`, `mappo`, `isa-no-eq4`, ...).
     pub method: String,
     /// Its seed.
     pub seed: u64,

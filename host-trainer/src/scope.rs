@@ -389,10 +389,10 @@ pub fn analyse(data: &TeamData, cfg: &ScopeConfig) -> Result<ScopeReport> {
     })
 }
 
-/// The report of the "w/o influence scope" ablation and of the IPPO baseline: nothing
-/// measured, every action of every agent in the scope of every dimension (so D^c is the whole
-/// state, every D^(i-c) is empty and every action touches D^c). No env step is taken; the
-/// score tables and transition counts are empty.
+/// The report of the "w/o influence scope" ablation and of the IPPO and MAPPO baselines:
+/// nothing measured, every action of every agent in the scope of every dimension (so D^c is
+/// the whole state, every D^(i-c) is empty and every action touches D^c). No env step is
+/// taken; the score tables and transition counts are empty.
 pub fn unscoped(cfg: &ScopeConfig, state_dims: usize, n_actions: usize) -> Result<ScopeReport> {
     let n = cfg.agents;
     let every = vec![1.0f32; n * n_actions * state_dims];

@@ -121,7 +121,7 @@ pub fn train_with(opts: &TrainOptions, ck: &Checkpoints) -> Result<Summary> {
     });
     let bar = progress_bar(opts);
 
-    // ---- A) influence scope (none for IPPO and the w/o-scope ablation) --------------------
+    // ---- A) influence scope (none for the baselines and the w/o-scope ablation) ------------
     bar.set_prefix(Phase::Scope.name());
     let t_scope = Instant::now();
     let report = influence_scope(opts)?;
@@ -156,8 +156,8 @@ pub fn train_with(opts: &TrainOptions, ck: &Checkpoints) -> Result<Summary> {
     run.finish(outcome)
 }
 
-/// Phase A: the influence scopes measured from the seed, or (IPPO, "w/o influence scope")
-/// every dimension for every agent; refused when it leaves nothing of the budget.
+/// Phase A: the influence scopes measured from the seed, or (IPPO, MAPPO, "w/o influence
+/// scope") every dimension for every agent; refused when it leaves nothing of the budget.
 fn influence_scope(opts: &TrainOptions) -> Result<ScopeReport> {
     let cfg = &opts.config;
     let mut env = make_task(opts.task, Some(cfg.agents))?;

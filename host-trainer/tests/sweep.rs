@@ -384,3 +384,58 @@ fn a_missing_or_failing_sbatch_is_a_clear_error() {
         text(&o)
     );
 }
+
+/// A sweep of the baselines (`algos = ["ippo", "mappo"]`) on 3m: each trains into
+/// `3m/{algo}/seed-0` with its algorithm, `isa report` gives each method its row, and `isa
+/// plot` draws the MAPPO group.
+#[test]
+fn a_sweep_of_mappo_is_reported_and_plotted() {
+    let text_of = SWEEP
+        .replace(
+            "tasks = [\"navigation\"]",
+            "tasks = [\"3m\"]\nalgos = [\"ippo\", \"mappo\"]",
+        )
+        .replace("seeds = [0, 1]", "seeds = [0]")
+        .replace("steps = 1500", "steps = 600")
+        .replace("agents = 2\n", "");
+    let (d, file) = with_sweep("mappo", &text_of);
+    let out = d.join("out");
+    let o = isa(
+        &[
+            "sweep",
+            s(&file),
+            "--local",
+            "--out",
+            s(&out),
+            "--no-progress",
+        ],
+        None,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    for algo in ["ippo", "mappo"] {
+        let cfg = fs::read_to_string(out.join(format!("3m/{algo}/seed-0/config.toml"))).unwrap();
+        assert!(cfg.contains(&format!("algo = \"{algo}\"")), "{cfg}");
+    }
+    let o = isa(
+        &["report", s(&out), "--reps", "200", "--curve-reps", "50"],
+        None,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let md = fs::read_to_string(out.join("report/report.md")).unwrap();
+    for method in ["| ippo | 600 | 1 of 1 |", "| mappo | 600 | 1 of 1 |"] {
+        assert!(md.contains(method), "{md}");
+    }
+    assert!(md.contains("| 3m | mappo | 1 |"), "{md}");
+    assert!(
+        md.contains("| ippo | mappo | "),
+        "the probability of improvement: {md}"
+    );
+    let picture = d.join("mappo.png");
+    let o = isa(
+        &["plot", s(&out.join("3m/mappo")), "--out", s(&picture)],
+        None,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("| mappo |"), "{}", text(&o));
+    assert!(picture.exists());
+}

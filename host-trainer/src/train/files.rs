@@ -18,7 +18,7 @@ use isa_core::task::TaskId;
 pub const EXPLORE_POLICY: &str = "explore.safetensors";
 /// The goal-conditioned policy's networks, written at the end of the run.
 pub const GOAL_POLICY: &str = "goal.safetensors";
-/// The exploration (or IPPO) policy's networks as they were at its best greedy test,
+/// The exploration (or IPPO or MAPPO) policy's networks as they were at its best greedy test,
 /// rewritten at each test that beats the best before it.
 pub const EXPLORE_BEST_POLICY: &str = "explore-best.safetensors";
 /// The goal-conditioned policy's networks as they were at its best greedy test.

@@ -74,9 +74,9 @@ impl<'a> Isa<'a> {
     }
 
     /// Each agent's training reward for the step `state` -> `next_state` under joint `actions`
-    /// with team reward `team` (`success`: the step ended the episode in success): the IPPO
-    /// baseline's team reward, else ISA's Equation (4) credit when the episode has a goal and
-    /// its Equation (5) bonus when it has none.
+    /// with team reward `team` (`success`: the step ended the episode in success): the
+    /// baselines' (IPPO's, MAPPO's) team reward, else ISA's Equation (4) credit when the
+    /// episode has a goal and its Equation (5) bonus when it has none.
     #[allow(clippy::too_many_arguments)]
     pub(super) fn rewards(
         &mut self,

@@ -12,7 +12,7 @@ pub enum Phase {
     Explore,
     /// C: goal-conditioned learning.
     Goal,
-    /// The IPPO baseline's only phase: learning on the team reward alone.
+    /// The baselines' (IPPO's, MAPPO's) only phase: learning on the team reward alone.
     Team,
 }
 

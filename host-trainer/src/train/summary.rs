@@ -36,7 +36,7 @@ pub struct Summary {
     /// Env step at which it first reached 0.9, if it did.
     pub first_step_at_0_9: Option<usize>,
     /// Env step at which the goal-conditioned phase (C) started: the goal buffer first held
-    /// `goals_to_start` success states (none for IPPO, or when no episode succeeded). The
+    /// `goals_to_start` success states (none for IPPO and MAPPO, or when no episode succeeded). The
     /// steps before it are exploration (phase A and B), those after it the goal-conditioned
     /// policy's.
     pub goal_phase_step: Option<usize>,
@@ -46,7 +46,7 @@ pub struct Summary {
     pub wall_seconds: f64,
     /// Where it went.
     pub time: TimeShares,
-    /// The exploration (or IPPO) policy's best greedy test (its networks then:
+    /// The exploration (or IPPO or MAPPO) policy's best greedy test (its networks then:
     /// [`EXPLORE_BEST_POLICY`]).
     pub best_explore: Option<BestTest>,
     /// The goal-conditioned policy's best greedy test ([`GOAL_BEST_POLICY`]).
