@@ -34,6 +34,9 @@ pub enum Algo {
     /// state (the environment's state, the agent's observation and its one-hot id); the
     /// actor is IPPO's, decentralised.
     Mappo,
+    /// The QMIX baseline as pymarl2 runs it ([`crate::qmix`]): on the team reward alone, no
+    /// scope phase, no goals; its own keys are the `[qmix]` table.
+    Qmix,
 }
 
 /// The ablations of ISA (the spec's section 6, the paper's Fig. 4c).
@@ -62,14 +65,15 @@ impl Algo {
             Algo::Isa => "isa",
             Algo::Ippo => "ippo",
             Algo::Mappo => "mappo",
+            Algo::Qmix => "qmix",
         }
     }
 
-    /// Whether the algorithm is a baseline of the PPO learner on the team reward alone (IPPO,
-    /// MAPPO): no scope phase, no goals, one policy (phase `team`, stored as the exploration
-    /// policy's file).
+    /// Whether the algorithm is a baseline on the team reward alone (IPPO, MAPPO, QMIX): no
+    /// scope phase, no goals, one policy (phase `team`, stored as the exploration policy's
+    /// file).
     pub fn is_baseline(self) -> bool {
-        matches!(self, Algo::Ippo | Algo::Mappo)
+        matches!(self, Algo::Ippo | Algo::Mappo | Algo::Qmix)
     }
 
     /// Whether the critic is centralised: V(s) on the global state (MAPPO) rather than
@@ -229,6 +233,10 @@ pub struct TrainConfig {
     pub test_episodes: usize,
     /// Total env-step budget, every phase counted.
     pub total_steps: usize,
+    /// QMIX's own keys (`--algo qmix` only; a `[qmix]` table in a configuration file). Runs
+    /// written before it existed read pymarl2's values.
+    #[serde(default)]
+    pub qmix: crate::qmix::QmixConfig,
 }
 
 impl TrainConfig {
@@ -315,6 +323,7 @@ impl TrainConfig {
             test_interval: 2_000,
             test_episodes: 16,
             total_steps: 2_100_000,
+            qmix: crate::qmix::QmixConfig::default(),
         };
         let combat = TrainConfig {
             alpha_1: 0.0,
@@ -388,7 +397,18 @@ impl TrainConfig {
             let Some(slot) = merged.get_mut(&key) else {
                 bail!("unknown key `{}`", excerpt(&key));
             };
-            *slot = value;
+            // A table (`[qmix]`) is laid over key by key, so that it may set some keys alone.
+            match (slot, value) {
+                (toml::Value::Table(inner), toml::Value::Table(theirs)) => {
+                    for (k, v) in theirs {
+                        let Some(slot) = inner.get_mut(&k) else {
+                            bail!("unknown key `{key}.{}`", excerpt(&k));
+                        };
+                        *slot = v;
+                    }
+                }
+                (slot, value) => *slot = value,
+            }
         }
         toml::Value::Table(merged)
             .try_into()
@@ -404,6 +424,7 @@ impl TrainConfig {
                 self.algo.name()
             );
         }
+        self.qmix.validate()?;
         for range in RANGES {
             range.check((range.get)(self))?;
         }

@@ -29,12 +29,12 @@ use isa_core::task::TaskId;
 pub enum Which {
     /// The goal-conditioned policy (phase C) at the end of the run.
     Goal,
-    /// The exploration policy (phase B) at the end of its phase; an IPPO or MAPPO run's only
-    /// policy.
+    /// The exploration policy (phase B) at the end of its phase; a baseline run's (IPPO,
+    /// MAPPO, QMIX) only policy.
     Explore,
     /// The goal-conditioned policy as it was at its best greedy test.
     GoalBest,
-    /// The exploration (or IPPO or MAPPO) policy as it was at its best greedy test.
+    /// The exploration (or a baseline's) policy as it was at its best greedy test.
     ExploreBest,
 }
 
@@ -256,6 +256,7 @@ pub fn policy_path(run: &Path, which: Which) -> Result<PathBuf> {
             run.display(),
             match algo {
                 Algo::Mappo => "a MAPPO",
+                Algo::Qmix => "a QMIX",
                 _ => "an IPPO",
             }
         );
@@ -275,7 +276,7 @@ pub fn policy_path(run: &Path, which: Which) -> Result<PathBuf> {
 }
 
 /// The policy a command takes from `run` when none is named: the goal-conditioned one, or,
-/// for an IPPO or MAPPO baseline run, its only policy (trained on the team reward, stored as the
+/// for a baseline run (IPPO, MAPPO, QMIX), its only policy (trained on the team reward, stored as the
 /// exploration policy's file).
 pub fn default_policy(run: &Path) -> Which {
     if run_algo(run).is_some_and(Algo::is_baseline) {

@@ -90,8 +90,8 @@ struct RenderArgs {
     /// A trained run whose saved policy plays (default: uniformly random available actions).
     #[arg(long)]
     run: Option<PathBuf>,
-    /// Which of the run's policies [default: goal; an IPPO or MAPPO run's only policy,
-    /// explore]; the `-best` ones as they were at their best greedy test.
+    /// Which of the run's policies [default: goal; a baseline run's (IPPO, MAPPO, QMIX) only
+    /// policy, explore]; the `-best` ones as they were at their best greedy test.
     #[arg(long, value_enum)]
     policy: Option<export::Which>,
     /// Seed of the episode (reset, goal draw, random actions).
@@ -147,8 +147,8 @@ struct EvalArgs {
     /// The run directory (`isa train --out`).
     #[arg(long)]
     run: PathBuf,
-    /// Which policy [default: goal; an IPPO or MAPPO run's only policy, explore]; the
-    /// `-best` ones as they were at their best greedy test.
+    /// Which policy [default: goal; a baseline run's (IPPO, MAPPO, QMIX) only policy,
+    /// explore]; the `-best` ones as they were at their best greedy test.
     #[arg(long, value_enum)]
     policy: Option<export::Which>,
     /// Episodes (at least 1).
@@ -168,8 +168,8 @@ struct ExportArgs {
     #[arg(long)]
     run: PathBuf,
     /// Which policy: the goal-conditioned one (phase C) or the exploration one (phase B),
-    /// at the end or (`-best`) at its best greedy test [default: goal; an IPPO or MAPPO run's
-    /// only policy, explore].
+    /// at the end or (`-best`) at its best greedy test [default: goal; a baseline run's
+    /// (IPPO, MAPPO, QMIX) only policy, explore].
     #[arg(long, value_enum)]
     policy: Option<export::Which>,
     /// Output file (default: RUN/policy-NAME.isa, NAME the policy's, e.g. policy-goal.isa;
@@ -233,9 +233,10 @@ struct TrainArgs {
     /// the --jobs]. The results are the same, bit for bit, for any number.
     #[arg(long, value_parser = at_least_one())]
     threads: Option<usize>,
-    /// The algorithm: ISA, or a baseline on the team reward alone: IPPO (ISA's learner) or
+    /// The algorithm: ISA, or a baseline on the team reward alone: IPPO (ISA's learner),
     /// MAPPO (the same learner with a centralised critic on the global state, the agent's
-    /// observation and its id).
+    /// observation and its id) or QMIX (pymarl2's: GRU Q-networks, the monotonic mixer, a
+    /// replay buffer; its keys are the `[qmix]` table of `--config`).
     #[arg(long, value_enum)]
     algo: Option<Algo>,
     /// An ablation of ISA (the spec's section 6).

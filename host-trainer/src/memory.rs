@@ -91,6 +91,12 @@ pub fn estimate(task: TaskId, cfg: &TrainConfig) -> Result<Estimate> {
     let h = cfg.hidden as u64;
     let f = 4u64;
     let mul = |xs: &[u64]| xs.iter().fold(1u64, |a, &x| a.saturating_mul(x));
+    if cfg.algo == crate::config::Algo::Qmix {
+        return Ok(qmix_estimate(
+            cfg,
+            [n, actions, env.obs_dim() as u64, state, limit],
+        ));
+    }
     let per_net = mul(&[h, input + 6 * h + 9 + actions]).saturating_add(actions);
     let networks = mul(&[4, 4, per_net, f]);
     let steps = mul(&[cfg.buffer_episodes as u64, n, limit]);
@@ -111,6 +117,40 @@ pub fn estimate(task: TaskId, cfg: &TrainConfig) -> Result<Estimate> {
         tapes,
         scope,
     })
+}
+
+/// [`estimate`] of a QMIX run (`--algo qmix`) of `n` agents, `a` actions, observations of `o`
+/// and states of `s` values, episodes of at most `limit` steps: the agent network and the
+/// mixer, six copies (weights, target, gradient, Adam's two moments, one spare for the
+/// target update's copy); the replay buffer (`qmix.buffer_episodes` episodes of `limit + 1`
+/// time steps of `n (o + a + 1) + s + 1` floats); a learner step's autograd graph on candle's
+/// primitives (`qmix.batch_episodes x n x (limit + 1)` cells of `32 H + I` floats for the
+/// online and the target network, the mixer's rows beside them); no scope phase. A 3m run's
+/// estimate is 0.6 GiB, where a 200,000-step run held 0.56 GiB resident.
+fn qmix_estimate(cfg: &TrainConfig, [n, a, o, s, limit]: [u64; 5]) -> Estimate {
+    let mul = |xs: &[u64]| xs.iter().fold(1u64, |acc, &x| acc.saturating_mul(x));
+    let (h, f) = (cfg.hidden as u64, 4u64);
+    let q = &cfg.qmix;
+    let (e, hyper) = (q.mixing_embed as u64, q.hypernet_embed as u64);
+    let input = o + a + n;
+    let agent = mul(&[h, input + 6 * h + 9 + a]).saturating_add(a);
+    let mixer = mul(&[s + 1, 2 * hyper + 2 * e])
+        .saturating_add(mul(&[hyper + 1, n * e + e]))
+        .saturating_add(e + 1);
+    let networks = mul(&[6, agent.saturating_add(mixer), f]);
+    let times = limit + 1;
+    let per_time = mul(&[n, o + a + 1]).saturating_add(s + 1);
+    let buffer = mul(&[q.buffer_episodes as u64, times, per_time, f]);
+    let cells = mul(&[q.batch_episodes as u64, n, times]);
+    let agent_graph = mul(&[2, cells, 32u64.saturating_mul(h).saturating_add(input), f]);
+    let mixer_rows = mul(&[q.batch_episodes as u64, times]);
+    let mixer_graph = mul(&[2, mixer_rows, 2 * hyper + n * e + 4 * e + s, f]);
+    Estimate {
+        networks,
+        buffer,
+        tapes: agent_graph.saturating_add(mixer_graph),
+        scope: 0,
+    }
 }
 
 /// This machine's memory (`MemTotal` of `/proc/meminfo`), when it can be read.

@@ -4,8 +4,8 @@
 //! The sweep file is TOML with the keys (each optional; an unknown key or value is an error
 //! naming it):
 //! - `tasks`: task names (default `["navigation"]`);
-//! - `algos`: any of `"isa"`, `"ippo"` and `"mappo"` (default `["isa"]`), each a method of
-//!   its own;
+//! - `algos`: any of `"isa"`, `"ippo"`, `"mappo"` and `"qmix"` (default `["isa"]`), each a
+//!   method of its own;
 //! - `ablations`: ISA's ablations (`"no-scope"`, `"individual-goal"`, `"no-eq4"`, `"no-eq5"`;
 //!   `"none"` is the full method), each adding the method `isa-{ablation}` (default: none);
 //! - `seeds`: a list of seeds, or a seed list as `isa train --seeds` reads it (`"0..5"`)

@@ -17,7 +17,9 @@
 //! - `summary`: the summary, the best tests, the wall-time shares;
 //! - [`files`]: the run directory's files;
 //! - [`checkpoint`]: the checkpoint format (tensors, CRC, atomic write) and resuming;
-//! - `bench`: `isa bench`.
+//! - `bench`: `isa bench`;
+//! - `qmix_loop`: the QMIX baseline's loop (`--algo qmix`), on the same files, tests and
+//!   checkpoints.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -27,7 +29,7 @@ use isa_core::env::MultiAgentEnv;
 use isa_core::rng::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{GoalInit, TrainConfig, ValidConfig};
+use crate::config::{Algo, GoalInit, TrainConfig, ValidConfig};
 use crate::error::{bail, Context, Result};
 use crate::input::Features;
 use crate::ppo::PpoParams;
@@ -42,6 +44,7 @@ mod counts;
 pub mod files;
 mod isa;
 mod phase;
+mod qmix_loop;
 mod summary;
 mod trainee;
 
@@ -101,48 +104,22 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
 /// budget is spent, and, with `ck.resume`, the run in `opts.out` continued from its
 /// checkpoint (see [`checkpoint`]).
 pub fn train_with(opts: &TrainOptions, ck: &Checkpoints) -> Result<Summary> {
-    let cfg = &opts.config;
-    // A checkpoint that does not fit this run is refused before anything is written.
-    let resumed = ck
-        .resume
-        .then(|| Saved::read(&opts.out, opts.task, opts.seed, cfg))
-        .transpose()?;
-    let record = resumed
-        .as_ref()
-        .map(Saved::state::<RunRecord>)
-        .transpose()?;
-    // The folder is this process's until the run ends (a second writer fails here, at once).
-    let _owner = crate::lock::RunLock::take(&opts.out)?;
-    let start = record.as_ref().map_or_else(Instant::now, |r| {
-        let before = Duration::try_from_secs_f64(r.summary.wall_seconds).unwrap_or_default();
-        Instant::now()
-            .checked_sub(before)
-            .unwrap_or_else(Instant::now)
-    });
-    let bar = progress_bar(opts);
-
-    // ---- A) influence scope (none for the baselines and the w/o-scope ablation) ------------
-    bar.set_prefix(Phase::Scope.name());
-    let t_scope = Instant::now();
-    let report = influence_scope(opts)?;
-    // Nothing is written for a run refused above.
-    let files = RunFiles::prepare(
-        &opts.out,
-        cfg,
-        &report,
-        record.as_ref().map(|r| r.metrics_rows),
-    )?;
-    let scope_seconds = t_scope.elapsed().as_secs_f64();
-    if !report.dummy_agents.is_empty() {
-        bar.println(format!(
-            "warning: dummy agents (empty influence scope, no goal reward): {:?}",
-            report.dummy_agents
-        ));
+    if opts.config.algo == Algo::Qmix {
+        return qmix_loop::train(opts, ck);
     }
+    let Opened {
+        resumed,
+        _owner,
+        start,
+        bar,
+        report,
+        files,
+        scope_seconds,
+    } = open_run::<RunRecord>(opts, ck, |r| (r.metrics_rows, r.summary.wall_seconds))?;
 
     // ---- B) and C) --------------------------------------------------------------------------
     let mut run = Run::new(opts, &report, files, start, scope_seconds)?;
-    if let (Some(saved), Some(record)) = (&resumed, &record) {
+    if let Some((saved, record)) = &resumed {
         run.restore(saved, record)
             .with_context(|| format!("resuming from {}", saved.path().display()))?;
     }
@@ -156,8 +133,73 @@ pub fn train_with(opts: &TrainOptions, ck: &Checkpoints) -> Result<Summary> {
     run.finish(outcome)
 }
 
-/// Phase A: the influence scopes measured from the seed, or (IPPO, MAPPO, "w/o influence
-/// scope") every dimension for every agent; refused when it leaves nothing of the budget.
+/// A run directory made ready for a run's loop (ISA's and the PPO baselines', or QMIX's): the checkpoint
+/// being resumed with its state `R`, the folder's lock (held until the run ends), the clock
+/// (moved back by the resumed run's wall time), the progress bar, and phase A's report with
+/// the run's files written beside it.
+struct Opened<R> {
+    resumed: Option<(Saved, R)>,
+    _owner: crate::lock::RunLock,
+    start: Instant,
+    bar: ProgressBar,
+    report: ScopeReport,
+    files: RunFiles,
+    scope_seconds: f64,
+}
+
+/// Opens the run `opts` asks for ([`Opened`]); `progress` gives a checkpoint's state's metrics
+/// rows and wall seconds.
+fn open_run<R: serde::de::DeserializeOwned>(
+    opts: &TrainOptions,
+    ck: &Checkpoints,
+    progress: impl Fn(&R) -> (usize, f64),
+) -> Result<Opened<R>> {
+    let cfg = &opts.config;
+    // A checkpoint that does not fit this run is refused before anything is written.
+    let resumed = ck
+        .resume
+        .then(|| Saved::read(&opts.out, opts.task, opts.seed, cfg))
+        .transpose()?
+        .map(|saved| saved.state::<R>().map(|r| (saved, r)))
+        .transpose()?;
+    let rows_and_wall = resumed.as_ref().map(|(_, r)| progress(r));
+    // The folder is this process's until the run ends (a second writer fails here, at once).
+    let owner = crate::lock::RunLock::take(&opts.out)?;
+    let start = rows_and_wall.map_or_else(Instant::now, |(_, wall)| {
+        let before = Duration::try_from_secs_f64(wall).unwrap_or_default();
+        Instant::now()
+            .checked_sub(before)
+            .unwrap_or_else(Instant::now)
+    });
+    let bar = progress_bar(opts);
+
+    // ---- A) influence scope (none for the baselines and the w/o-scope ablation) -------------
+    bar.set_prefix(Phase::Scope.name());
+    let t_scope = Instant::now();
+    let report = influence_scope(opts)?;
+    // Nothing is written for a run refused above.
+    let files = RunFiles::prepare(&opts.out, cfg, &report, rows_and_wall.map(|(rows, _)| rows))?;
+    let scope_seconds = t_scope.elapsed().as_secs_f64();
+    if !report.dummy_agents.is_empty() {
+        bar.println(format!(
+            "warning: dummy agents (empty influence scope, no goal reward): {:?}",
+            report.dummy_agents
+        ));
+    }
+    Ok(Opened {
+        resumed,
+        _owner: owner,
+        start,
+        bar,
+        report,
+        files,
+        scope_seconds,
+    })
+}
+
+/// Phase A: the influence scopes measured from the seed, or (IPPO, MAPPO, QMIX, "w/o
+/// influence scope") every dimension for every agent; refused when it leaves nothing of the
+/// budget.
 fn influence_scope(opts: &TrainOptions) -> Result<ScopeReport> {
     let cfg = &opts.config;
     let mut env = make_task(opts.task, Some(cfg.agents))?;

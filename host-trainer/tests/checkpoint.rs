@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use host_trainer::config::TrainConfig;
+use host_trainer::config::{Algo, TrainConfig};
 use host_trainer::train::{
     train_with, Checkpoints, TrainOptions, CHECKPOINT, EXPLORE_BEST_POLICY, EXPLORE_POLICY,
     GOALS_BEST, GOAL_BEST_POLICY, GOAL_POLICY,
@@ -158,6 +158,54 @@ fn assert_same_run(a: &Path, b: &Path) {
         v
     };
     assert_eq!(summary(a), summary(b));
+}
+
+/// A QMIX run on shooting: replay buffer of 16 episodes, batches of 4, targets updated every
+/// 8 episodes, epsilon annealed over 1,000 env steps; one batch of 4 episodes is 240 env steps.
+fn qmix(out: &Path, steps: usize) -> TrainOptions {
+    with(shooting(out, steps), |c| {
+        c.algo = Algo::Qmix;
+        c.qmix.buffer_episodes = 16;
+        c.qmix.batch_episodes = 4;
+        c.qmix.target_update_episodes = 8;
+        c.qmix.epsilon_anneal_steps = 1_000;
+    })
+}
+
+/// The checkpoint holds the replay buffer, the targets, Adam and the generator: a QMIX run
+/// stopped after the buffer has wrapped and resumed ends as the uninterrupted one.
+#[test]
+fn a_stopped_and_resumed_qmix_run_ends_as_the_uninterrupted_one() {
+    let steps = 6_000;
+    let full = dir("qmix-full");
+    train_with(&qmix(&full, steps), &every(1_000)).unwrap();
+    let cut = dir("qmix-cut");
+    let stop = Checkpoints {
+        stop_at: Some(4_400),
+        ..every(1_000)
+    };
+    let err = train_with(&qmix(&cut, steps), &stop).unwrap_err();
+    assert!(
+        format!("{err:#}").contains("stopped at env step"),
+        "{err:#}"
+    );
+    assert!(rows(&cut).1.len() > checkpoint_rows(&cut));
+    let resume = Checkpoints {
+        resume: true,
+        ..every(1_000)
+    };
+    train_with(&qmix(&cut, steps), &resume).unwrap();
+    assert_same_run(&full, &cut);
+    let (csv, _) = rows(&full);
+    assert!(csv[1..].iter().all(|l| l.contains(",team,")), "{csv:?}");
+    // A learner step ran: the TD loss (value_loss) is logged.
+    assert!(
+        csv.last().unwrap().split(',').nth(7).unwrap() != "0",
+        "{csv:?}"
+    );
+    for d in [full, cut] {
+        std::fs::remove_dir_all(d).ok();
+    }
 }
 
 #[test]

@@ -56,6 +56,77 @@ fn unknown_keys_and_wrong_types_are_named() {
     assert!(base.overlay("this is not toml").is_err());
 }
 
+/// The `[qmix]` table is laid over key by key; its unknown keys and out-of-range values are
+/// named; QMIX takes no ablation.
+#[test]
+fn the_qmix_table_overrides_its_keys_alone() {
+    use host_trainer::config::{Ablation, Algo};
+    let base = TrainConfig::preset(TaskId::M3);
+    // pymarl2's qmix.yaml.
+    let q = &base.qmix;
+    assert_eq!(
+        (q.epsilon_start, q.epsilon_finish, q.epsilon_anneal_steps),
+        (1.0, 0.05, 100_000)
+    );
+    assert_eq!(
+        (
+            q.buffer_episodes,
+            q.batch_episodes,
+            q.target_update_episodes
+        ),
+        (5_000, 128, 200)
+    );
+    assert_eq!(
+        (
+            q.learning_rate,
+            q.td_lambda,
+            q.mixing_embed,
+            q.hypernet_embed
+        ),
+        (1e-3, 0.6, 32, 64)
+    );
+    let cfg = base
+        .overlay("algo = \"qmix\"\n[qmix]\ntd_lambda = 0.3\n")
+        .unwrap();
+    assert_eq!((cfg.algo, cfg.qmix.td_lambda), (Algo::Qmix, 0.3));
+    assert_eq!(cfg.qmix.batch_episodes, 128);
+    assert_eq!(cfg.method(), "qmix");
+    let err = base.overlay("[qmix]\nlambda = 0.3\n").unwrap_err();
+    assert!(
+        format!("{err:#}").contains("unknown key `qmix.lambda`"),
+        "{err:#}"
+    );
+    let err = base
+        .overlay("[qmix]\nbatch_episodes = 256\nbuffer_episodes = 200\n")
+        .unwrap_err();
+    assert!(
+        format!("{err:#}")
+            .contains("`qmix.batch_episodes` (256) exceeds `qmix.buffer_episodes` (200)"),
+        "{err:#}"
+    );
+    let err = base.overlay("[qmix]\nepsilon_finish = 1.5\n").unwrap_err();
+    assert!(
+        format!("{err:#}").contains("`qmix.epsilon_finish` = 1.5"),
+        "{err:#}"
+    );
+    let err = TrainConfig {
+        algo: Algo::Qmix,
+        ablation: Ablation::NoEq4,
+        ..base.clone()
+    }
+    .validate()
+    .unwrap_err();
+    assert!(
+        format!("{err:#}").contains("the `qmix` baseline has none"),
+        "{err:#}"
+    );
+    // A configuration written before the table existed reads pymarl2's values.
+    let mut old = toml::Table::try_from(base.clone()).unwrap();
+    old.remove("qmix");
+    let read: TrainConfig = toml::Value::Table(old).try_into().unwrap();
+    assert_eq!(read.qmix, base.qmix);
+}
+
 #[test]
 fn a_run_configuration_is_laid_from_its_layers_and_checked_once() {
     use host_trainer::config::{resolve, Algo, Overrides};
@@ -130,14 +201,15 @@ fn a_configuration_without_update_chunk_reads_as_the_default() {
 }
 
 /// Every key of `TrainConfig` but the enums (written as strings: `algo`, `ablation`,
-/// `goal_init`, ...) has a row in `RANGES`, and no row names a key it does not have.
+/// `goal_init`, ...) and the `[qmix]` table (checked by `QmixConfig::validate`) has a row in
+/// `RANGES`, and no row names a key it does not have.
 #[test]
 fn every_key_has_a_range() {
     use host_trainer::config::RANGES;
     let table = toml::Table::try_from(TrainConfig::preset(TaskId::M3)).unwrap();
     let mut keys: Vec<&str> = table
         .iter()
-        .filter(|(_, v)| !v.is_str())
+        .filter(|(_, v)| !v.is_str() && !v.is_table())
         .map(|(k, _)| k.as_str())
         .collect();
     let mut ranged: Vec<&str> = RANGES.iter().map(|r| r.key).collect();
@@ -338,4 +410,47 @@ fn memory_sizes_parse_with_binary_units() {
     assert!(parse_size("0").is_err());
     assert!(parse_size("8Q").is_err());
     assert!(parse_size("lots").is_err());
+}
+
+/// A QMIX run's estimate counts its agent network and mixer (six copies), its replay buffer
+/// and a learner step's graph, and no scope phase.
+#[test]
+fn the_qmix_memory_estimate_counts_the_networks_and_the_replay_buffer() {
+    use host_trainer::config::Algo;
+    use host_trainer::memory::estimate;
+    use host_trainer::qmix::learner::{named, LearnerParams, QLearner};
+    let cfg = TrainConfig {
+        algo: Algo::Qmix,
+        ..TrainConfig::preset(TaskId::M3)
+    };
+    let env = host_trainer::task::make_task(TaskId::M3, None).unwrap();
+    let features = host_trainer::input::Features::new(&env, 0);
+    let params = LearnerParams {
+        gamma: cfg.gamma,
+        max_grad_norm: cfg.max_grad_norm,
+        qmix: cfg.qmix,
+    };
+    let learner = QLearner::new(
+        &features,
+        48,
+        cfg.hidden,
+        params,
+        &mut isa_core::rng::Rng::new(1),
+    )
+    .unwrap();
+    let count: usize = named(&learner.vars)
+        .unwrap()
+        .iter()
+        .map(|(_, t)| t.elem_count())
+        .sum();
+    let est = estimate(TaskId::M3, &cfg).unwrap();
+    assert_eq!(est.networks, (6 * count * 4) as u64);
+    assert_eq!(est.scope, 0);
+    let mut twice = cfg.clone();
+    twice.qmix.buffer_episodes *= 2;
+    let est2 = estimate(TaskId::M3, &twice).unwrap();
+    assert_eq!((est2.buffer, est2.tapes), (2 * est.buffer, est.tapes));
+    // 3m's preset: about 0.6 GiB (a 200,000-step run held 0.56 GiB resident).
+    let gib = est.total() as f64 / (1u64 << 30) as f64;
+    assert!((0.4..0.9).contains(&gib), "{}", est.describe());
 }

@@ -169,6 +169,36 @@ fn exploration_policy_parity_on_a_trained_3m_run() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// A QMIX run (learner steps taken): its greedy agent network exported, the core's greedy
+/// actions and Q-values equal the trained network's along recorded episodes.
+#[test]
+fn a_qmix_run_exports_its_greedy_agent_network() {
+    use host_trainer::config::Algo;
+    let mut cfg = common::tiny(TaskId::M3, 3, 2_000);
+    cfg.algo = Algo::Qmix;
+    cfg.hidden = 8;
+    cfg.test_interval = 2_000;
+    cfg.qmix.buffer_episodes = 8;
+    cfg.qmix.batch_episodes = 4;
+    cfg.qmix.epsilon_anneal_steps = 500;
+    let dir = common::train_into(TaskId::M3, cfg, "qmix-export");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert!(
+        summary["time"]["training"].as_f64().unwrap() > 0.0,
+        "no learner step ran"
+    );
+    assert_eq!(host_trainer::export::default_policy(&dir), Which::Explore);
+    check_parity_of(&dir, TaskId::M3, 3, Which::Explore);
+    check_parity_of(&dir, TaskId::M3, 3, Which::ExploreBest);
+    let err = export(&dir, Which::Goal).unwrap_err();
+    assert!(
+        format!("{err:#}").contains("is a QMIX baseline run"),
+        "{err:#}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 #[test]
 fn goal_slots_follow_the_scopes() {
     let (dir, g) = run_dir(TaskId::Navigation, 3, "slots");

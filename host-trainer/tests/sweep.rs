@@ -439,3 +439,49 @@ fn a_sweep_of_mappo_is_reported_and_plotted() {
     assert!(text(&o).contains("| mappo |"), "{}", text(&o));
     assert!(picture.exists());
 }
+
+/// `algos = ["qmix"]` with a `[config.qmix]` table: the sweep trains QMIX runs with the
+/// table's keys, `isa report` gives the method its row and `isa plot` draws its group.
+#[test]
+fn a_qmix_sweep_is_run_reported_and_plotted() {
+    let sweep = SWEEP.replace("seeds = [0, 1]", "algos = [\"qmix\"]\nseeds = [0, 1]")
+        + "[config.qmix]\nbuffer_episodes = 8\nbatch_episodes = 2\n";
+    let (d, file) = with_sweep("qmix", &sweep);
+    let out = d.join("out");
+    let o = isa(
+        &[
+            "sweep",
+            s(&file),
+            "--local",
+            "--out",
+            s(&out),
+            "--no-progress",
+        ],
+        None,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let config = fs::read_to_string(out.join("navigation/qmix/seed-0/config.toml")).unwrap();
+    assert!(config.contains("algo = \"qmix\""), "{config}");
+    assert!(config.contains("batch_episodes = 2"), "{config}");
+    let o = isa(
+        &["report", s(&out), "--reps", "200", "--curve-reps", "50"],
+        None,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let md = fs::read_to_string(out.join("report/report.md")).unwrap();
+    assert!(md.contains("| qmix | 1500 | 2 of 2 |"), "{md}");
+    let picture = d.join("qmix.png");
+    let o = isa(
+        &[
+            "plot",
+            s(&out.join("navigation/qmix")),
+            "--out",
+            s(&picture),
+        ],
+        None,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("| qmix |"), "{}", text(&o));
+    assert!(picture.exists());
+    fs::remove_dir_all(&d).ok();
+}

@@ -7,10 +7,12 @@
 //! head's outputs, and the greedy action (the highest Q among the available actions) is the
 //! `.isa` policy's (the highest logit among them). Its input is pymarl2's: the observation,
 //! the previous action one-hot and the agent id one-hot (`obs_last_action`, `obs_agent_id`).
-//! It differs from pymarl2's `n_rnn` agent in two ways, both options pymarl2 itself has
-//! (`use_layer_norm`, `use_orthogonal`, off in its qmix.yaml): the LayerNorm on the GRU output
-//! feeding the head, and orthogonal weights (head gain 1), because the `.isa` format's network
-//! is Linear+ReLU, GRUCell, LayerNorm, Linear and the firmware runs it as it is.
+//! Its weights start as PyTorch's defaults, as pymarl2's `n_rnn` agent with qmix.yaml's
+//! `use_orthogonal: False` (`nn.Linear`: uniform in +-1/sqrt(fan_in); `nn.GRUCell`: uniform in
+//! +-1/sqrt(H)). It differs from that agent in one way, an option pymarl2 itself has
+//! (`use_layer_norm`, off in its qmix.yaml): the LayerNorm on the GRU output feeding the head,
+//! because the `.isa` format's network is Linear+ReLU, GRUCell, LayerNorm, Linear and the
+//! firmware runs it as it is (the carried hidden state is the raw GRU output, as pymarl2's).
 
 use std::collections::HashMap;
 
@@ -99,7 +101,9 @@ impl QLearner {
             hypernet: params.qmix.hypernet_embed,
         };
         let mut vars = VarMap::new();
-        let agent = RecurrentNet::new(&mut vars, "actor", net, 1.0, rng, &dev)?;
+        // The trainer's orthogonal draws are thrown away: PyTorch's defaults replace them.
+        let agent = RecurrentNet::new(&mut vars, "actor", net, 1.0, &mut Rng::new(0), &dev)?;
+        torch_default_init(&vars, net, rng)?;
         let mixer = Mixer::new(&mut vars, "mixer", mix, rng, &dev)?;
         // The targets' own draws are thrown away: they start as copies of the online nets.
         let mut scratch = Rng::new(0);
@@ -309,6 +313,38 @@ fn check_episode(ep: &Episode, n: usize, a: usize, o: usize, s: usize) -> Result
     }
     if let Some(&bad) = ep.actions.iter().find(|&&x| x as usize >= a) {
         bail!("an episode holds action {bad} of {a}");
+    }
+    Ok(())
+}
+
+/// Draws the agent network's `actor.*` weights and biases as PyTorch initialises `nn.Linear`
+/// (uniform in +-1/sqrt(fan_in)) and `nn.GRUCell` (uniform in +-1/sqrt(H)), in the order fc,
+/// GRU, head; the LayerNorm keeps weight 1 and bias 0.
+fn torch_default_init(vars: &VarMap, net: NetShape, rng: &mut Rng) -> Result<()> {
+    let h = net.hidden;
+    let params = [
+        ("fc.weight", net.input),
+        ("fc.bias", net.input),
+        ("gru.weight_ih_l0", h),
+        ("gru.weight_hh_l0", h),
+        ("gru.bias_ih_l0", h),
+        ("gru.bias_hh_l0", h),
+        ("head.weight", h),
+        ("head.bias", h),
+    ];
+    let data = vars
+        .data()
+        .lock()
+        .map_err(|_| err!("a parameter lock was poisoned"))?;
+    for (name, fan_in) in params {
+        let var = data
+            .get(&format!("actor.{name}"))
+            .with_context(|| format!("no parameter actor.{name}"))?;
+        let bound = 1.0 / (fan_in as f32).sqrt();
+        let values: Vec<f32> = (0..var.elem_count())
+            .map(|_| (2.0 * rng.next_f32() - 1.0) * bound)
+            .collect();
+        var.set(&Tensor::from_vec(values, var.dims(), var.device())?)?;
     }
     Ok(())
 }

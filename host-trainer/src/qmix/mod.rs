@@ -25,7 +25,7 @@ pub mod mixer;
 /// QMIX's own keys of a run's configuration (the `[qmix]` table of `config.toml`); the keys
 /// it shares with the PPO learners (gamma, hidden size, parallel envs, gradient-norm clip,
 /// test interval and episodes, budget) are the task preset's. Defaults are pymarl2's.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct QmixConfig {
     /// epsilon at the start (`epsilon_start`, qmix.yaml: 1.0).

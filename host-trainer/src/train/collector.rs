@@ -18,6 +18,7 @@ use crate::config::TrainConfig;
 use crate::error::{bail, err, Context, Result};
 use crate::input::Features;
 use crate::kernel::MASKED_LOGIT;
+use crate::net::RecurrentNet;
 use crate::ppo::{Learner, Sequence};
 use crate::task::make_task;
 
@@ -425,10 +426,25 @@ pub(super) fn evaluate(
     cfg: &TrainConfig,
     rng: &mut Rng,
 ) -> Result<(f32, f32, f32)> {
+    let goals = || isa.draw_goal(rng, features.goal_len);
+    let goal = trainee.with_goal.then_some(goals);
+    evaluate_actor(&trainee.learner.actor, goal, features, task, cfg)
+}
+
+/// [`evaluate`] of the network `actor` (its greedy action: the highest output among the
+/// available actions), each episode's goal drawn by `goal` (none without).
+pub(super) fn evaluate_actor(
+    actor: &RecurrentNet,
+    mut goal: Option<impl FnMut() -> Result<EpisodeGoal>>,
+    features: &Features,
+    task: TaskId,
+    cfg: &TrainConfig,
+) -> Result<(f32, f32, f32)> {
     let n = features.n_agents;
     let a_n = features.n_actions;
-    let width = features.width(trainee.with_goal);
-    let learner = &trainee.learner;
+    let width = features.width(goal.is_some());
+    // Greedy choices draw nothing.
+    let mut rng = Rng::new(0);
     let (mut successes, mut total_return, mut total_len) = (0usize, 0.0f32, 0usize);
     let mut done = 0;
     while done < cfg.test_episodes {
@@ -437,16 +453,10 @@ pub(super) fn evaluate(
             .map(|_| make_task(task, Some(n)))
             .collect::<Result<_>>()?;
         let goals: Vec<Option<EpisodeGoal>> = (0..batch)
-            .map(|_| {
-                if trainee.with_goal {
-                    isa.draw_goal(rng, features.goal_len).map(Some)
-                } else {
-                    Ok(None)
-                }
-            })
+            .map(|_| goal.as_mut().map(|draw| draw()).transpose())
             .collect::<Result<_>>()?;
         let mut prev = vec![None; batch * n];
-        let mut h = learner.actor.zero_hidden(batch * n)?;
+        let mut h = actor.zero_hidden(batch * n)?;
         let mut finished = vec![false; batch];
         while finished.iter().any(|f| !f) {
             let mut x = Vec::with_capacity(batch * n * width);
@@ -456,10 +466,10 @@ pub(super) fn evaluate(
                 let goal = goals[e].as_ref().map(|g| g.padded.as_slice());
                 features.write_env(env, prevs, goal, &mut x, Some(&mut avail))?;
             }
-            let xt = Tensor::from_vec(x, (batch * n, width), learner.device())?;
-            let (logits, h_new) = learner.actor.step(&xt, &h)?;
+            let xt = Tensor::from_vec(x, (batch * n, width), h.device())?;
+            let (logits, h_new) = actor.step(&xt, &h)?;
             h = h_new.detach();
-            let (actions, _) = choose(&logits, &avail, a_n, true, rng)?;
+            let (actions, _) = choose(&logits, &avail, a_n, true, &mut rng)?;
             for (e, env) in envs.iter_mut().enumerate() {
                 if finished[e] {
                     continue;

@@ -90,7 +90,7 @@ impl<'a> Isa<'a> {
     ) -> Result<()> {
         match (self.cfg.algo, goal) {
             // The baselines: every agent's reward is the team's (MAPPO's shared reward).
-            (Algo::Ippo | Algo::Mappo, _) => {
+            (Algo::Ippo | Algo::Mappo | Algo::Qmix, _) => {
                 out.fill(team);
                 Ok(())
             }

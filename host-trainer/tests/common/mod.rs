@@ -107,11 +107,18 @@ pub fn tiny(task: TaskId, agents: usize, steps: usize) -> host_trainer::config::
 
 #[allow(dead_code)]
 pub fn trained_run(task: TaskId, hidden: usize, steps: usize, tag: &str) -> PathBuf {
-    use host_trainer::train::{train, TrainOptions};
-    let dir = std::env::temp_dir().join(format!("isa-trained-{tag}-{}", std::process::id()));
     let mut cfg = tiny(task, task.default_agents(), steps);
     cfg.hidden = hidden;
     cfg.test_interval = steps;
+    train_into(task, cfg, tag)
+}
+
+/// A run of `task` under `cfg` (seed 0) trained by `isa train`'s library call into a fresh
+/// temporary folder named by `tag`.
+#[allow(dead_code)]
+pub fn train_into(task: TaskId, cfg: host_trainer::config::TrainConfig, tag: &str) -> PathBuf {
+    use host_trainer::train::{train, TrainOptions};
+    let dir = std::env::temp_dir().join(format!("isa-trained-{tag}-{}", std::process::id()));
     let opts = TrainOptions {
         task,
         seed: 0,
