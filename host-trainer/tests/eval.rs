@@ -107,6 +107,19 @@ fn a_trained_3m_run_evaluates_as_its_exported_policy_executes() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// A QMIX run's greedy agent network: `isa eval` plays the episodes its export plays in
+/// the decentralised executor.
+#[test]
+fn a_qmix_3m_run_evaluates_as_its_exported_policy_executes() {
+    let dir = common::train_into(
+        TaskId::M3,
+        common::tiny_qmix(TaskId::M3, 3, 2_000),
+        "eval-qmix",
+    );
+    same_episodes(&dir, TaskId::M3, Which::Explore, 16, 0);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 #[test]
 fn a_3m_run_at_hidden_64_evaluates_as_its_exported_policy_executes() {
     let (dir, _) = run_dir_hidden(TaskId::M3, 3, 64, "eval-3m-64");

@@ -173,14 +173,7 @@ fn exploration_policy_parity_on_a_trained_3m_run() {
 /// actions and Q-values equal the trained network's along recorded episodes.
 #[test]
 fn a_qmix_run_exports_its_greedy_agent_network() {
-    use host_trainer::config::Algo;
-    let mut cfg = common::tiny(TaskId::M3, 3, 2_000);
-    cfg.algo = Algo::Qmix;
-    cfg.hidden = 8;
-    cfg.test_interval = 2_000;
-    cfg.qmix.buffer_episodes = 8;
-    cfg.qmix.batch_episodes = 4;
-    cfg.qmix.epsilon_anneal_steps = 500;
+    let cfg = common::tiny_qmix(TaskId::M3, 3, 2_000);
     let dir = common::train_into(TaskId::M3, cfg, "qmix-export");
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();

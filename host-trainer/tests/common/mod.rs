@@ -105,6 +105,21 @@ pub fn tiny(task: TaskId, agents: usize, steps: usize) -> host_trainer::config::
     cfg
 }
 
+/// [`tiny`] as a QMIX run (`--algo qmix`): hidden size 8, a replay buffer of 8 episodes,
+/// learner steps on 4, epsilon annealed over 500 env steps, one greedy test at the start and
+/// one at the end.
+#[allow(dead_code)]
+pub fn tiny_qmix(task: TaskId, agents: usize, steps: usize) -> host_trainer::config::TrainConfig {
+    let mut cfg = tiny(task, agents, steps);
+    cfg.algo = host_trainer::config::Algo::Qmix;
+    cfg.hidden = 8;
+    cfg.test_interval = steps;
+    cfg.qmix.buffer_episodes = 8;
+    cfg.qmix.batch_episodes = 4;
+    cfg.qmix.epsilon_anneal_steps = 500;
+    cfg
+}
+
 #[allow(dead_code)]
 pub fn trained_run(task: TaskId, hidden: usize, steps: usize, tag: &str) -> PathBuf {
     let mut cfg = tiny(task, task.default_agents(), steps);
