@@ -251,6 +251,52 @@ fn echoed_input_is_cut_to_an_excerpt() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// `isa bench` times the PPO learners: a QMIX configuration is refused, saying where a QMIX
+/// run's speed is; `isa train --algo qmix --ablation` is refused as IPPO's is.
+#[test]
+fn bench_refuses_qmix_and_qmix_takes_no_ablation() {
+    let dir = scratch("bench-qmix");
+    let cfg = dir.join("qmix.toml");
+    std::fs::write(&cfg, "algo = \"qmix\"\n").unwrap();
+    let out = isa(
+        &[
+            "bench",
+            "--task",
+            "shooting",
+            "--config",
+            cfg.to_str().unwrap(),
+        ],
+        "",
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("a QMIX run reports"),
+        "{err}"
+    );
+    let run = dir.join("run");
+    let out = isa(
+        &[
+            "train",
+            "--task",
+            "shooting",
+            "--algo",
+            "qmix",
+            "--ablation",
+            "no-eq4",
+            "--out",
+            run.to_str().unwrap(),
+        ],
+        "",
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("the `qmix` baseline has none"),
+        "{err}"
+    );
+    assert!(!run.exists());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 /// A configuration key out of its range is refused before anything runs, by `isa train` and
 /// `isa bench` alike, with the file, the key, the value and the range.
 #[test]

@@ -92,6 +92,12 @@ pub fn bench(
     if repeats == 0 {
         bail!("bench: --repeats must be at least 1");
     }
+    if cfg.algo == crate::config::Algo::Qmix {
+        bail!(
+            "bench: it times the PPO learners' rounds (ISA, IPPO, MAPPO); a QMIX run reports \
+             its env steps per second in metrics.csv (`sps`)"
+        );
+    }
     if threads.is_empty() || threads.contains(&0) {
         bail!("bench: give one or more thread counts, each at least 1 (--threads 1,2)");
     }
