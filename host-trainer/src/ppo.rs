@@ -324,38 +324,21 @@ impl Learner {
         adam_eps: f64,
         rng: &mut Rng,
     ) -> Result<Self> {
-        Self::build(
-            input,
-            None,
-            hidden,
-            n_actions,
-            (learning_rate, adam_eps),
-            rng,
-        )
-    }
-
-    /// [`Learner::new`] with a centralised critic (MAPPO's V(s)): it reads `critic_input`
-    /// features of its own, each sequence's [`Sequence::critic_inputs`]. The actor and the
-    /// critic draw their weights from `rng` as [`Learner::new`]'s do.
-    pub fn centralised(
-        input: usize,
-        critic_input: usize,
-        hidden: usize,
-        n_actions: usize,
-        learning_rate: f64,
-        adam_eps: f64,
-        rng: &mut Rng,
-    ) -> Result<Self> {
         let (lr, eps) = (learning_rate, adam_eps);
-        Self::build(input, Some(critic_input), hidden, n_actions, (lr, eps), rng)
+        Self::with_critic(input, None, hidden, n_actions, lr, eps, rng)
     }
 
-    fn build(
+    /// [`Learner::new`], with `critic_input` `Some(width)` a centralised critic (MAPPO's V(s))
+    /// that reads `width` features of its own, each sequence's [`Sequence::critic_inputs`];
+    /// `None` is [`Learner::new`]'s. The actor and the critic draw their weights from `rng`
+    /// in the same order either way.
+    pub fn with_critic(
         input: usize,
         critic_input: Option<usize>,
         hidden: usize,
         n_actions: usize,
-        (learning_rate, adam_eps): (f64, f64),
+        learning_rate: f64,
+        adam_eps: f64,
         rng: &mut Rng,
     ) -> Result<Self> {
         let device = Device::Cpu;

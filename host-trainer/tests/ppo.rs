@@ -241,10 +241,8 @@ fn ragged_sequences(
 fn learner(critic: usize) -> Result<host_trainer::ppo::Learner> {
     use host_trainer::ppo::Learner;
     let rng = &mut isa_core::rng::Rng::new(0);
-    Ok(match critic {
-        0 => Learner::new(4, 8, 3, 1e-2, 1e-5, rng)?,
-        w => Learner::centralised(4, w, 8, 3, 1e-2, 1e-5, rng)?,
-    })
+    let central = (critic > 0).then_some(critic);
+    Ok(Learner::with_critic(4, central, 8, 3, 1e-2, 1e-5, rng)?)
 }
 
 /// Every parameter's bits, actor then critic, in name order.

@@ -74,6 +74,21 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
+/// `isa sweep FILE --local --out OUT --no-progress`.
+fn sweep_local(file: &Path, out: &Path) -> Output {
+    isa(
+        &[
+            "sweep",
+            s(file),
+            "--local",
+            "--out",
+            s(out),
+            "--no-progress",
+        ],
+        None,
+    )
+}
+
 #[test]
 fn a_local_sweep_runs_every_combination_and_is_continued_not_redone() {
     let (d, file) = with_sweep("local", SWEEP);
@@ -107,17 +122,7 @@ fn a_local_sweep_runs_every_combination_and_is_continued_not_redone() {
     let metrics = out.join("navigation/isa/seed-0/metrics.csv");
     let before = fs::read(&metrics).unwrap();
     let stamp = fs::metadata(&metrics).unwrap().modified().unwrap();
-    let o = isa(
-        &[
-            "sweep",
-            s(&file),
-            "--local",
-            "--out",
-            s(&out),
-            "--no-progress",
-        ],
-        None,
-    );
+    let o = sweep_local(&file, &out);
     assert!(o.status.success(), "{}", text(&o));
     assert_eq!(fs::read(&metrics).unwrap(), before);
     assert_eq!(fs::metadata(&metrics).unwrap().modified().unwrap(), stamp);
@@ -400,17 +405,7 @@ fn a_sweep_of_mappo_is_reported_and_plotted() {
         .replace("agents = 2\n", "");
     let (d, file) = with_sweep("mappo", &text_of);
     let out = d.join("out");
-    let o = isa(
-        &[
-            "sweep",
-            s(&file),
-            "--local",
-            "--out",
-            s(&out),
-            "--no-progress",
-        ],
-        None,
-    );
+    let o = sweep_local(&file, &out);
     assert!(o.status.success(), "{}", text(&o));
     for algo in ["ippo", "mappo"] {
         let cfg = fs::read_to_string(out.join(format!("3m/{algo}/seed-0/config.toml"))).unwrap();

@@ -33,12 +33,8 @@ impl Trainee {
     ) -> Result<Self> {
         let (input, lr, eps) = (features.width(with_goal), cfg.learning_rate, cfg.adam_eps);
         let (hidden, n_actions) = (cfg.hidden, features.n_actions);
-        let learner = if cfg.algo.central_critic() {
-            let critic_input = features.central_width();
-            Learner::centralised(input, critic_input, hidden, n_actions, lr, eps, rng)?
-        } else {
-            Learner::new(input, hidden, n_actions, lr, eps, rng)?
-        };
+        let critic_input = cfg.algo.central_critic().then(|| features.central_width());
+        let learner = Learner::with_critic(input, critic_input, hidden, n_actions, lr, eps, rng)?;
         Ok(Trainee {
             learner,
             with_goal,
