@@ -124,9 +124,10 @@ pub fn estimate(task: TaskId, cfg: &TrainConfig) -> Result<Estimate> {
 /// mixer, six copies (weights, target, gradient, Adam's two moments, one spare for the
 /// target update's copy); the replay buffer (`qmix.buffer_episodes` episodes of `limit + 1`
 /// time steps of `n (o + a + 1) + s + 1` floats); a learner step's autograd graph on candle's
-/// primitives (`qmix.batch_episodes x n x (limit + 1)` cells of `32 H + I` floats for the
-/// online and the target network, the mixer's rows beside them); no scope phase. A 3m run's
-/// estimate is 0.6 GiB, where a 200,000-step run held 0.56 GiB resident.
+/// primitives (`qmix.batch_episodes x n x (limit + 1)` cells of `48 H + I` floats for the
+/// online and the target network, the mixer's rows beside them); no scope phase. 3m's preset:
+/// 0.8 GiB at a full buffer; a 200,000-step run (3,300 episodes in its buffer) peaked at 662
+/// MiB resident.
 fn qmix_estimate(cfg: &TrainConfig, [n, a, o, s, limit]: [u64; 5]) -> Estimate {
     let mul = |xs: &[u64]| xs.iter().fold(1u64, |acc, &x| acc.saturating_mul(x));
     let (h, f) = (cfg.hidden as u64, 4u64);
@@ -142,7 +143,7 @@ fn qmix_estimate(cfg: &TrainConfig, [n, a, o, s, limit]: [u64; 5]) -> Estimate {
     let per_time = mul(&[n, o + a + 1]).saturating_add(s + 1);
     let buffer = mul(&[q.buffer_episodes as u64, times, per_time, f]);
     let cells = mul(&[q.batch_episodes as u64, n, times]);
-    let agent_graph = mul(&[2, cells, 32u64.saturating_mul(h).saturating_add(input), f]);
+    let agent_graph = mul(&[2, cells, 48u64.saturating_mul(h).saturating_add(input), f]);
     let mixer_rows = mul(&[q.batch_episodes as u64, times]);
     let mixer_graph = mul(&[2, mixer_rows, 2 * hyper + n * e + 4 * e + s, f]);
     Estimate {
@@ -214,9 +215,14 @@ pub fn check(
             0 | 1 => String::new(),
             n => format!(" x {n} runs at once = {}", bytes(total)),
         };
+        let keys = if cfg.algo == crate::config::Algo::Qmix {
+            "`hidden`, `qmix.buffer_episodes` or `qmix.batch_episodes`"
+        } else {
+            "`hidden`, `buffer_episodes` or `scope_transitions`"
+        };
         bail!(
             "this configuration needs an estimated {}{runs}, more than {what} ({}); lower \
-             `hidden`, `buffer_episodes` or `scope_transitions`, or raise --max-memory",
+             {keys}, or raise --max-memory",
             est.describe(),
             bytes(limit)
         );

@@ -450,7 +450,13 @@ fn the_qmix_memory_estimate_counts_the_networks_and_the_replay_buffer() {
     twice.qmix.buffer_episodes *= 2;
     let est2 = estimate(TaskId::M3, &twice).unwrap();
     assert_eq!((est2.buffer, est2.tapes), (2 * est.buffer, est.tapes));
-    // 3m's preset: about 0.6 GiB (a 200,000-step run held 0.56 GiB resident).
+    let err = host_trainer::memory::check(TaskId::M3, &cfg, 1, Some(1024)).unwrap_err();
+    assert!(
+        format!("{err:#}")
+            .contains("lower `hidden`, `qmix.buffer_episodes` or `qmix.batch_episodes`"),
+        "{err:#}"
+    );
+    // 3m's preset: about 0.8 GiB (a 200,000-step run, its buffer not full, peaked at 662 MiB).
     let gib = est.total() as f64 / (1u64 << 30) as f64;
     assert!((0.4..0.9).contains(&gib), "{}", est.describe());
 }
