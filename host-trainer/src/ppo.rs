@@ -659,7 +659,7 @@ pub fn clip_grad_norm(grads: &mut GradStore, vars: &[Var], max_norm: f64) -> Res
 
 /// Every parameter of `vars`, by its registered name (the tensors share the variables'
 /// storage).
-fn named_tensors(vars: &VarMap) -> Result<Vec<(String, candle_core::Tensor)>> {
+pub fn named_tensors(vars: &VarMap) -> Result<Vec<(String, candle_core::Tensor)>> {
     Ok(vars
         .data()
         .lock()

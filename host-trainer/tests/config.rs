@@ -418,7 +418,8 @@ fn memory_sizes_parse_with_binary_units() {
 fn the_qmix_memory_estimate_counts_the_networks_and_the_replay_buffer() {
     use host_trainer::config::Algo;
     use host_trainer::memory::estimate;
-    use host_trainer::qmix::learner::{named, LearnerParams, QLearner};
+    use host_trainer::ppo::named_tensors;
+    use host_trainer::qmix::learner::{LearnerParams, QLearner};
     let cfg = TrainConfig {
         algo: Algo::Qmix,
         ..TrainConfig::preset(TaskId::M3)
@@ -438,7 +439,7 @@ fn the_qmix_memory_estimate_counts_the_networks_and_the_replay_buffer() {
         &mut isa_core::rng::Rng::new(1),
     )
     .unwrap();
-    let count: usize = named(&learner.vars)
+    let count: usize = named_tensors(&learner.vars)
         .unwrap()
         .iter()
         .map(|(_, t)| t.elem_count())

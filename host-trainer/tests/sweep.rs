@@ -443,17 +443,7 @@ fn a_qmix_sweep_is_run_reported_and_plotted() {
         + "[config.qmix]\nbuffer_episodes = 8\nbatch_episodes = 2\n";
     let (d, file) = with_sweep("qmix", &sweep);
     let out = d.join("out");
-    let o = isa(
-        &[
-            "sweep",
-            s(&file),
-            "--local",
-            "--out",
-            s(&out),
-            "--no-progress",
-        ],
-        None,
-    );
+    let o = sweep_local(&file, &out);
     assert!(o.status.success(), "{}", text(&o));
     let config = fs::read_to_string(out.join("navigation/qmix/seed-0/config.toml")).unwrap();
     assert!(config.contains("algo = \"qmix\""), "{config}");

@@ -28,6 +28,7 @@ use crate::adam::Adam;
 use crate::error::{bail, err, Context, Result};
 use crate::input::Features;
 use crate::net::{NetShape, RecurrentNet};
+use crate::ppo::named_tensors;
 
 /// The settings of a learner step.
 #[derive(Debug, Clone, PartialEq)]
@@ -151,7 +152,7 @@ impl QLearner {
 
     /// The agent network's parameters by name (`actor.*`): a policy file's tensors.
     pub fn policy_tensors(&self) -> Result<HashMap<String, Tensor>> {
-        Ok(named(&self.vars)?
+        Ok(named_tensors(&self.vars)?
             .into_iter()
             .filter(|(k, _)| k.starts_with("actor."))
             .collect())
@@ -349,20 +350,9 @@ fn torch_default_init(vars: &VarMap, net: NetShape, rng: &mut Rng) -> Result<()>
     Ok(())
 }
 
-/// Every parameter of `vars` by name (sharing the variables' storage).
-pub fn named(vars: &VarMap) -> Result<Vec<(String, Tensor)>> {
-    Ok(vars
-        .data()
-        .lock()
-        .map_err(|_| err!("a parameter lock was poisoned"))?
-        .iter()
-        .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
-        .collect())
-}
-
 /// Sets every parameter of `to` from the one of the same name in `from`.
 fn copy_vars(from: &VarMap, to: &VarMap) -> Result<()> {
-    let from: HashMap<String, Tensor> = named(from)?.into_iter().collect();
+    let from: HashMap<String, Tensor> = named_tensors(from)?.into_iter().collect();
     let to = to
         .data()
         .lock()
@@ -430,7 +420,7 @@ mod tests {
             toy(2, &[[1, 0], [1, 1]], true),
         ];
         let batch: Vec<&Episode> = eps.iter().collect();
-        let before = named(&l.target_vars).unwrap();
+        let before = named_tensors(&l.target_vars).unwrap();
         let first = l.train(&batch, 3).unwrap();
         let mut last = first;
         for k in 0..60 {
@@ -438,7 +428,8 @@ mod tests {
         }
         assert!(last < 0.5 * first, "the loss went from {first} to {last}");
         // No target update before the interval: the targets are still the initial copies.
-        let after: HashMap<String, Tensor> = named(&l.target_vars).unwrap().into_iter().collect();
+        let after: HashMap<String, Tensor> =
+            named_tensors(&l.target_vars).unwrap().into_iter().collect();
         for (k, v) in before {
             let (x, y) = (
                 v.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
@@ -449,8 +440,8 @@ mod tests {
         // At the interval they become the online nets.
         l.train(&batch, 2_000).unwrap();
         assert_eq!(l.last_target_update_episode, 2_000);
-        let online: HashMap<String, Tensor> = named(&l.vars).unwrap().into_iter().collect();
-        for (k, v) in named(&l.target_vars).unwrap() {
+        let online: HashMap<String, Tensor> = named_tensors(&l.vars).unwrap().into_iter().collect();
+        for (k, v) in named_tensors(&l.target_vars).unwrap() {
             assert_eq!(
                 v.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
                 online[&k].flatten_all().unwrap().to_vec1::<f32>().unwrap()

@@ -30,8 +30,9 @@ use super::{Phase, TrainOptions};
 use crate::config::TrainConfig;
 use crate::error::{bail, Context, Result};
 use crate::input::Features;
+use crate::ppo::named_tensors;
 use crate::qmix::buffer::{Episode, EpisodeBuffer};
-use crate::qmix::learner::{named, LearnerParams, QLearner};
+use crate::qmix::learner::{LearnerParams, QLearner};
 use crate::qmix::maths::{epsilon_greedy, EpsilonSchedule};
 use crate::task::make_task;
 
@@ -370,10 +371,10 @@ impl QmixRun<'_> {
     fn save_checkpoint(&self) -> Result<()> {
         let mut t = Tensors::default();
         let l = &self.learner;
-        for (name, v) in named(&l.vars)? {
+        for (name, v) in named_tensors(&l.vars)? {
             t.tensor(name, &v)?;
         }
-        for (name, v) in named(&l.target_vars)? {
+        for (name, v) in named_tensors(&l.target_vars)? {
             t.tensor(format!("target.{name}"), &v)?;
         }
         for (name, m, v) in l.opt.moments() {
@@ -411,7 +412,7 @@ impl QmixRun<'_> {
             ("", &self.learner.vars),
             ("target.", &self.learner.target_vars),
         ] {
-            for (name, v) in named(vars)? {
+            for (name, v) in named_tensors(vars)? {
                 let values = r.f32(&format!("{prefix}{name}"), v.dims())?;
                 let var = vars
                     .data()
