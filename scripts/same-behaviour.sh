@@ -8,7 +8,8 @@
 #
 # The runs (seed fixed, RAYON_NUM_THREADS=1): shooting 12k steps, 3m 20k steps, 3m 20k steps
 # stopped at 10k and resumed from its checkpoint, a navigation run that enters the goal
-# phase (stopped in phase C and resumed), and an IPPO run. Compared: every file of every
+# phase (stopped in phase C and resumed), an IPPO run and two MAPPO runs (navigation, 3m
+# 5k steps; BIN must know `--algo mappo`). Compared: every file of every
 # run directory byte for byte (policies, goals, scopes, configuration, eval output), except
 # the wall clock: the `sps` column of the metrics, the summary's `wall_seconds` and `time`,
 # and, in the checkpoints, the same two fields of the state and the CRC that covers them
@@ -41,6 +42,9 @@ record() {
     fi
     "$bin" "${t[@]}" --checkpoint-every 700 --resume "$out/navigation-resumed"
     "$bin" "${t[@]}" "${nav[@]}" --algo ippo --checkpoint-every 1000 --out "$out/ippo"
+    "$bin" "${t[@]}" "${nav[@]}" --algo mappo --checkpoint-every 1000 --out "$out/mappo"
+    "$bin" "${t[@]}" --task 3m --seed 0 --algo mappo --steps 5000 --checkpoint-every 2500 \
+        --out "$out/3m-mappo"
     for run in shooting 3m navigation; do
         "$bin" eval --run "$out/$run" --policy explore --episodes 8 --json >"$out/$run/eval-explore.json"
     done
