@@ -107,6 +107,18 @@ fn a_trained_3m_run_evaluates_as_its_exported_policy_executes() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// A MAPPO run's actor (its centralised critic stays behind): `isa eval` plays the episodes
+/// its export plays in the decentralised executor.
+#[test]
+fn a_mappo_3m_run_evaluates_as_its_exported_policy_executes() {
+    let mut cfg = common::tiny(TaskId::M3, 3, 2_000);
+    cfg.algo = host_trainer::config::Algo::Mappo;
+    cfg.hidden = 8;
+    let dir = common::train_into(TaskId::M3, cfg, "eval-mappo");
+    same_episodes(&dir, TaskId::M3, Which::Explore, 16, 0);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 /// A QMIX run's greedy agent network: `isa eval` plays the episodes its export plays in
 /// the decentralised executor.
 #[test]
