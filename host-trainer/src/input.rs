@@ -1,7 +1,7 @@
 //! The network input layout: `[obs_i, onehot(prev, A), onehot(i, N), g_i]` per agent, as the
 //! trainer, `isa eval`, `isa explain`, `isa render` and the decentralised agents build it;
 //! and a centralised critic's (MAPPO's V(s) on its agent-specific global state, training
-//! only): `[s, obs_i, onehot(i, N)]`.
+//! only): `[s, obs_i, onehot(i, N)]`, `[0, 0, onehot(i, N)]` for a dead agent.
 
 use isa_core::env::MultiAgentEnv;
 use isa_core::task::Task;
@@ -49,18 +49,18 @@ impl Features {
 
     /// Every agent's centralised-critic input `[s, obs_i, onehot(i, N)]` of one environment
     /// into `x` (agent-major; `s` is the environment's [`MultiAgentEnv::write_state`], the
-    /// same for every agent).
+    /// same for every agent), with MAPPO's death masking: a dead agent's (a skirmish ally
+    /// with no hit points left; a grid task has none) is `[0, 0, onehot(i, N)]`.
     pub fn write_central_inputs(&self, env: &Task, x: &mut Vec<f32>) -> Result<()> {
-        let start = x.len();
-        x.resize(start + self.state_dim, 0.0);
-        env.write_state(&mut x[start..])?;
+        let mut state = vec![0.0; self.state_dim];
+        env.write_state(&mut state)?;
         for i in 0..self.n_agents {
-            if i > 0 {
-                x.extend_from_within(start..start + self.state_dim);
-            }
             let at = x.len();
-            x.resize(at + self.obs_dim, 0.0);
-            env.write_obs(i, &mut x[at..])?;
+            x.resize(at + self.state_dim + self.obs_dim, 0.0);
+            if !is_dead(env, i) {
+                x[at..at + self.state_dim].copy_from_slice(&state);
+                env.write_obs(i, &mut x[at + self.state_dim..])?;
+            }
             x.extend((0..self.n_agents).map(|j| (i == j) as u8 as f32));
         }
         Ok(())
@@ -87,6 +87,15 @@ impl Features {
             }
         }
         Ok(())
+    }
+}
+
+/// Whether agent `agent` of `env` is dead: a skirmish ally with no hit points left (the grid
+/// tasks' agents never are).
+pub fn is_dead(env: &Task, agent: usize) -> bool {
+    match env {
+        Task::Skirmish(s) => s.allies().get(agent).is_some_and(|u| !u.is_alive()),
+        Task::Grid(_) => false,
     }
 }
 

@@ -652,16 +652,17 @@ mod tests {
     /// A MAPPO rollout on 3m: every in-flight step's critic input is `[s_t, obs_i,
     /// onehot(i, 3)]`, `s_t` and `obs_i` the global state and agent i's observation of the
     /// environment replayed from its reset seed through the recorded actions (what the agents
-    /// acted on, before the step), its actor input IPPO's `[obs_i, onehot(prev), onehot(i)]`,
-    /// and each stored value the critic's on those critic inputs from a zero hidden state,
-    /// denormalised.
+    /// acted on, before the step), or `[0, 0, onehot(i, 3)]` once agent i is dead (its only
+    /// available action the no-op: skirmish.md's rule, MAPPO's death masking); its actor input
+    /// IPPO's `[obs_i, onehot(prev), onehot(i)]`; and each stored value the critic's on those
+    /// critic inputs from a zero hidden state, denormalised (to 1e-5).
     #[test]
     fn a_central_critic_steps_on_the_state_the_observation_and_the_agent_id() {
         let task = TaskId::M3;
         let cfg = TrainConfig {
             algo: Algo::Mappo,
             hidden: 8,
-            num_envs: 3,
+            num_envs: 4,
             ..TrainConfig::preset(task)
         };
         let env = make_task(task, None).unwrap();
@@ -673,64 +674,76 @@ mod tests {
         let mut rng = Rng::new(7);
         let mut trainee = Trainee::new(&features, &cfg, false, &mut rng).unwrap();
         assert_eq!((state_dim, obs_dim), (48, 30), "3m's state and observation");
-        assert_eq!(
-            trainee.learner.critic_input(),
-            Some(state_dim + obs_dim + n)
-        );
+        let cw = state_dim + obs_dim + n;
+        assert_eq!(trainee.learner.critic_input(), Some(cw));
         let mut isa = Isa::new(&cfg, &report.scopes, state_dim, n).unwrap();
         let mut c = Collector::new(task, n, n_actions, cfg.num_envs, &trainee, &mut rng).unwrap();
         let (mut time, mut success) = (TimeShares::default(), Rolling::default());
-        let steps = 5;
-        for _ in 0..steps {
+        for _ in 0..45 {
+            let (phase, time, success) = (Phase::Team, &mut time, &mut success);
             c.step(
                 &mut trainee,
                 &mut isa,
                 &features,
-                Phase::Team,
+                phase,
                 &mut rng,
-                &mut time,
-                &mut success,
+                time,
+                success,
             )
             .unwrap();
         }
-        assert!(trainee.episodes.is_empty(), "no 3m episode ends in 5 steps");
-        let (cw, width) = (state_dim + obs_dim + n, features.width(false));
-        let vn = trainee.learner.value_norm;
+        let (width, vn) = (features.width(false), trainee.learner.value_norm);
+        let (mut alive, mut dead) = (0, 0);
         for slot in &c.slots {
             let mut replay = make_task(task, None).unwrap();
             replay.reset(slot.seed);
             let mut prev = vec![None; n];
             let mut h = trainee.learner.critic.zero_hidden(n).unwrap();
-            for t in 0..steps {
+            for t in 0..slot.seqs[0].len() {
                 let mut state = vec![0.0; state_dim];
                 replay.write_state(&mut state).unwrap();
                 let mut want = Vec::new();
                 for (i, seq) in slot.seqs.iter().enumerate() {
-                    assert_eq!(seq.critic_inputs.len(), steps * cw);
                     let got = &seq.critic_inputs[t * cw..(t + 1) * cw];
-                    assert_eq!(&got[..state_dim], state.as_slice(), "step {t} agent {i}");
                     let mut obs = vec![0.0; obs_dim];
                     replay.write_obs(i, &mut obs).unwrap();
-                    let (own, id) = got[state_dim..].split_at(obs_dim);
-                    assert_eq!(own, obs.as_slice(), "step {t} agent {i}");
-                    let one_hot: Vec<f32> = (0..n).map(|j| (j == i) as u8 as f32).collect();
-                    assert_eq!(id, one_hot.as_slice(), "step {t} agent {i}");
+                    let only_noop = replay.avail_actions(i).iter().eq([0u8]);
+                    if only_noop {
+                        state.fill(0.0);
+                        obs.fill(0.0);
+                        dead += 1;
+                    } else {
+                        alive += 1;
+                    }
+                    let one_hot = (0..n).map(|j| (j == i) as u8 as f32);
+                    let expected: Vec<f32> =
+                        state.iter().chain(&obs).copied().chain(one_hot).collect();
+                    assert_eq!(got, expected.as_slice(), "step {t} agent {i}");
                     let mut actor = Vec::new();
                     agent_input(&replay, i, prev[i], None, &mut actor).unwrap();
                     assert_eq!(&seq.inputs[t * width..(t + 1) * width], actor.as_slice());
                     want.extend_from_slice(got);
+                    // The state of the agents after a dead one is the environment's again.
+                    replay.write_state(&mut state).unwrap();
                 }
                 let x = Tensor::from_vec(want, (n, cw), trainee.learner.device()).unwrap();
                 let (v, h_new) = trainee.learner.critic.step(&x, &h).unwrap();
                 h = h_new;
                 let v = v.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+                // To rounding: the rollout steps every environment's rows in one product.
                 for (i, seq) in slot.seqs.iter().enumerate() {
-                    assert_eq!(seq.values[t].to_bits(), vn.denormalize(v[i]).to_bits());
+                    let want = vn.denormalize(v[i]);
+                    let err = (seq.values[t] - want).abs();
+                    assert!(err <= 1e-5 * want.abs().max(1.0), "step {t} agent {i}");
                 }
                 let acts: Vec<u8> = slot.seqs.iter().map(|s| s.actions[t] as u8).collect();
                 replay.step(&acts).unwrap();
                 prev = acts.into_iter().map(Some).collect();
             }
         }
+        assert!(
+            alive > 0 && dead > 0,
+            "{alive} living and {dead} dead agent-steps checked"
+        );
     }
 }
