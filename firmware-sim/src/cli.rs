@@ -1,12 +1,68 @@
 //! Command-line adapters of isa-core's types (clap's traits cannot be implemented on a
 //! foreign type): the `--task` parser both binaries (`firmware-sim`, `isa`) use, so that
-//! [`TaskId`] stays the one list of the built-in tasks, the `--policy` parser of
+//! [`TaskId`] stays the one list of the built-in tasks, and [`TaskArgs`], the pair `--task T |
+//! --scenario FILE` both flatten into their commands; the `--policy` parser of
 //! [`ScriptedPolicy`], and the cutting of echoed input in error messages ([`excerpt`],
 //! [`cut_echoes`]) both print through.
 
+use std::path::PathBuf;
+
 use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 use isa_core::scripted::ScriptedPolicy;
-use isa_core::task::TaskId;
+use isa_core::skirmish::ScenarioError;
+use isa_core::task::{TaskDef, TaskId};
+
+/// Which task a command plays: a built-in one (`--task`) or a skirmish scenario file
+/// (`--scenario`), at most one of the two (both is clap's error); neither is the command's
+/// default.
+#[derive(clap::Args, Debug, Clone, Default, PartialEq)]
+pub struct TaskArgs {
+    /// The task: a grid task or a built-in skirmish scenario.
+    #[arg(long, value_parser = task_parser(), conflicts_with = "scenario")]
+    pub task: Option<TaskId>,
+    /// A skirmish scenario file (isa-core's text format, as `isa-core/scenarios/*.scn` and
+    /// `isa-core/scenarios/examples/5m_vs_6m.scn`) instead of a built-in task; its errors
+    /// name the line.
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Option<PathBuf>,
+}
+
+/// Why [`TaskArgs::def`] could not give the task.
+#[derive(Debug)]
+pub enum TaskArgsError {
+    /// The scenario file could not be read.
+    Read(PathBuf, std::io::Error),
+    /// The scenario file does not parse (its error names the line).
+    Parse(PathBuf, ScenarioError),
+}
+
+impl std::fmt::Display for TaskArgsError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            TaskArgsError::Read(p, e) => write!(f, "reading {}: {e}", p.display()),
+            TaskArgsError::Parse(p, e) => write!(f, "{}: {e}", p.display()),
+        }
+    }
+}
+
+impl std::error::Error for TaskArgsError {}
+
+impl TaskArgs {
+    /// The task named, or `default` when neither flag is given: a scenario file read,
+    /// parsed and tagged with the hash of its bytes ([`TaskDef::from_scenario_text`]).
+    pub fn def(&self, default: TaskId) -> Result<TaskDef, TaskArgsError> {
+        match (&self.task, &self.scenario) {
+            (Some(t), _) => Ok((*t).into()),
+            (None, Some(path)) => {
+                let text = std::fs::read_to_string(path)
+                    .map_err(|e| TaskArgsError::Read(path.clone(), e))?;
+                TaskDef::from_scenario_text(&text)
+                    .map_err(|e| TaskArgsError::Parse(path.clone(), e))
+            }
+            (None, None) => Ok(default.into()),
+        }
+    }
+}
 
 /// `--task`: one of [`TaskId::ALL`]'s names (`navigation`, ..., `3m`, `2s_vs_1sc`), in its
 /// order, each with its [`summary`](TaskId::summary) as the help; an unknown name is clap's

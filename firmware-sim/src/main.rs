@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use firmware_sim::cli::{cut_echoes, policy_parser, task_parser};
+use firmware_sim::cli::{cut_echoes, policy_parser, TaskArgs, TaskArgsError};
 use firmware_sim::link::Faults;
 use firmware_sim::node::AnyFile;
 use firmware_sim::quantize::{agreement, quantize, HELD_OUT};
@@ -40,9 +40,10 @@ enum Command {
 
 #[derive(clap::Args, Debug)]
 struct ScriptedArgs {
-    /// The task: a grid task or a built-in skirmish scenario.
-    #[arg(long, value_parser = task_parser(), default_value = "navigation")]
-    task: TaskId,
+    /// The task: `--task` (a grid task or a built-in skirmish scenario) or `--scenario FILE`
+    /// [default: navigation].
+    #[command(flatten)]
+    task: TaskArgs,
     /// The policy: random, stand, attack-nearest, focus-fire (skirmish), greedy (grid).
     #[arg(long, value_parser = policy_parser())]
     policy: ScriptedPolicy,
@@ -61,9 +62,9 @@ struct QuantizeArgs {
     /// The f32 policy file (`isa export`).
     #[arg(long)]
     policy: PathBuf,
-    /// The task (must be the policy's).
-    #[arg(long, value_parser = task_parser(), default_value = "navigation")]
-    task: TaskId,
+    /// The task (must be the policy's): `--task` or `--scenario FILE` [default: navigation].
+    #[command(flatten)]
+    task: TaskArgs,
     /// Calibration episodes (seeds 0, 1, ...).
     #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
     calibration: u64,
@@ -83,9 +84,9 @@ struct AgreeArgs {
     /// The other file of the same policy (int8).
     #[arg(long)]
     quantized: PathBuf,
-    /// The task (must be the policies').
-    #[arg(long, value_parser = task_parser(), default_value = "navigation")]
-    task: TaskId,
+    /// The task (must be the policies'): `--task` or `--scenario FILE` [default: navigation].
+    #[command(flatten)]
+    task: TaskArgs,
     /// Episodes (at least 1).
     #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
     episodes: u64,
@@ -114,9 +115,11 @@ struct Common {
     /// The policy file (`isa export`).
     #[arg(long)]
     policy: PathBuf,
-    /// The task (must be the policy's): a grid task or a built-in skirmish scenario.
-    #[arg(long, value_parser = task_parser(), default_value = "navigation")]
-    task: TaskId,
+    /// The task (must be the policy's): `--task` (a grid task or a built-in skirmish
+    /// scenario) or `--scenario FILE` (a policy of another file, or of another version of it,
+    /// is refused naming both) [default: navigation].
+    #[command(flatten)]
+    task: TaskArgs,
     /// Episodes (at least 1).
     #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
     episodes: u64,
@@ -197,9 +200,14 @@ enum CliError {
         error: std::io::Error,
     },
     /// A policy file does not parse.
-    Parse { path: PathBuf, error: PolicyError },
+    Parse {
+        path: PathBuf,
+        error: Box<PolicyError>,
+    },
     /// The run, the calibration, the trace or the agreement check.
-    Run(RunError),
+    Run(Box<RunError>),
+    /// The `--scenario` file could not be read or does not parse.
+    Task(TaskArgsError),
 }
 
 impl std::fmt::Display for CliError {
@@ -212,6 +220,7 @@ impl std::fmt::Display for CliError {
             } => write!(f, "{action} {}: {error}", path.display()),
             CliError::Parse { path, error } => write!(f, "{}: {error}", path.display()),
             CliError::Run(e) => write!(f, "{e}"),
+            CliError::Task(e) => write!(f, "{e}"),
         }
     }
 }
@@ -223,7 +232,7 @@ where
     RunError: From<E>,
 {
     fn from(e: E) -> Self {
-        CliError::Run(RunError::from(e))
+        CliError::Run(Box::new(RunError::from(e)))
     }
 }
 
@@ -251,7 +260,7 @@ fn parse<'a, T>(
 ) -> Result<T, CliError> {
     parse(bytes).map_err(|error| CliError::Parse {
         path: path.to_path_buf(),
-        error,
+        error: Box::new(error),
     })
 }
 
@@ -304,18 +313,19 @@ fn main_inner(out: &mut String, cli: Cli) -> Result<(), CliError> {
                 seed: a.seed,
                 faults,
             };
-            let r = run_scripted(a.task, a.policy, &cfg)?;
+            let task = a.task.def(TaskId::Navigation).map_err(CliError::Task)?;
+            let r = run_scripted(task, a.policy, &cfg)?;
             say!(
                 out,
                 "scripted {} team on {}, {} nodes, faults: {}:",
                 a.policy,
-                a.task,
+                task,
                 r.nodes.len(),
                 faults
             );
             print_report(out, &r);
             // The same episodes with every decision made directly.
-            let mut env = a.task.build(r.nodes.len())?;
+            let mut env = task.build(r.nodes.len())?;
             let layout = Layout::of_task(&env);
             let mut team = (0..r.nodes.len())
                 .map(|i| ScriptedAgent::new(a.policy, layout, i))
@@ -337,6 +347,11 @@ fn main_inner(out: &mut String, cli: Cli) -> Result<(), CliError> {
             );
         }
         Command::Run(a) => {
+            let task = a
+                .common
+                .task
+                .def(TaskId::Navigation)
+                .map_err(CliError::Task)?;
             let bytes = read(&a.common.policy)?;
             let file = parse(&a.common.policy, &bytes, AnyFile::parse)?;
             let faults = a.faults.faults();
@@ -345,7 +360,7 @@ fn main_inner(out: &mut String, cli: Cli) -> Result<(), CliError> {
                 seed: a.common.seed,
                 faults,
             };
-            let r = run(file, a.common.task, &cfg)?;
+            let r = run(file, task, &cfg)?;
             let h = file.header();
             say!(
                 out,
@@ -356,26 +371,31 @@ fn main_inner(out: &mut String, cli: Cli) -> Result<(), CliError> {
                 faults
             );
             print_report(out, &r);
-            let (s, ret, len) = centralised(file, a.common.task, cfg.episodes, cfg.seed)?;
+            let (s, ret, len) = centralised(file, task, cfg.episodes, cfg.seed)?;
             say!(out,
                 "  centralised reference: success rate {:.3}, mean return {ret:.2}, mean length {len:.1}",
                 s as f64 / cfg.episodes.max(1) as f64
             );
         }
         Command::Trace(a) => {
+            let task = a
+                .common
+                .task
+                .def(TaskId::Navigation)
+                .map_err(CliError::Task)?;
             let bytes = read(&a.common.policy)?;
             let file = parse(&a.common.policy, &bytes, AnyFile::parse)?;
-            let trace = firmware_sim::trace::record(
-                file,
-                a.common.task,
-                a.agent,
-                a.common.episodes,
-                a.common.seed,
-            )?;
+            let trace =
+                firmware_sim::trace::record(file, task, a.agent, a.common.episodes, a.common.seed)?;
             write(&a.out, &trace)?;
             say!(out, "{}: {} bytes", a.out.display(), trace.len());
         }
         Command::Sweep(a) => {
+            let task = a
+                .common
+                .task
+                .def(TaskId::Navigation)
+                .map_err(CliError::Task)?;
             let bytes = read(&a.common.policy)?;
             let file = parse(&a.common.policy, &bytes, AnyFile::parse)?;
             // Every rate is checked before the table starts.
@@ -400,7 +420,7 @@ fn main_inner(out: &mut String, cli: Cli) -> Result<(), CliError> {
                         ..Faults::NONE
                     },
                 };
-                let r = run(file, a.common.task, &cfg)?;
+                let r = run(file, task, &cfg)?;
                 say!(
                     out,
                     "| {drop:.2} | {:.3} | {:.2} | {:.1} | {:.1}% |",
@@ -414,12 +434,14 @@ fn main_inner(out: &mut String, cli: Cli) -> Result<(), CliError> {
         Command::Quantize(a) => {
             let bytes = read(&a.policy)?;
             let file = parse(&a.policy, &bytes, PolicyFile::parse)?;
-            let q = quantize(&file, a.task, a.calibration, a.seed)?;
+            let task = a.task.def(TaskId::Navigation).map_err(CliError::Task)?;
+            let q = quantize(&file, task, a.calibration, a.seed)?;
             write(&a.out, &q)?;
             say!(
                 out,
-                "{}: int8 policy (format version 3), {} bytes (the f32 file: {}), calibrated on {} episodes",
+                "{}: int8 policy (format version {}), {} bytes (the f32 file: {}), calibrated on {} episodes",
                 a.out.display(),
+                u16::from_le_bytes([q[8], q[9]]),
                 q.len(),
                 bytes.len(),
                 a.calibration
@@ -429,7 +451,8 @@ fn main_inner(out: &mut String, cli: Cli) -> Result<(), CliError> {
             let (pb, qb) = (read(&a.policy)?, read(&a.quantized)?);
             let p = parse(&a.policy, &pb, AnyFile::parse)?;
             let q = parse(&a.quantized, &qb, AnyFile::parse)?;
-            let r = agreement(p, q, a.task, a.first, a.episodes, a.seed)?;
+            let task = a.task.def(TaskId::Navigation).map_err(CliError::Task)?;
+            let r = agreement(p, q, task, a.first, a.episodes, a.seed)?;
             say!(
                 out,
                 "greedy actions agree on {} of {} decisions ({:.2}%), {} episodes from seed {}",

@@ -15,7 +15,7 @@ use isa_core::env::MultiAgentEnv;
 use isa_core::policy::quant::{file_len, quantize as quantize_into, Calibration};
 use isa_core::policy::{AgentState, PolicyFile};
 use isa_core::rng::Rng;
-use isa_core::task::TaskId;
+use isa_core::task::TaskDef;
 
 use crate::node::{AnyFile, Net, NodePolicy};
 use crate::world::{draw_goals, make_env, RunError};
@@ -60,7 +60,7 @@ impl Calibrated {
 /// Calibrates `file` on `episodes` of its greedy episodes of `task` (see the module docs).
 pub fn calibrate(
     file: &PolicyFile<'_>,
-    task: TaskId,
+    task: impl Into<TaskDef>,
     episodes: u64,
     seed: u64,
 ) -> Result<Calibrated, RunError> {
@@ -157,7 +157,7 @@ pub fn calibrate(
 /// greedy episodes of task `task`.
 pub fn quantize(
     file: &PolicyFile<'_>,
-    task: TaskId,
+    task: impl Into<TaskDef>,
     episodes: u64,
     seed: u64,
 ) -> Result<Vec<u8>, RunError> {
@@ -191,7 +191,7 @@ impl Agreement {
 pub fn agreement<'a>(
     reference: impl Into<AnyFile<'a>>,
     other: impl Into<AnyFile<'a>>,
-    task: TaskId,
+    task: impl Into<TaskDef>,
     first: u64,
     episodes: u64,
     seed: u64,

@@ -9,7 +9,7 @@
 
 use isa_core::env::MultiAgentEnv;
 use isa_core::rng::Rng;
-use isa_core::task::TaskId;
+use isa_core::task::TaskDef;
 
 use crate::node::{AnyFile, Net};
 use crate::world::{draw_goals, make_env, RunError};
@@ -21,7 +21,7 @@ pub const MAGIC: [u8; 8] = *b"ISATRACE";
 /// them with `seed`) and records agent `agent`'s decisions.
 pub fn record<'a>(
     file: impl Into<AnyFile<'a>>,
-    task: TaskId,
+    task: impl Into<TaskDef>,
     agent: usize,
     episodes: u64,
     seed: u64,

@@ -10,8 +10,9 @@
 //! ignored) and only once the episode's goal has arrived. Goals go out once per episode,
 //! before its first step, by a reliable (acknowledged) message.
 //!
-//! The task is the one the policy file names ([`TaskId::build`]: a grid task, or a built-in
-//! skirmish with its default options), checked against the one asked for. Episode `k` of a
+//! The task is the one the policy file names ([`TaskDef::build`]: a grid task, a built-in
+//! skirmish, or a scenario file's skirmish, with the default options), checked against the
+//! one asked for (a scenario file's policy against the file's name and hash). Episode `k` of a
 //! run (counted from 0) resets the task with seed `k`, as `isa eval` does: a skirmish
 //! shuffles its units' order by that seed, so the two play the same episodes. In a skirmish
 //! action 0 is the dead agent's no-op, and the task turns a living agent's 0 into stop (1):
@@ -24,7 +25,7 @@ use isa_core::env::{MultiAgentEnv, StepError};
 use isa_core::policy::{PolicyError, PolicyKind};
 use isa_core::rng::Rng;
 use isa_core::scripted::{Layout, ScriptedAgent, ScriptedError, ScriptedPolicy};
-use isa_core::task::{BuildError, Task, TaskId};
+use isa_core::task::{BuildError, Task, TaskDef};
 use isa_core::LenMismatch;
 
 use crate::link::{FaultError, Faults, Link, LinkStats};
@@ -179,11 +180,12 @@ from_errors!(
 );
 
 /// The task of `file`, with its agents, checked against `task`.
-pub(crate) fn make_env(file: &AnyFile<'_>, task: TaskId) -> Result<Task, RunError> {
+pub(crate) fn make_env(file: &AnyFile<'_>, task: impl Into<TaskDef>) -> Result<Task, RunError> {
+    let task = task.into();
     let h = file.header();
-    if h.task != task {
+    if h.task != task.policy_task() {
         return Err(PolicyError::WrongTask {
-            expected: task,
+            expected: task.policy_task(),
             found: h.task,
         }
         .into());
@@ -224,7 +226,7 @@ pub(crate) fn draw_goals(file: &AnyFile<'_>, rng: &mut Rng) -> Result<Vec<Vec<f3
 /// thread): the reference a fault-free decentralised run must equal.
 pub fn centralised<'a>(
     file: impl Into<AnyFile<'a>>,
-    task: TaskId,
+    task: impl Into<TaskDef>,
     episodes: u64,
     seed: u64,
 ) -> Result<(u64, f64, f64), RunError> {
@@ -270,7 +272,7 @@ enum ToNode {
 /// A decentralised run: see the module docs.
 pub fn run<'a>(
     file: impl Into<AnyFile<'a>>,
-    task: TaskId,
+    task: impl Into<TaskDef>,
     cfg: &RunConfig,
 ) -> Result<Report, RunError> {
     let file = &file.into();
@@ -294,17 +296,22 @@ pub fn run<'a>(
 /// fault-free run plays `isa scripted`'s episodes. Each episode starts with an empty goal
 /// message (reliable, as a goal); the faults apply as in [`run`].
 pub fn run_scripted(
-    task: TaskId,
+    task: impl Into<TaskDef>,
     policy: ScriptedPolicy,
     cfg: &RunConfig,
 ) -> Result<Report, RunError> {
     check(cfg)?;
-    let n = match (task.grid_kind(), task.scenario()) {
-        (Some(kind), _) => kind.default_agents(),
-        (None, Some(Ok(s))) => s.n_agents(),
-        (None, Some(Err(e))) => return Err(BuildError::Scenario(e).into()),
-        // Not reached (every task that is not a grid task is a scenario); `build` refuses it.
-        (None, None) => 0,
+    let task = task.into();
+    let n = match task {
+        TaskDef::Scenario(s, _) => s.n_agents(),
+        TaskDef::Builtin(t) => match (t.grid_kind(), t.scenario()) {
+            (Some(kind), _) => kind.default_agents(),
+            (None, Some(Ok(s))) => s.n_agents(),
+            (None, Some(Err(e))) => return Err(BuildError::Scenario(e).into()),
+            // Not reached (every task that is not a grid task is a scenario); `build`
+            // refuses it.
+            (None, None) => 0,
+        },
     };
     let env = task.build(n)?;
     let layout = Layout::of_task(&env);

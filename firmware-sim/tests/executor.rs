@@ -11,7 +11,7 @@ use firmware_sim::world::{centralised, run, run_scripted, RunConfig, RunError};
 use isa_core::env::MultiAgentEnv;
 use isa_core::policy::{PolicyError, PolicyFile};
 use isa_core::scripted::{play_episode, Layout, ScriptedAgent, ScriptedPolicy};
-use isa_core::task::TaskId;
+use isa_core::task::{TaskDef, TaskId};
 
 const NAV: &[u8] = include_bytes!("fixtures/navigation-goal.isa");
 
@@ -273,14 +273,18 @@ fn the_committed_trace_is_what_the_host_records() {
     );
 }
 
-/// A goal-conditioned policy of the built-in `task` with the skirmish presets' hidden size 64
-/// and the largest goal there is, every state dimension (random weights, `goals` stored
-/// states drawn from random play).
-fn skirmish_policy(task: TaskId, hidden: usize) -> Vec<u8> {
+/// A goal-conditioned policy of the skirmish `task` (built in, or a scenario file) of hidden
+/// size `hidden` and the largest goal there is, every state dimension (random weights,
+/// stored states drawn from random play).
+fn skirmish_policy(task: impl Into<TaskDef>, hidden: usize) -> Vec<u8> {
     use isa_core::env::MultiAgentEnv;
     use isa_core::policy::{encode, PolicyHeader, PolicyKind};
     use isa_core::rng::Rng;
-    let scenario = task.scenario().unwrap().unwrap();
+    let task = task.into();
+    let scenario = match task {
+        TaskDef::Builtin(t) => t.scenario().unwrap().unwrap(),
+        TaskDef::Scenario(s, _) => s,
+    };
     let mut env = task.build(scenario.n_agents()).unwrap();
     let (n, a, o, s) = (
         env.n_agents(),
@@ -289,7 +293,7 @@ fn skirmish_policy(task: TaskId, hidden: usize) -> Vec<u8> {
         env.state_dim(),
     );
     let header = PolicyHeader {
-        task,
+        task: task.policy_task(),
         kind: PolicyKind::GoalConditioned,
         n_agents: n,
         n_actions: a,
@@ -355,6 +359,140 @@ fn every_builtin_scenario_runs_at_the_presets_size() {
         );
         assert!(err.to_string().contains(task.name()), "{err}");
     }
+}
+
+/// The shipped example scenario file, `isa-core/scenarios/examples/5m_vs_6m.scn`.
+const EXAMPLE: &str = include_str!("../../isa-core/scenarios/examples/5m_vs_6m.scn");
+
+/// A policy of a scenario file (format version 4, its name and hash recorded; quantised,
+/// version 5) runs on that file only: another file of the same name (one byte changed) or a
+/// built-in task is refused, the message naming both.
+#[test]
+fn a_scenario_files_policy_runs_on_that_file_only() {
+    use isa_core::policy::quant::{QuantFile, QUANT_SCENARIO_VERSION};
+    let def = TaskDef::from_scenario_text(EXAMPLE).unwrap();
+    let bytes = skirmish_policy(def, 64);
+    let file = PolicyFile::parse(&bytes).unwrap();
+    assert_eq!((file.version(), file.header().task), (4, def.policy_task()));
+    let r = run(&file, def, &cfg(2, 3, Faults::NONE)).unwrap();
+    let (s, ret, len) = centralised(&file, def, 2, 3).unwrap();
+    assert_eq!((r.successes, r.mean_return, r.mean_steps), (s, ret, len));
+    assert_eq!(r.nodes.len(), 5);
+    let changed =
+        TaskDef::from_scenario_text(&EXAMPLE.replace("limit = 70", "limit = 71")).unwrap();
+    for other in [changed, TaskDef::Builtin(TaskId::M8)] {
+        let err = run(&file, other, &cfg(1, 0, Faults::NONE)).unwrap_err();
+        assert!(
+            matches!(err, RunError::Policy(PolicyError::WrongTask { expected, found })
+                if expected == other.policy_task() && found == def.policy_task()),
+            "{err}"
+        );
+        let msg = err.to_string();
+        assert!(
+            msg.contains(&format!(
+                "trained on {}, not {}",
+                def.policy_task(),
+                other.policy_task()
+            )),
+            "{msg}"
+        );
+    }
+    assert!(
+        run(&file, changed, &cfg(1, 0, Faults::NONE))
+            .unwrap_err()
+            .to_string()
+            .contains("trained on scenario 5m_vs_6m (fnv1a64 5564c488c26f2e94), not scenario 5m_vs_6m (fnv1a64 "),
+    );
+    // Its int8 file keeps the record (version 5) and the same refusals.
+    let q = firmware_sim::quantize::quantize(&file, def, 4, 0).unwrap();
+    let qf = QuantFile::parse(&q).unwrap();
+    assert_eq!(u16::from_le_bytes([q[8], q[9]]), QUANT_SCENARIO_VERSION);
+    assert_eq!(qf.header().task, def.policy_task());
+    assert_eq!(q[28..68], bytes[28..68]);
+    run(&qf, def, &cfg(1, 0, Faults::NONE)).unwrap();
+    let err = run(&qf, changed, &cfg(1, 0, Faults::NONE)).unwrap_err();
+    assert!(
+        matches!(err, RunError::Policy(PolicyError::WrongTask { .. })),
+        "{err}"
+    );
+}
+
+/// `firmware-sim run --scenario FILE` plays a policy of that file and refuses one of another
+/// file or task, naming both; a broken file names its line; `--task` and `--scenario` are
+/// one or the other.
+#[test]
+fn the_binary_takes_a_scenario_file() {
+    let dir = std::env::temp_dir().join(format!("fw-scenario-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let def = TaskDef::from_scenario_text(EXAMPLE).unwrap();
+    let policy = dir.join("p.isa");
+    std::fs::write(&policy, skirmish_policy(def, 16)).unwrap();
+    let same = dir.join("same.scn");
+    std::fs::write(&same, EXAMPLE).unwrap();
+    let changed = dir.join("changed.scn");
+    std::fs::write(&changed, format!("{EXAMPLE}# one more line\n")).unwrap();
+    let broken = dir.join("broken.scn");
+    std::fs::write(
+        &broken,
+        EXAMPLE.replace("enemy = 6 marine", "enemy = 17 marine"),
+    )
+    .unwrap();
+    let fw = |args: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
+            .args([
+                "run",
+                "--episodes",
+                "1",
+                "--policy",
+                policy.to_str().unwrap(),
+            ])
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let out = fw(&["--scenario", same.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.contains(
+            "GoalConditioned policy of scenario 5m_vs_6m (fnv1a64 5564c488c26f2e94), 5 nodes"
+        ),
+        "{text}"
+    );
+    for (args, needle) in [
+        (
+            vec!["--scenario", changed.to_str().unwrap()],
+            "error: policy was trained on scenario 5m_vs_6m (fnv1a64 5564c488c26f2e94), \
+             not scenario 5m_vs_6m (fnv1a64 "
+                .to_string(),
+        ),
+        (
+            vec!["--task", "8m"],
+            "policy was trained on scenario 5m_vs_6m (fnv1a64 5564c488c26f2e94), not 8m"
+                .to_string(),
+        ),
+        (
+            vec!["--scenario", broken.to_str().unwrap()],
+            format!(
+                "{}: line 9: more than 16 units on the enemy side",
+                broken.display()
+            ),
+        ),
+        (
+            vec!["--task", "8m", "--scenario", same.to_str().unwrap()],
+            "the argument '--task <TASK>' cannot be used with '--scenario <FILE>'".to_string(),
+        ),
+    ] {
+        let out = fw(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?}");
+        assert!(err.contains(&needle), "{args:?}: {err}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// A hidden size beyond the node's capacity is a capacity error naming it.

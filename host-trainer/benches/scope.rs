@@ -23,7 +23,7 @@ fn scope_estimate(c: &mut Criterion) {
     ] {
         let preset = task.scope_preset();
         let cfg = ScopeConfig {
-            task,
+            task: task.into(),
             agents: task.default_agents(),
             seed: 0,
             delta: 0.3,

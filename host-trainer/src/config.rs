@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::ppo::PpoParams;
 use crate::scope::{ScopeConfig, Scoring};
-use crate::task::TaskPresets;
+use crate::task::{TaskPresets, TaskSpec};
 use isa_core::task::TaskId;
 
 /// Success states the goal buffer holds (the spec's 100).
@@ -251,9 +251,9 @@ impl TrainConfig {
 
     /// The influence-scope phase's settings in a run of `task` with `agents` agents and
     /// `seed`.
-    pub fn scope_config(&self, task: TaskId, agents: usize, seed: u64) -> ScopeConfig {
+    pub fn scope_config(&self, task: impl Into<TaskSpec>, agents: usize, seed: u64) -> ScopeConfig {
         ScopeConfig {
-            task,
+            task: task.into(),
             agents,
             seed,
             delta: self.delta,
@@ -286,12 +286,15 @@ impl TrainConfig {
     }
 
     /// The preset of `task` (the authors' configs, `hyperparameters.md`; 8m_vs_9m and
-    /// 10m_vs_11m, which have none, take 8m's).
-    pub fn preset(task: TaskId) -> Self {
+    /// 10m_vs_11m, which have none, take 8m's; a scenario file takes its preset map's,
+    /// [`crate::task::ScenarioFile::preset`], with its own agent count).
+    pub fn preset(task: impl Into<TaskSpec>) -> Self {
+        let spec = task.into();
+        let task = spec.preset();
         let grid = TrainConfig {
             algo: Algo::Isa,
             ablation: Ablation::None,
-            agents: task.default_agents(),
+            agents: spec.default_agents(),
             delta: 0.3,
             scope_transitions: 2_000,
             scope_episodes_per_draw: 8,
@@ -364,7 +367,7 @@ impl TrainConfig {
     }
 
     /// The preset of `task` with the keys of the TOML file `path` laid over it (checked).
-    pub fn from_file(task: TaskId, path: &Path) -> Result<Self> {
+    pub fn from_file(task: impl Into<TaskSpec>, path: &Path) -> Result<Self> {
         let cfg = Self::preset(task).merge_file(path)?;
         cfg.validate()
             .with_context(|| format!("in {}", path.display()))?;
@@ -792,8 +795,8 @@ pub struct Overrides {
 /// (`(its task, its configuration)`), else the task's preset; the keys of the TOML `file`
 /// (an unknown key or a wrong type is an error naming it); the `flags`.
 pub fn resolve(
-    task: TaskId,
-    checkpoint: Option<(TaskId, &TrainConfig)>,
+    task: &TaskSpec,
+    checkpoint: Option<(&TaskSpec, &TrainConfig)>,
     file: Option<&Path>,
     flags: &Overrides,
 ) -> Result<ValidConfig> {

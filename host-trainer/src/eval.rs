@@ -58,7 +58,7 @@ pub struct Loaded {
 pub fn load(run: &Path, which: Which) -> Result<Loaded> {
     let scopes = RunScopes::read(run)?;
     let n = scopes.d_special.len();
-    let env = make_task(scopes.task, Some(n))?;
+    let env = make_task(&scopes.task, Some(n))?;
     let a_n = env.n_actions();
     let goal_len = scopes.input_goal_len(which);
     let path = policy_path(run, which)?;

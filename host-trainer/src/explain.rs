@@ -76,7 +76,7 @@ pub fn explain(run: &Path, seed: u64) -> Result<Explanation> {
         width,
     } = load(run, Which::Goal)?;
     let n = scopes.d_special.len();
-    let cfg = TrainConfig::from_file(scopes.task, &run.join("config.toml"))?;
+    let cfg = TrainConfig::from_file(&scopes.task, &run.join("config.toml"))?;
     if cfg.ablation == Ablation::IndividualGoal {
         bail!(
             "{} is the individual-goal ablation: its agents were paid the distance change on \
@@ -113,7 +113,7 @@ pub fn explain(run: &Path, seed: u64) -> Result<Explanation> {
 
     env.reset(0);
     let a_n = env.n_actions();
-    let names = action_names(scopes.task, a_n);
+    let names = action_names(&scopes.task, a_n);
     let mut prev = vec![None; n];
     let mut h = learner.actor.zero_hidden(n)?;
     let (mut state, mut next) = (vec![0.0; env.state_dim()], vec![0.0; env.state_dim()]);

@@ -6,7 +6,9 @@
 //! goal slots: D^c then D^(i-c), ascending, padded) and the goal buffer of `goals.json`
 //! (`goals-best.json` for `goal-best`). It names the run's task by its
 //! [`isa_core::task::TaskId`] code, a grid task or a built-in skirmish scenario (format
-//! version 2).
+//! version 2), or, for a run of a scenario file, by the file's name and hash (task code 8
+//! and a scenario record, format version 4: [`isa_core::policy`]), so that `firmware-sim`
+//! refuses to run it on another file.
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -17,11 +19,10 @@ use isa_core::policy::{encode, param_layout, PolicyHeader, PolicyKind, PAD};
 use serde_json::Value;
 
 use crate::config::Algo;
-use crate::task::make_task;
+use crate::task::{make_task, ScenarioRecord, TaskSpec};
 use crate::train::{
     EXPLORE_BEST_POLICY, EXPLORE_POLICY, GOALS, GOALS_BEST, GOAL_BEST_POLICY, GOAL_POLICY,
 };
-use isa_core::task::TaskId;
 
 /// Which of a run's policies: the two at the end of their phases, or either at its best
 /// greedy test.
@@ -41,8 +42,8 @@ pub enum Which {
 /// What a run's `scope.json` says of the scopes.
 #[derive(Debug, Clone)]
 pub struct RunScopes {
-    /// The task.
-    pub task: TaskId,
+    /// The task (a scenario file's from the run's record of it).
+    pub task: TaskSpec,
     /// State length.
     pub state_dim: usize,
     /// D^c, ascending.
@@ -112,14 +113,7 @@ impl RunScopes {
             out.sort_unstable();
             Ok(out)
         };
-        let task = match v["config"]["task"].as_str().and_then(TaskId::from_name) {
-            Some(task) => task,
-            None => bail!(
-                "{}: unknown task {:?}",
-                path.display(),
-                v["config"]["task"].as_str()
-            ),
-        };
+        let task = task_of_scope_json(&v, &path)?;
         let state_dim = v["state_dims"]
             .as_u64()
             .ok_or_else(|| err!("{}: no state_dims", path.display()))?
@@ -337,11 +331,27 @@ pub fn read_goals(run: &Path, which: Which, state_dim: usize) -> Result<Vec<Vec<
     Ok(goals)
 }
 
+/// The task a run's `scope.json` (parsed as `v`, read from `path`) records: `config.task`,
+/// and for a scenario file `config.scenario` (its text, checked against its hash).
+pub fn task_of_scope_json(v: &Value, path: &Path) -> Result<TaskSpec> {
+    let Some(name) = v["config"]["task"].as_str() else {
+        bail!("{}: no config.task", path.display());
+    };
+    let record: Option<ScenarioRecord> = match v["config"].get("scenario") {
+        None => None,
+        Some(r) => Some(
+            serde_json::from_value(r.clone())
+                .with_context(|| format!("{}: config.scenario", path.display()))?,
+        ),
+    };
+    TaskSpec::recorded(name, record.as_ref(), &path.display().to_string())
+}
+
 /// The policy file of run `run`'s `which` policy, and its header.
 pub fn export(run: &Path, which: Which) -> Result<(PolicyHeader, Vec<u8>)> {
     let scopes = RunScopes::read(run)?;
     let n = scopes.d_special.len();
-    let env = make_task(scopes.task, Some(n))?;
+    let env = make_task(&scopes.task, Some(n))?;
     let kind = if which.with_goal() {
         PolicyKind::GoalConditioned
     } else {
@@ -369,7 +379,7 @@ pub fn export(run: &Path, which: Which) -> Result<(PolicyHeader, Vec<u8>)> {
     }
     let goals = read_goals(run, which, scopes.state_dim)?;
     let header = PolicyHeader {
-        task: scopes.task,
+        task: scopes.task.def().policy_task(),
         kind,
         n_agents: n,
         n_actions: actions,

@@ -7,11 +7,11 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use firmware_sim::cli::task_parser;
 use host_trainer::config::{self, Ablation, Algo};
 use host_trainer::export;
+use host_trainer::scenario_file::{TaskArgs, TaskArgsExt};
 use host_trainer::scope::{self, ScopeConfig, Scoring};
-use host_trainer::task::{make_task, TaskPresets};
+use host_trainer::task::make_task;
 use host_trainer::train::{self, TrainOptions};
 use host_trainer::{heatmap, replay};
 use isa_core::task::TaskId;
@@ -84,9 +84,10 @@ fn steps_range() -> clap::builder::RangedU64ValueParser<usize> {
 
 #[derive(clap::Args, Debug)]
 struct RenderArgs {
-    /// The skirmish scenario.
-    #[arg(long, value_parser = task_parser(), default_value_t = TaskId::M3)]
-    task: TaskId,
+    /// The skirmish scenario: `--task` (a built-in one) or `--scenario FILE` [default: the
+    /// run's; without --run, 3m]. Given with --run, it must be the run's.
+    #[command(flatten)]
+    task: TaskArgs,
     /// A trained run whose saved policy plays (default: uniformly random available actions).
     #[arg(long)]
     run: Option<PathBuf>,
@@ -194,9 +195,9 @@ enum Quantize {
 
 #[derive(clap::Args, Debug)]
 struct BenchArgs {
-    /// The task.
-    #[arg(long, value_parser = task_parser(), default_value_t = TaskId::Navigation)]
-    task: TaskId,
+    /// The task: `--task` or `--scenario FILE` [default: navigation].
+    #[command(flatten)]
+    task: TaskArgs,
     /// Seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -217,9 +218,10 @@ struct BenchArgs {
 
 #[derive(clap::Args, Debug)]
 struct TrainArgs {
-    /// The task [default: navigation; with --resume, the checkpoint's].
-    #[arg(long, value_parser = task_parser())]
-    task: Option<TaskId>,
+    /// The task: `--task` or `--scenario FILE` (whose text and hash the run records) [default:
+    /// navigation; with --resume, the checkpoint's, which a given one must match].
+    #[command(flatten)]
+    task: TaskArgs,
     /// Seed of everything random in the run [default: 0; with --resume, the checkpoint's].
     #[arg(long, conflicts_with = "seeds")]
     seed: Option<u64>,
@@ -276,9 +278,9 @@ struct TrainArgs {
 
 #[derive(clap::Args, Debug)]
 struct ScopeArgs {
-    /// The task.
-    #[arg(long, value_parser = task_parser(), default_value_t = TaskId::Navigation)]
-    task: TaskId,
+    /// The task: `--task` or `--scenario FILE` [default: navigation].
+    #[command(flatten)]
+    task: TaskArgs,
     /// Number of agents (default: the paper's, 7 for navigation and unlock, 3 for shooting).
     #[arg(long)]
     agents: Option<usize>,
@@ -310,9 +312,9 @@ struct ScopeArgs {
 
 #[derive(clap::Args, Debug)]
 struct ReplayArgs {
-    /// The task.
-    #[arg(long, value_parser = task_parser())]
-    task: TaskId,
+    /// The task: `--task` or `--scenario FILE` (one is needed).
+    #[command(flatten)]
+    task: TaskArgs,
     /// Number of agents (default: the paper's).
     #[arg(long)]
     agents: Option<usize>,
@@ -323,10 +325,11 @@ struct ReplayArgs {
 }
 
 fn run_scope(args: ScopeArgs) -> Result<()> {
-    let preset = args.task.scope_preset();
-    let env = make_task(args.task, args.agents)?;
+    let task = args.task.spec(Some(TaskId::Navigation))?;
+    let preset = task.scope_preset();
+    let env = make_task(&task, args.agents)?;
     let cfg = ScopeConfig {
-        task: args.task,
+        task,
         agents: isa_core::env::MultiAgentEnv::n_agents(&env),
         seed: args.seed,
         delta: args.delta.unwrap_or(args.scoring.default_delta()),
@@ -364,7 +367,7 @@ fn run_scope(args: ScopeArgs) -> Result<()> {
 }
 
 fn run_replay(args: ReplayArgs) -> Result<()> {
-    let mut env = make_task(args.task, args.agents)?;
+    let mut env = make_task(args.task.spec(None)?, args.agents)?;
     let stdin = io::stdin();
     let stdout = io::stdout();
     Ok(replay::run(
@@ -393,6 +396,7 @@ fn on_interrupt_checkpoint() -> Result<()> {
 
 fn run_train(args: TrainArgs) -> Result<()> {
     on_interrupt_checkpoint()?;
+    let given = args.task.spec_if_given()?;
     // A resumed run is what its checkpoint says it is, unless a flag says otherwise (and
     // then the checkpoint is refused, naming what differs).
     let seeds = args
@@ -410,7 +414,7 @@ fn run_train(args: TrainArgs) -> Result<()> {
                 .map(|&s| host_trainer::seeds::seed_dir(dir, s))
                 .filter(|d| d.join(train::CHECKPOINT).exists())
                 .find_map(|d| train::checkpoint::RunOf::read(&d).ok());
-            if found.is_none() && args.task.is_none() {
+            if found.is_none() && given.is_none() {
                 anyhow::bail!(
                     "no seed folder of {} holds a readable checkpoint, so nothing says which \
                      run this sweep is: give its --task (and its other options) to start \
@@ -422,10 +426,11 @@ fn run_train(args: TrainArgs) -> Result<()> {
         }
         (None, _) => None,
     };
-    let task = args
-        .task
-        .or(saved.as_ref().map(|s| s.task))
-        .unwrap_or(TaskId::Navigation);
+    // A task given with --resume that is not the checkpoint's is refused with the checkpoint
+    // (`Saved::read`), naming both.
+    let task = given
+        .or(saved.as_ref().map(|s| s.task.clone()))
+        .unwrap_or(TaskId::Navigation.into());
     let seed = args.seed.or(saved.as_ref().map(|s| s.seed)).unwrap_or(0);
     // A --config file is laid over the checkpoint's configuration when resuming (so that
     // keys agreeing with the checkpoint pass), else over the task's preset; the flags over
@@ -435,10 +440,10 @@ fn run_train(args: TrainArgs) -> Result<()> {
         algo: args.algo,
         ablation: args.ablation,
     };
-    let checkpoint = saved.as_ref().map(|s| (s.task, &s.config));
-    let config = config::resolve(task, checkpoint, args.config.as_deref(), &flags)?;
+    let checkpoint = saved.as_ref().map(|s| (&s.task, &s.config));
+    let config = config::resolve(&task, checkpoint, args.config.as_deref(), &flags)?;
     let at_once = seeds.as_ref().map_or(1, |s| args.jobs.clamp(1, s.len()));
-    host_trainer::memory::check(task, &config, at_once, args.max_memory)?;
+    host_trainer::memory::check(&task, &config, at_once, args.max_memory)?;
     let method = config.method();
     let seed_name = match &args.seeds {
         Some(_) => "seeds".to_string(),
@@ -448,7 +453,7 @@ fn run_train(args: TrainArgs) -> Result<()> {
         .resume
         .clone()
         .or(args.out.clone())
-        .unwrap_or_else(|| train::default_run_dir(task, &method, &seed_name));
+        .unwrap_or_else(|| train::default_run_dir(&task, &method, &seed_name));
     let opts = TrainOptions {
         task,
         seed,
@@ -570,13 +575,14 @@ fn print_summary(s: &train::Summary, algo: Algo) -> Result<()> {
 
 fn run_bench(args: BenchArgs) -> Result<()> {
     let flags = config::Overrides::default();
-    let config = config::resolve(args.task, None, args.config.as_deref(), &flags)?;
-    host_trainer::memory::check(args.task, &config, 1, None)?;
+    let task = args.task.spec(Some(TaskId::Navigation))?;
+    let config = config::resolve(&task, None, args.config.as_deref(), &flags)?;
+    host_trainer::memory::check(&task, &config, 1, None)?;
     let threads = match args.threads.is_empty() {
         true => vec![train::default_threads(1)],
         false => args.threads.clone(),
     };
-    let r = train::bench(args.task, args.seed, &config, args.repeats, &threads)?;
+    let r = train::bench(&task, args.seed, &config, args.repeats, &threads)?;
     if args.json {
         say!("{}", serde_json::to_string_pretty(&r)?);
         return Ok(());
@@ -648,7 +654,7 @@ fn run_render(args: RenderArgs) -> Result<()> {
         (None, None) => export::Which::Goal,
     };
     let r = host_trainer::render::render(&host_trainer::render::RenderOptions {
-        task: args.task,
+        task: args.task.spec_if_given()?,
         run: args.run,
         policy,
         seed: args.seed,
@@ -666,7 +672,7 @@ fn run_render(args: RenderArgs) -> Result<()> {
     say!(
         "{}: {} steps played by {} ({outcome}, allies {} / enemies {} alive, team return {}); \
          {} frames drawn to {}",
-        args.task.name(),
+        r.task,
         r.steps,
         r.player,
         r.alive.0,
@@ -760,18 +766,18 @@ fn run_eval(args: EvalArgs) -> Result<()> {
     Ok(())
 }
 
-/// The int8 file of the f32 policy file `bytes` (calibrated on `episodes` of its episodes),
-/// and its agreement with the f32 policy on 256 held-out episodes.
+/// The int8 file of the f32 policy file `bytes` of `task` (calibrated on `episodes` of its
+/// episodes), and its agreement with the f32 policy on 256 held-out episodes.
 fn quantize_int8(
     bytes: &[u8],
-    h: &isa_core::policy::PolicyHeader,
+    task: &host_trainer::task::TaskSpec,
     episodes: u64,
 ) -> Result<(Vec<u8>, firmware_sim::quantize::Agreement)> {
     use firmware_sim::quantize::{agreement, quantize, HELD_OUT};
     let file = isa_core::policy::PolicyFile::parse(bytes).context("the exported file")?;
-    let q = quantize(&file, h.task, episodes, 0).context("quantising")?;
+    let q = quantize(&file, task.def(), episodes, 0).context("quantising")?;
     let qf = isa_core::policy::quant::QuantFile::parse(&q).context("the quantised file")?;
-    let a = agreement(&file, &qf, h.task, HELD_OUT, 256, 0).context("the agreement check")?;
+    let a = agreement(&file, &qf, task.def(), HELD_OUT, 256, 0).context("the agreement check")?;
     Ok((q, a))
 }
 
@@ -785,7 +791,8 @@ fn run_export(args: ExportArgs) -> Result<()> {
         .out
         .unwrap_or_else(|| export::default_out(&args.run, policy));
     if let Some(Quantize::Int8) = args.quantize {
-        let (q, agree) = quantize_int8(&bytes, &h, args.calibration_episodes)?;
+        let task = export::RunScopes::read(&args.run)?.task;
+        let (q, agree) = quantize_int8(&bytes, &task, args.calibration_episodes)?;
         say!(
             "int8: calibrated on {} episodes; greedy actions agree with f32 on {} of {} \
              decisions ({:.2}%) of {} held-out episodes (`firmware-sim agree`)",

@@ -26,9 +26,8 @@
 
 use crate::config::{TrainConfig, GOAL_DIMS};
 use crate::error::{bail, Result};
-use crate::task::make_task;
+use crate::task::{make_task, TaskSpec};
 use isa_core::env::MultiAgentEnv;
-use isa_core::task::TaskId;
 
 /// The parts of a run's estimated memory, in bytes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -80,7 +79,7 @@ pub fn bytes(n: u64) -> String {
 
 /// The estimated memory of a run of `task` under `cfg` (see the module's docs for what it
 /// counts). Saturates rather than overflows, so an absurd configuration gives a huge figure.
-pub fn estimate(task: TaskId, cfg: &TrainConfig) -> Result<Estimate> {
+pub fn estimate(task: impl Into<TaskSpec>, cfg: &TrainConfig) -> Result<Estimate> {
     let env = make_task(task, Some(cfg.agents))?;
     let n = env.n_agents() as u64;
     let actions = env.n_actions() as u64;
@@ -196,7 +195,7 @@ pub fn parse_size(text: &str) -> std::result::Result<u64, String> {
 /// whose estimate exceeds `limit` bytes (default: this machine's memory; no check when it
 /// cannot be read), with the estimate in the message. Returns one run's estimate.
 pub fn check(
-    task: TaskId,
+    task: impl Into<TaskSpec>,
     cfg: &TrainConfig,
     at_once: usize,
     limit: Option<u64>,

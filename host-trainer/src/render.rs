@@ -23,13 +23,14 @@ use crate::eval::{greedy_actions, load};
 use crate::export::Which;
 use crate::heatmap::register_fonts;
 use crate::input::agent_input;
-use crate::task::make_task;
+use crate::task::{make_task, TaskSpec};
 
 /// What `isa render` is asked to draw.
 #[derive(Debug, Clone)]
 pub struct RenderOptions {
-    /// The skirmish scenario.
-    pub task: TaskId,
+    /// The skirmish scenario (a built-in one or a file); `None`: the run's, or `3m` without
+    /// a run. Given with a run, it must be the run's.
+    pub task: Option<TaskSpec>,
     /// A trained run whose saved policy plays (random actions without one).
     pub run: Option<PathBuf>,
     /// Which of the run's policies.
@@ -47,6 +48,8 @@ pub struct RenderOptions {
 /// What was drawn.
 #[derive(Debug, Clone, Serialize)]
 pub struct Rendered {
+    /// The task drawn (a scenario file's `name`).
+    pub task: String,
     /// Who played: `random` or the policy file.
     pub player: String,
     /// Agent steps of the episode.
@@ -93,16 +96,18 @@ pub fn render(opts: &RenderOptions) -> Result<Rendered> {
             opts.out.display()
         );
     }
-    let (frames, player) = play(opts)?;
+    let task = task_of(opts)?;
+    let (frames, player) = play(opts, &task)?;
     let last = frames.last().ok_or_else(|| err!("no frame"))?;
     let info = last.battle.info();
     let team_return = frames.iter().map(|f| f.reward).sum();
-    let title = format!("{} ({player}, seed {})", opts.task.name(), opts.seed);
+    let title = format!("{} ({player}, seed {})", task.name(), opts.seed);
     let written = match ext.as_deref() {
         Some("gif") => draw_gif(&frames, &title, opts.frame_ms, &opts.out)?,
         _ => draw_strip(&frames, &title, opts.strip, &opts.out)?,
     };
     Ok(Rendered {
+        task: task.name().to_string(),
         player,
         steps: last.step,
         frames: written,
@@ -119,28 +124,36 @@ fn skirmish(env: &Task) -> Result<&Skirmish> {
     }
 }
 
+/// The task `opts` draw: the run's (checked against `opts.task` when both are given), else
+/// `opts.task`, else `3m`.
+pub fn task_of(opts: &RenderOptions) -> Result<TaskSpec> {
+    match (&opts.run, &opts.task) {
+        (Some(run), given) => {
+            let recorded = crate::export::RunScopes::read(run)?.task;
+            if let Some(given) = given {
+                recorded.check_same(given, &run.display().to_string())?;
+            }
+            Ok(recorded)
+        }
+        (None, Some(task)) => Ok(task.clone()),
+        (None, None) => Ok(TaskId::M3.into()),
+    }
+}
+
 /// The episode's frames (the start, then one per step) and who played it.
-fn play(opts: &RenderOptions) -> Result<(Vec<Frame>, String)> {
-    if !opts.task.is_skirmish() {
+fn play(opts: &RenderOptions, task: &TaskSpec) -> Result<(Vec<Frame>, String)> {
+    if !task.is_skirmish() {
         bail!(
-            "isa render draws skirmish episodes (3m, 2s_vs_1sc, 8m, 8m_vs_9m, 10m_vs_11m); {} is a \
-             grid task",
-            opts.task.name()
+            "isa render draws skirmish episodes (3m, 2s_vs_1sc, 8m, 8m_vs_9m, 10m_vs_11m or a \
+             scenario file); {} is a grid task",
+            task.name()
         );
     }
     let mut rng = Rng::new(opts.seed);
     let (mut env, player, policy) = match &opts.run {
-        None => (make_task(opts.task, None)?, "random".to_string(), None),
+        None => (make_task(task, None)?, "random".to_string(), None),
         Some(run) => {
             let loaded = load(run, opts.policy)?;
-            if loaded.scopes.task != opts.task {
-                bail!(
-                    "{} is a run of {}, not of {}",
-                    run.display(),
-                    loaded.scopes.task.name(),
-                    opts.task.name()
-                );
-            }
             let goals = if opts.policy.with_goal() {
                 let g = &loaded.goals[rng.below(loaded.goals.len() as u32) as usize];
                 Some(loaded.scopes.agent_goals(g))
@@ -148,7 +161,7 @@ fn play(opts: &RenderOptions) -> Result<(Vec<Frame>, String)> {
                 None
             };
             let player = format!("{} policy of {}", opts.policy.file(), run.display());
-            let env = make_task(opts.task, None)?;
+            let env = make_task(task, None)?;
             (env, player, Some((loaded, goals)))
         }
     };

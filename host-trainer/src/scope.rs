@@ -17,8 +17,7 @@ use isa_core::rng::Rng;
 use isa_core::scope::{DimSet, Scopes};
 use serde::Serialize;
 
-use crate::task::{action_names, dim_names, make_task};
-use isa_core::task::TaskId;
+use crate::task::{action_names, dim_names, make_task, TaskSpec};
 
 /// Distinct contexts (fixed a_{-i} tuples) one agent's data may hold.
 pub const MAX_CONTEXTS: usize = 512;
@@ -85,9 +84,10 @@ pub use isa_core::mi::DEFAULT_MI_DELTA;
 /// Settings of one influence-scope estimate.
 #[derive(Clone, Debug, Serialize)]
 pub struct ScopeConfig {
-    /// The task.
-    #[serde(serialize_with = "crate::task::serialize_name")]
-    pub task: TaskId,
+    /// The task (written as `task`, its name, and for a scenario file `scenario`, the file's
+    /// record: [`crate::task::ScenarioRecord`]).
+    #[serde(flatten)]
+    pub task: TaskSpec,
     /// Number of agents.
     pub agents: usize,
     /// Seed of the random interaction.
@@ -409,7 +409,7 @@ pub fn unscoped(cfg: &ScopeConfig, state_dims: usize, n_actions: usize) -> Resul
 /// Collects and analyses: the whole scope phase for `cfg`.
 pub fn estimate(cfg: &ScopeConfig) -> Result<ScopeReport> {
     cfg.validate()?;
-    let mut env = make_task(cfg.task, Some(cfg.agents))?;
+    let mut env = make_task(&cfg.task, Some(cfg.agents))?;
     let data = collect(&mut env, cfg)?;
     analyse(&data, cfg)
 }
@@ -424,8 +424,8 @@ impl ScopeReport {
             n_actions,
             transitions: Vec::new(),
             contexts: Vec::new(),
-            action_names: action_names(cfg.task, n_actions),
-            dim_names: dim_names(cfg.task, n_agents, dims),
+            action_names: action_names(&cfg.task, n_actions),
+            dim_names: dim_names(&cfg.task, n_agents, dims),
             d_action: (0..n_agents)
                 .map(|i| {
                     (0..n_actions)

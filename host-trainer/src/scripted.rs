@@ -17,6 +17,7 @@ use isa_core::task::{Task, TaskId};
 use serde::Serialize;
 
 use crate::error::{bail, Result};
+use crate::scenario_file::TaskArgsExt as _;
 use crate::task::make_task;
 
 /// The standard normal quantile of 0.975 (`scipy.stats.norm.ppf(0.975)`), the z of a

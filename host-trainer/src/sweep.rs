@@ -421,7 +421,7 @@ fn job(run: &SweepRun, dir: &Path, checkpoint_every: usize, progress: bool, thre
     Job {
         label: run.name(),
         opts: TrainOptions {
-            task: run.task,
+            task: run.task.into(),
             seed: run.seed,
             config: run.config.clone(),
             out,

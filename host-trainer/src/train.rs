@@ -34,8 +34,7 @@ use crate::error::{bail, Context, Result};
 use crate::input::Features;
 use crate::ppo::PpoParams;
 use crate::scope::{self, ScopeReport, TeamScopes};
-use crate::task::make_task;
-use isa_core::task::TaskId;
+use crate::task::{make_task, ScenarioRecord, TaskSpec};
 
 mod bench;
 pub mod checkpoint;
@@ -70,8 +69,8 @@ use trainee::{Trainee, TraineeRecord};
 /// What a user asks of `isa train`.
 #[derive(Debug, Clone)]
 pub struct TrainOptions {
-    /// The task.
-    pub task: TaskId,
+    /// The task (a built-in one or a scenario file, which the run records).
+    pub task: TaskSpec,
     /// The seed of everything random.
     pub seed: u64,
     /// The resolved configuration ([`crate::config::resolve`]).
@@ -158,7 +157,7 @@ fn open_run<R: serde::de::DeserializeOwned>(
     // A checkpoint that does not fit this run is refused before anything is written.
     let resumed = ck
         .resume
-        .then(|| Saved::read(&opts.out, opts.task, opts.seed, cfg))
+        .then(|| Saved::read(&opts.out, &opts.task, opts.seed, cfg))
         .transpose()?
         .map(|saved| saved.state::<R>().map(|r| (saved, r)))
         .transpose()?;
@@ -202,7 +201,7 @@ fn open_run<R: serde::de::DeserializeOwned>(
 /// budget.
 fn influence_scope(opts: &TrainOptions) -> Result<ScopeReport> {
     let cfg = &opts.config;
-    let mut env = make_task(opts.task, Some(cfg.agents))?;
+    let mut env = make_task(&opts.task, Some(cfg.agents))?;
     let n = env.n_agents();
     if cfg.measures_scope() && cfg.total_steps <= n * cfg.scope_transitions {
         bail!(
@@ -213,7 +212,7 @@ fn influence_scope(opts: &TrainOptions) -> Result<ScopeReport> {
             cfg.scope_transitions
         );
     }
-    let scope_cfg = cfg.scope_config(opts.task, n, opts.seed);
+    let scope_cfg = cfg.scope_config(&opts.task, n, opts.seed);
     let report = if cfg.measures_scope() {
         let data = scope::collect(&mut env, &scope_cfg)?;
         scope::analyse(&data, &scope_cfg)?
@@ -292,7 +291,7 @@ impl<'a> Run<'a> {
         scope_seconds: f64,
     ) -> Result<Self> {
         let cfg = &opts.config;
-        let env = make_task(opts.task, Some(cfg.agents))?;
+        let env = make_task(&opts.task, Some(cfg.agents))?;
         let (n, n_actions) = (env.n_agents(), env.n_actions());
         let scopes = &*report.scopes;
         let steps = report.transitions.iter().sum();
@@ -300,7 +299,7 @@ impl<'a> Run<'a> {
         let features = Features::new(&env, scopes.goal_len());
         let trainee = Trainee::new(&features, cfg, false, &mut rng)?;
         let isa = Isa::new(cfg, scopes, env.state_dim(), n)?;
-        let collector = Collector::new(opts.task, n, n_actions, cfg.num_envs, &trainee, &mut rng)?;
+        let collector = Collector::new(&opts.task, n, n_actions, cfg.num_envs, &trainee, &mut rng)?;
         Ok(Run {
             opts,
             cfg,
@@ -377,7 +376,7 @@ impl<'a> Run<'a> {
             &self.trainee,
             &self.isa,
             &self.features,
-            self.opts.task,
+            &self.opts.task,
             self.cfg,
             &mut self.test_rng,
         )?;
@@ -477,6 +476,7 @@ impl<'a> Run<'a> {
         self.isa.save(&mut t);
         let record = RunRecord {
             task: self.opts.task.name().to_string(),
+            scenario: self.opts.task.record(),
             seed: self.opts.seed,
             config: self.cfg.clone(),
             scopes: ScopesRecord::of(self.scopes),
@@ -525,7 +525,7 @@ impl<'a> Run<'a> {
         self.collector.restore(
             &r,
             &st.slots,
-            self.opts.task,
+            &self.opts.task,
             &self.features,
             &self.trainee.learner,
         )
@@ -537,6 +537,9 @@ impl<'a> Run<'a> {
 #[derive(Debug, Serialize, Deserialize)]
 struct RunRecord {
     task: String,
+    /// A scenario file's record (none for a built-in task).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    scenario: Option<ScenarioRecord>,
     seed: u64,
     config: TrainConfig,
     scopes: ScopesRecord,
@@ -581,6 +584,7 @@ impl ScopesRecord {
 mod tests {
     use super::*;
     use crate::config::Ablation;
+    use isa_core::task::TaskId;
 
     #[test]
     fn unscoped_sets_cover_the_state() {

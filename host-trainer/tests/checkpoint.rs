@@ -38,7 +38,7 @@ fn dir(tag: &str) -> PathBuf {
 /// 4,000-step budget holds both phases and the switch.
 fn navigation(out: &Path, steps: usize) -> TrainOptions {
     TrainOptions {
-        task: TaskId::Navigation,
+        task: TaskId::Navigation.into(),
         seed: 5,
         config: small(TaskId::Navigation, 1, steps).try_into().unwrap(),
         out: out.to_path_buf(),
@@ -52,7 +52,7 @@ fn navigation(out: &Path, steps: usize) -> TrainOptions {
 /// few thousand env steps.
 fn shooting(out: &Path, steps: usize) -> TrainOptions {
     TrainOptions {
-        task: TaskId::Shooting,
+        task: TaskId::Shooting.into(),
         seed: 0,
         config: small(TaskId::Shooting, 3, steps).try_into().unwrap(),
         out: out.to_path_buf(),
@@ -470,7 +470,7 @@ fn checkpoints_that_do_not_fit_are_refused() {
 
     // Another task.
     let mut o = shooting(&run, 1_500);
-    o.task = TaskId::Navigation;
+    o.task = TaskId::Navigation.into();
     check(
         o,
         "it is a checkpoint of task shooting (seed 0), this run is task navigation",

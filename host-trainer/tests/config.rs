@@ -136,7 +136,7 @@ fn a_run_configuration_is_laid_from_its_layers_and_checked_once() {
     std::fs::write(&file, "hidden = 16\ntotal_steps = 0\n").unwrap();
     let none = Overrides::default();
     // Preset, then file: the file's `total_steps = 0` is refused, naming the file and the key.
-    let err = resolve(TaskId::Shooting, None, Some(&file), &none).unwrap_err();
+    let err = resolve(&TaskId::Shooting.into(), None, Some(&file), &none).unwrap_err();
     let msg = format!("{err:#}");
     assert!(
         msg.contains("over.toml") && msg.contains("total_steps"),
@@ -148,7 +148,7 @@ fn a_run_configuration_is_laid_from_its_layers_and_checked_once() {
         algo: Some(Algo::Ippo),
         ..Overrides::default()
     };
-    let cfg = resolve(TaskId::Shooting, None, Some(&file), &flags).unwrap();
+    let cfg = resolve(&TaskId::Shooting.into(), None, Some(&file), &flags).unwrap();
     let preset = TrainConfig::preset(TaskId::Shooting);
     assert_eq!(
         (cfg.hidden, cfg.total_steps, cfg.algo),
@@ -161,15 +161,15 @@ fn a_run_configuration_is_laid_from_its_layers_and_checked_once() {
         ..preset.clone()
     };
     let ours = resolve(
-        TaskId::Shooting,
-        Some((TaskId::Shooting, &saved)),
+        &TaskId::Shooting.into(),
+        Some((&TaskId::Shooting.into(), &saved)),
         None,
         &none,
     );
     assert_eq!(ours.unwrap().gamma, 0.5);
     let other = resolve(
-        TaskId::Unlock,
-        Some((TaskId::Shooting, &saved)),
+        &TaskId::Unlock.into(),
+        Some((&TaskId::Shooting.into(), &saved)),
         None,
         &none,
     );
@@ -298,8 +298,8 @@ fn a_negative_clip_coef_is_a_clean_error_from_any_layer() {
         ..base
     };
     let err = resolve(
-        TaskId::Shooting,
-        Some((TaskId::Shooting, &saved)),
+        &TaskId::Shooting.into(),
+        Some((&TaskId::Shooting.into(), &saved)),
         None,
         &Overrides::default(),
     )

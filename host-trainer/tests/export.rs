@@ -33,7 +33,7 @@ fn check_parity_of(dir: &std::path::Path, task: TaskId, n: usize, which: Which) 
     let (header, bytes) = export(dir, which).unwrap();
     let file = PolicyFile::parse(&bytes).unwrap();
     assert_eq!(*file.header(), header);
-    assert_eq!((header.task, file.version()), (task, 2));
+    assert_eq!((header.task, file.version()), (task.into(), 2));
     let core = Box::new(CorePolicy::load(&file).unwrap());
     // The trainer's network, loaded from the same safetensors.
     let width = header.input;

@@ -8,7 +8,7 @@ use isa_core::task::TaskId;
 
 fn options(task: TaskId, out: &str, seed: u64) -> RenderOptions {
     RenderOptions {
-        task,
+        task: Some(task.into()),
         run: None,
         policy: Which::Goal,
         seed,

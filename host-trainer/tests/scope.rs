@@ -10,7 +10,7 @@ use isa_core::LenMismatch;
 
 fn config(task: TaskId, agents: usize, seed: u64, scoring: Scoring) -> ScopeConfig {
     ScopeConfig {
-        task,
+        task: task.into(),
         agents,
         seed,
         delta: scoring.default_delta(),

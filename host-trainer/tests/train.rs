@@ -13,7 +13,7 @@ use common::tiny;
 fn a_short_run_writes_its_directory() {
     let dir = std::env::temp_dir().join(format!("isa-train-{}", std::process::id()));
     let opts = TrainOptions {
-        task: TaskId::Navigation,
+        task: TaskId::Navigation.into(),
         seed: 1,
         config: tiny(TaskId::Navigation, 2, 1_200).try_into().unwrap(),
         out: dir.clone(),
@@ -57,7 +57,7 @@ fn a_short_run_writes_its_directory() {
 fn a_budget_below_the_scope_phase_is_refused() {
     let dir = std::env::temp_dir().join(format!("isa-train-small-{}", std::process::id()));
     let opts = TrainOptions {
-        task: TaskId::Shooting,
+        task: TaskId::Shooting.into(),
         seed: 0,
         config: tiny(TaskId::Shooting, 3, 500).try_into().unwrap(),
         out: dir.clone(),
@@ -81,7 +81,7 @@ fn a_failing_run_leaves_its_metrics_goals_and_a_summary_naming_the_error() {
     // `stop_at` fails it through the same path).
     let config = tiny(TaskId::Navigation, 2, 1_500);
     let opts = TrainOptions {
-        task: TaskId::Navigation,
+        task: TaskId::Navigation.into(),
         seed: 0,
         config: config.try_into().unwrap(),
         out: dir.clone(),
@@ -154,7 +154,7 @@ fn the_baselines_and_the_unscoped_ablation_skip_the_scope_phase() {
         config.algo = algo;
         config.ablation = ablation;
         let opts = TrainOptions {
-            task: TaskId::Navigation,
+            task: TaskId::Navigation.into(),
             seed: 3,
             config: config.try_into().unwrap(),
             out: dir.clone(),
@@ -245,7 +245,7 @@ fn an_ablation_of_a_baseline_is_refused() {
 fn several_seeds_go_into_one_folder() {
     let dir = std::env::temp_dir().join(format!("isa-train-seeds-{}", std::process::id()));
     let opts = TrainOptions {
-        task: TaskId::Shooting,
+        task: TaskId::Shooting.into(),
         seed: 0,
         config: tiny(TaskId::Shooting, 3, 1_200).try_into().unwrap(),
         out: dir.clone(),
@@ -307,7 +307,7 @@ fn every_builtin_task_trains() {
         let mut config = tiny(task, task.default_agents(), 0);
         config.total_steps = config.scope_transitions * config.agents + 1_000;
         let opts = TrainOptions {
-            task,
+            task: task.into(),
             seed: 0,
             config: config.try_into().unwrap(),
             out: dir.clone(),
@@ -352,7 +352,7 @@ fn same_on_any_number_of_update_threads(algo: host_trainer::config::Algo) {
             std::process::id()
         ));
         let opts = TrainOptions {
-            task: TaskId::Navigation,
+            task: TaskId::Navigation.into(),
             seed: 4,
             config: cfg.clone().try_into().unwrap(),
             out: dir.clone(),

@@ -37,6 +37,24 @@
 //! and goals and integer rows in place of the f32 parameters: see [`quant`]. This module's
 //! [`PolicyFile::parse`] refuses it ([`PolicyError::Quantized`]).
 //!
+//! **Versions 4 and 5** are the policies of a scenario read from a file (`isa train
+//! --scenario FILE`): version 4 is version 2's f32 file and version 5 version 3's int8 file
+//! with, in both, task code 8 ([`SCENARIO_CODE`]) and a 40-byte *scenario record* between the
+//! header and the goal indices (every later offset moves by 40):
+//!
+//! | offset | size | field |
+//! | --- | --- | --- |
+//! | 28 | 32 | the scenario's `name`, ASCII, padded with NUL bytes |
+//! | 60 | 8 | [`fnv1a64`](crate::skirmish::scenario::fnv1a64) of the scenario file's bytes, `u64` |
+//!
+//! The header's task is then [`PolicyTask::Scenario`] with that [`ScenarioTag`]; an executor
+//! given the scenario file ([`TaskDef::from_scenario_text`]) refuses a policy whose name or
+//! hash differ ([`PolicyError::WrongTask`], naming both). Task code 8 in a file of version 1,
+//! 2 or 3, or another code in a file of version 4 or 5, is [`PolicyError::UnknownTask`]; a
+//! record whose name is not a scenario name is [`PolicyError::Inconsistent`]. The built-in
+//! tasks are still written as versions 2 and 3, byte for byte as before, and a build before
+//! versions 4 and 5 refuses their files as [`PolicyError::UnsupportedVersion`].
+//!
 //! The network is `Linear(I, H) + ReLU -> GRUCell(H, H) -> LayerNorm(H) -> Linear(H, A)`; the
 //! carried hidden state is the GRU's output. An agent's input is
 //! `[obs_i, onehot(previous action, A; all zero before the first), onehot(i, N), g_i]`.
@@ -59,6 +77,11 @@ use core::fmt;
 
 use crate::env::ActionMask;
 use crate::rng::Rng;
+use crate::skirmish::scenario::MAX_NAME_LEN;
+use crate::skirmish::ScenarioTag;
+pub use crate::task::PolicyTask;
+#[allow(unused_imports)] // named by the module docs
+use crate::task::TaskDef;
 use crate::task::TaskId;
 
 mod kernel;
@@ -66,12 +89,21 @@ pub mod quant;
 
 /// The file's first bytes.
 pub const MAGIC: [u8; 8] = *b"ISAPOLCY";
-/// The format version this crate writes.
+/// The format version this crate writes for an f32 policy of a built-in task.
 pub const VERSION: u16 = 2;
 /// The oldest format version this crate reads (grid tasks only).
 pub const MIN_VERSION: u16 = 1;
-/// Bytes before the goal indices.
+/// The format version of an f32 policy of a scenario file (version 2 with a scenario record).
+pub const SCENARIO_VERSION: u16 = 4;
+/// The newest format version this crate reads (the int8 file of a scenario file's policy).
+pub const MAX_VERSION: u16 = 5;
+/// The task code of a scenario file (versions 4 and 5).
+pub const SCENARIO_CODE: u8 = 8;
+/// Bytes of the fixed header, before the scenario record (versions 4 and 5) or the goal
+/// indices.
 pub const HEADER_LEN: usize = 28;
+/// Bytes of a scenario record: the name (32) and the hash (8).
+pub const SCENARIO_RECORD_LEN: usize = MAX_NAME_LEN + 8;
 /// Index marking a padding slot of an individual goal.
 pub const PAD: u16 = 0xFFFF;
 /// LayerNorm's epsilon, as PyTorch's default.
@@ -91,8 +123,8 @@ pub enum PolicyKind {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct PolicyHeader {
-    /// The task the policy was trained on.
-    pub task: TaskId,
+    /// The task the policy was trained on: a built-in one, or a scenario file's tag.
+    pub task: PolicyTask,
     /// Which policy.
     pub kind: PolicyKind,
     /// Agents N.
@@ -132,25 +164,38 @@ impl PolicyHeader {
             self.n_goals as u64,
         );
         let params = h * i + h + 6 * h * h + 6 * h + 2 * h + a * h + a;
-        HEADER_LEN as u64 + 2 * n * g + 4 * k * s + 4 * params + 4
+        self.indices_at() as u64 + 2 * n * g + 4 * k * s + 4 * params + 4
     }
 
     /// Total length of a file with this header (for a header of a file that fits in memory,
     /// e.g. one [`PolicyFile::parse`] accepted; see [`PolicyHeader::file_len_u64`]).
     pub fn file_len(&self) -> usize {
-        HEADER_LEN
+        self.indices_at()
             + 2 * self.n_agents * self.goal_len
             + 4 * self.n_goals * self.state_dim
             + 4 * self.param_count()
             + 4
     }
 
-    fn indices_at(&self) -> usize {
-        HEADER_LEN
+    /// Bytes before the goal indices: the header, and a scenario file's record.
+    pub(crate) fn indices_at(&self) -> usize {
+        match self.task {
+            PolicyTask::Builtin(_) => HEADER_LEN,
+            PolicyTask::Scenario(_) => HEADER_LEN + SCENARIO_RECORD_LEN,
+        }
+    }
+
+    /// The format version of the f32 file of this header: [`VERSION`], or
+    /// [`SCENARIO_VERSION`] for a scenario file's policy.
+    pub const fn f32_version(&self) -> u16 {
+        match self.task {
+            PolicyTask::Builtin(_) => VERSION,
+            PolicyTask::Scenario(_) => SCENARIO_VERSION,
+        }
     }
 
     fn goals_at(&self) -> usize {
-        HEADER_LEN + 2 * self.n_agents * self.goal_len
+        self.indices_at() + 2 * self.n_agents * self.goal_len
     }
 
     fn weights_at(&self) -> usize {
@@ -235,12 +280,12 @@ pub enum PolicyError {
         /// The capacity.
         max: usize,
     },
-    /// The policy is for another task.
+    /// The policy is for another task (or another scenario file: a name or hash differs).
     WrongTask {
         /// The task asked for.
-        expected: TaskId,
+        expected: PolicyTask,
         /// The file's.
-        found: TaskId,
+        found: PolicyTask,
     },
     /// A caller's buffer has the wrong length.
     Len {
@@ -281,7 +326,7 @@ impl fmt::Display for PolicyError {
             PolicyError::UnsupportedVersion(v) => {
                 write!(
                     f,
-                    "policy file version {v}, this build reads versions {MIN_VERSION} to {VERSION}"
+                    "policy file version {v}, this build reads versions {MIN_VERSION} to {MAX_VERSION}"
                 )
             }
             PolicyError::Checksum { stored, computed } => write!(
@@ -398,6 +443,17 @@ pub(crate) fn write_input_of<T: Copy>(
     Ok(())
 }
 
+/// Whether format `version` is an int8 one (3, or 5 for a scenario file's policy).
+pub const fn is_quant_version(version: u16) -> bool {
+    version == quant::QUANT_VERSION || version == quant::QUANT_SCENARIO_VERSION
+}
+
+/// Whether format `version` is an f32 one this build reads (1, 2, or 4 for a scenario
+/// file's policy).
+pub const fn is_f32_version(version: u16) -> bool {
+    (MIN_VERSION <= version && version <= VERSION) || version == SCENARIO_VERSION
+}
+
 /// The first checks of both formats: long enough for a header, the magic; gives the version.
 pub(crate) fn read_version(bytes: &[u8]) -> Result<u16, PolicyError> {
     if bytes.len() < HEADER_LEN + 4 {
@@ -458,9 +514,37 @@ pub(crate) fn check_frame(
     Ok(file)
 }
 
-/// The header fields of `bytes` (at least [`HEADER_LEN`] long) in a file of format `version`.
-fn read_header(bytes: &[u8], version: u16) -> Result<PolicyHeader, PolicyError> {
-    let task = task_of(version, bytes[10])?;
+/// The header fields of `bytes` (at least [`HEADER_LEN`] + 4 long) in a file of format
+/// `version`, with a scenario file's record (versions 4 and 5).
+pub(crate) fn read_header(bytes: &[u8], version: u16) -> Result<PolicyHeader, PolicyError> {
+    let code = bytes[10];
+    let task = if version == SCENARIO_VERSION || version == quant::QUANT_SCENARIO_VERSION {
+        if code != SCENARIO_CODE {
+            return Err(PolicyError::UnknownTask(code));
+        }
+        let needed = HEADER_LEN + SCENARIO_RECORD_LEN + 4;
+        if bytes.len() < needed {
+            return Err(PolicyError::Truncated {
+                needed,
+                got: bytes.len(),
+            });
+        }
+        let name = &bytes[HEADER_LEN..HEADER_LEN + MAX_NAME_LEN];
+        let len = name.iter().position(|&b| b == 0).unwrap_or(MAX_NAME_LEN);
+        let mut hash = [0u8; 8];
+        hash.copy_from_slice(&bytes[HEADER_LEN + MAX_NAME_LEN..HEADER_LEN + SCENARIO_RECORD_LEN]);
+        let padded = name[len..].iter().all(|&b| b == 0);
+        match ScenarioTag::new(&name[..len], u64::from_le_bytes(hash)) {
+            Some(tag) if padded => PolicyTask::Scenario(tag),
+            _ => {
+                return Err(PolicyError::Inconsistent(
+                    "the scenario record's name is not a scenario name",
+                ))
+            }
+        }
+    } else {
+        PolicyTask::Builtin(task_of(version, code)?)
+    };
     let kind = match bytes[11] {
         0 => PolicyKind::Exploration,
         1 => PolicyKind::GoalConditioned,
@@ -494,10 +578,10 @@ impl<'a> PolicyFile<'a> {
     /// error.
     pub fn parse(bytes: &'a [u8]) -> Result<Self, PolicyError> {
         let version = read_version(bytes)?;
-        if version == quant::QUANT_VERSION {
+        if is_quant_version(version) {
             return Err(PolicyError::Quantized);
         }
-        if !(MIN_VERSION..=VERSION).contains(&version) {
+        if !is_f32_version(version) {
             return Err(PolicyError::UnsupportedVersion(version));
         }
         let header = read_header(bytes, version)?;
@@ -516,7 +600,9 @@ impl<'a> PolicyFile<'a> {
         &self.header
     }
 
-    /// The file's format version: [`VERSION`], or 1 for a file of the first format.
+    /// The file's format version: [`VERSION`], 1 for a file of the first format, or
+    /// [`SCENARIO_VERSION`] for a scenario file's policy (an int8 file's, through
+    /// [`quant::QuantFile`]: 3 or 5).
     pub fn version(&self) -> u16 {
         u16_at(self.bytes, 8)
     }
@@ -631,7 +717,8 @@ fn check_header(h: &PolicyHeader) -> Result<(), PolicyError> {
     Ok(())
 }
 
-/// Writes a policy file of format [`VERSION`] into `out` (of exactly [`PolicyHeader::file_len`] bytes):
+/// Writes a policy file of format [`VERSION`] (a scenario file's: [`SCENARIO_VERSION`], with
+/// its record) into `out` (of exactly [`PolicyHeader::file_len`] bytes):
 /// `indices` holds N·G goal indices (agent-major), `goals` K·S values, `weights` the
 /// [`PolicyHeader::param_count`] parameters. The inverse of [`PolicyFile::parse`].
 pub fn encode(
@@ -681,13 +768,21 @@ pub fn encode(
         out[12 + 2 * k..14 + 2 * k].copy_from_slice(&(v as u16).to_le_bytes());
     }
     out[..8].copy_from_slice(&MAGIC);
-    out[8..10].copy_from_slice(&VERSION.to_le_bytes());
-    out[10] = header.task.code();
+    out[8..10].copy_from_slice(&header.f32_version().to_le_bytes());
+    out[10] = match header.task {
+        PolicyTask::Builtin(t) => t.code(),
+        PolicyTask::Scenario(_) => SCENARIO_CODE,
+    };
+    if let PolicyTask::Scenario(tag) = header.task {
+        out[HEADER_LEN..HEADER_LEN + MAX_NAME_LEN].copy_from_slice(tag.name_bytes());
+        out[HEADER_LEN + MAX_NAME_LEN..HEADER_LEN + SCENARIO_RECORD_LEN]
+            .copy_from_slice(&tag.hash().to_le_bytes());
+    }
     out[11] = match header.kind {
         PolicyKind::Exploration => 0,
         PolicyKind::GoalConditioned => 1,
     };
-    let mut at = HEADER_LEN;
+    let mut at = header.indices_at();
     for &index in indices {
         out[at..at + 2].copy_from_slice(&index.to_le_bytes());
         at += 2;

@@ -27,7 +27,7 @@ use core::fmt;
 use crate::env::{ActionMask, MultiAgentEnv, StepError, StepOutcome};
 use crate::grid::{GridError, GridTask, GridTaskKind};
 use crate::skirmish::scenario::BUILTIN;
-use crate::skirmish::{Scenario, ScenarioError, Skirmish, SkirmishOptions};
+use crate::skirmish::{Scenario, ScenarioError, ScenarioTag, Skirmish, SkirmishOptions};
 use crate::LenMismatch;
 
 /// A built-in task: one of the three grid tasks or one of the five built-in skirmish
@@ -190,6 +190,124 @@ impl fmt::Display for TaskId {
     }
 }
 
+/// What a policy file says its policy was trained on: a built-in task, or a scenario read
+/// from a file, named by its [`ScenarioTag`] (the scenario's name and the hash of the file's
+/// bytes; format versions 4 and 5, see [`crate::policy`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum PolicyTask {
+    /// A built-in task.
+    Builtin(TaskId),
+    /// A scenario file.
+    Scenario(ScenarioTag),
+}
+
+impl PolicyTask {
+    /// The name: the built-in task's, or the scenario's.
+    pub fn name(&self) -> &str {
+        match self {
+            PolicyTask::Builtin(t) => t.name(),
+            PolicyTask::Scenario(s) => s.name(),
+        }
+    }
+
+    /// The built-in task, if this is one.
+    pub const fn builtin(&self) -> Option<TaskId> {
+        match self {
+            PolicyTask::Builtin(t) => Some(*t),
+            PolicyTask::Scenario(_) => None,
+        }
+    }
+
+    /// The scenario file's tag, if this is one.
+    pub const fn scenario(&self) -> Option<ScenarioTag> {
+        match self {
+            PolicyTask::Builtin(_) => None,
+            PolicyTask::Scenario(s) => Some(*s),
+        }
+    }
+}
+
+impl From<TaskId> for PolicyTask {
+    fn from(t: TaskId) -> Self {
+        PolicyTask::Builtin(t)
+    }
+}
+
+impl PartialEq<TaskId> for PolicyTask {
+    fn eq(&self, other: &TaskId) -> bool {
+        *self == PolicyTask::Builtin(*other)
+    }
+}
+
+impl fmt::Display for PolicyTask {
+    /// A built-in task's name (`3m`), or `scenario 5m_vs_6m (fnv1a64 5564c488c26f2e94)`.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            PolicyTask::Builtin(t) => write!(f, "{t}"),
+            PolicyTask::Scenario(s) => write!(f, "scenario {s}"),
+        }
+    }
+}
+
+/// A task to play as the executor takes it: a built-in one, or a scenario read from a file
+/// with the tag of the file's bytes (which a policy file of it must carry). `Copy`, about
+/// 0.5 KiB.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[allow(clippy::large_enum_variant)] // held in place by design: no allocation
+pub enum TaskDef {
+    /// A built-in task.
+    Builtin(TaskId),
+    /// A scenario file: the scenario parsed, and the tag of the file.
+    Scenario(Scenario, ScenarioTag),
+}
+
+impl TaskDef {
+    /// The scenario file whose bytes are `text`: parsed (an error names the line) and tagged.
+    pub fn from_scenario_text(text: &str) -> Result<TaskDef, ScenarioError> {
+        let s = Scenario::parse(text)?;
+        Ok(TaskDef::Scenario(s, ScenarioTag::of(&s, text.as_bytes())))
+    }
+
+    /// What a policy file of this task records.
+    pub const fn policy_task(&self) -> PolicyTask {
+        match self {
+            TaskDef::Builtin(t) => PolicyTask::Builtin(*t),
+            TaskDef::Scenario(_, tag) => PolicyTask::Scenario(*tag),
+        }
+    }
+
+    /// The task with `n_agents` agents ([`TaskId::build`]; a scenario file's skirmish with
+    /// the default options, whose agent count must be the scenario's).
+    pub fn build(&self, n_agents: usize) -> Result<Task, BuildError> {
+        match self {
+            TaskDef::Builtin(t) => t.build(n_agents),
+            TaskDef::Scenario(s, _) if s.n_agents() != n_agents => {
+                Err(BuildError::ScenarioAgentCount {
+                    expected: s.n_agents(),
+                    got: n_agents,
+                })
+            }
+            TaskDef::Scenario(s, _) => {
+                Ok(Task::Skirmish(Skirmish::new(s, SkirmishOptions::default())))
+            }
+        }
+    }
+}
+
+impl From<TaskId> for TaskDef {
+    fn from(t: TaskId) -> Self {
+        TaskDef::Builtin(t)
+    }
+}
+
+impl fmt::Display for TaskDef {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.policy_task())
+    }
+}
+
 /// Why [`TaskId::build`] could not build a task.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
@@ -208,6 +326,13 @@ pub enum BuildError {
     },
     /// The built-in scenario's text did not parse (a bug: the crate's tests parse them all).
     Scenario(ScenarioError),
+    /// A scenario file's skirmish asked for another agent count than the file's.
+    ScenarioAgentCount {
+        /// The file's agents.
+        expected: usize,
+        /// The count asked for.
+        got: usize,
+    },
 }
 
 impl fmt::Display for BuildError {
@@ -220,6 +345,9 @@ impl fmt::Display for BuildError {
                 got,
             } => write!(f, "the scenario {task} has {expected} agents, not {got}"),
             BuildError::Scenario(e) => write!(f, "built-in scenario: {e}"),
+            BuildError::ScenarioAgentCount { expected, got } => {
+                write!(f, "the scenario file has {expected} agents, not {got}")
+            }
         }
     }
 }

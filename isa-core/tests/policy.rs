@@ -11,7 +11,7 @@ use isa_core::task::TaskId;
 
 fn header() -> PolicyHeader {
     PolicyHeader {
-        task: TaskId::Navigation,
+        task: TaskId::Navigation.into(),
         kind: PolicyKind::GoalConditioned,
         n_agents: 2,
         n_actions: 5,
@@ -123,7 +123,9 @@ fn every_problem_is_its_own_error() {
     let mut b = good.clone();
     b[0] = b'X';
     assert_eq!(PolicyFile::parse(&b).unwrap_err(), PolicyError::BadMagic);
-    for version in [0u16, 4, 0x0101] {
+    // (Version 4 was refused here until it became the scenario file's f32 format: see
+    // `version_4_records_the_scenario_file`.)
+    for version in [0u16, 6, 0x0101] {
         let mut b = good.clone();
         b[8..10].copy_from_slice(&version.to_le_bytes());
         assert_eq!(
@@ -234,7 +236,10 @@ fn version_2_names_skirmishes_and_version_1_still_reads() {
     assert_eq!(u16::from_le_bytes([good[8], good[9]]), 2);
     assert_eq!(PolicyFile::parse(&good).unwrap().version(), 2);
     for task in TaskId::ALL {
-        let h = PolicyHeader { task, ..header() };
+        let h = PolicyHeader {
+            task: task.into(),
+            ..header()
+        };
         let (bytes, ..) = file(&h);
         assert_eq!(bytes[10], task.code());
         let f = PolicyFile::parse(&bytes).unwrap();
@@ -265,10 +270,91 @@ fn version_2_names_skirmishes_and_version_1_still_reads() {
         );
     }
     let e = PolicyError::WrongTask {
-        expected: TaskId::Navigation,
-        found: TaskId::M3,
+        expected: TaskId::Navigation.into(),
+        found: TaskId::M3.into(),
     };
     assert_eq!(e.to_string(), "policy was trained on 3m, not navigation");
+}
+
+/// A policy of a scenario file: version 4, task code 8 and the 40-byte record (name, hash)
+/// after the header; every later section moved by 40 bytes, nothing else changed. The
+/// record's name and the pairing of version and code are checked.
+#[test]
+fn version_4_records_the_scenario_file() {
+    use isa_core::policy::{SCENARIO_CODE, SCENARIO_RECORD_LEN, SCENARIO_VERSION};
+    use isa_core::skirmish::scenario::fnv1a64;
+    use isa_core::skirmish::{Scenario, ScenarioTag};
+    use isa_core::task::{PolicyTask, TaskDef};
+    let text = "name = duel\nlimit = 20\nattack = 10 16\nally = 1 marine at 10 16\nenemy = 1 marine at 16 16\n";
+    let s = Scenario::parse(text).unwrap();
+    let tag = ScenarioTag::of(&s, text.as_bytes());
+    assert_eq!((tag.name(), tag.hash()), ("duel", fnv1a64(text.as_bytes())));
+    let builtin = header();
+    let h = PolicyHeader {
+        task: PolicyTask::Scenario(tag),
+        ..builtin
+    };
+    assert_eq!(h.file_len(), builtin.file_len() + SCENARIO_RECORD_LEN);
+    assert_eq!(h.file_len_u64(), h.file_len() as u64);
+    let (bytes, _, goals, weights) = file(&h);
+    let (old, ..) = file(&builtin);
+    assert_eq!(u16::from_le_bytes([bytes[8], bytes[9]]), SCENARIO_VERSION);
+    assert_eq!(bytes[10], SCENARIO_CODE);
+    let mut name = [0u8; 32];
+    name[..4].copy_from_slice(b"duel");
+    assert_eq!(bytes[28..60], name);
+    assert_eq!(bytes[60..68], tag.hash().to_le_bytes());
+    // The rest is the version-2 file's, 40 bytes later (the checksum aside).
+    assert_eq!(bytes[11..28], old[11..28]);
+    assert_eq!(bytes[68..bytes.len() - 4], old[28..old.len() - 4]);
+    let f = PolicyFile::parse(&bytes).unwrap();
+    assert_eq!((*f.header(), f.version()), (h, 4));
+    assert_eq!(f.weights().collect::<Vec<_>>(), weights);
+    let mut g = vec![0.0; h.state_dim];
+    f.goal(1, &mut g).unwrap();
+    assert_eq!(g, goals[h.state_dim..]);
+    assert_eq!(
+        h.task.to_string(),
+        format!("scenario duel (fnv1a64 {:016x})", tag.hash())
+    );
+    // The executor's view of the file: the same tag from the same bytes, another from others.
+    let def = TaskDef::from_scenario_text(text).unwrap();
+    assert_eq!(def.policy_task(), h.task);
+    let other = TaskDef::from_scenario_text(&text.replace("limit = 20", "limit = 21")).unwrap();
+    assert_ne!(other.policy_task(), h.task);
+    // Version 4 names only code 8, and code 8 only versions 4 and 5.
+    let mut b = bytes.clone();
+    b[10] = 3;
+    reseal(&mut b);
+    assert_eq!(
+        PolicyFile::parse(&b).unwrap_err(),
+        PolicyError::UnknownTask(3)
+    );
+    let mut b = old.clone();
+    b[8..10].copy_from_slice(&SCENARIO_VERSION.to_le_bytes());
+    reseal(&mut b);
+    assert_eq!(
+        PolicyFile::parse(&b).unwrap_err(),
+        PolicyError::UnknownTask(0)
+    );
+    // A name the format refuses, or bytes after its end, is inconsistent.
+    for (at, byte) in [(28, 0u8), (29, b'!'), (40, b'x')] {
+        let mut b = bytes.clone();
+        b[at] = byte;
+        reseal(&mut b);
+        assert!(
+            matches!(PolicyFile::parse(&b), Err(PolicyError::Inconsistent(_))),
+            "byte {at}"
+        );
+    }
+    // Too short for the record.
+    assert_eq!(
+        PolicyFile::parse(&bytes[..50]).unwrap_err(),
+        PolicyError::Truncated {
+            needed: 72,
+            got: 50
+        }
+    );
 }
 
 #[test]
@@ -305,7 +391,7 @@ fn capacities_are_checked_on_load() {
 #[test]
 fn forward_pass_matches_a_hand_worked_step() {
     let h = PolicyHeader {
-        task: TaskId::Unlock,
+        task: TaskId::Unlock.into(),
         kind: PolicyKind::Exploration,
         n_agents: 1,
         n_actions: 2,
@@ -443,7 +529,7 @@ fn inputs_are_checked() {
 #[test]
 fn huge_headers_are_truncated_not_wrapped() {
     let h = PolicyHeader {
-        task: TaskId::Navigation,
+        task: TaskId::Navigation.into(),
         kind: PolicyKind::GoalConditioned,
         n_agents: 2,
         n_actions: 5,

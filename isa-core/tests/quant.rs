@@ -116,7 +116,7 @@ fn layer_norm_worked_values() {
 
 fn tiny_header() -> PolicyHeader {
     PolicyHeader {
-        task: TaskId::Navigation,
+        task: TaskId::Navigation.into(),
         kind: PolicyKind::Exploration,
         n_agents: 1,
         n_actions: 1,
@@ -250,7 +250,7 @@ proptest! {
         steps in 1usize..4,
     ) {
         let h = PolicyHeader {
-            task: TaskId::Navigation,
+            task: TaskId::Navigation.into(),
             kind: PolicyKind::Exploration,
             n_agents: 1,
             n_actions: actions,

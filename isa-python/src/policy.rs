@@ -1,16 +1,16 @@
 //! `isa.Policy`: an exported `.isa` policy file deciding in Python, one recurrent state per
 //! agent, through isa-core's forward pass (the same decisions as `firmware-sim`'s nodes):
-//! the f32 network of format versions 1 and 2, or the int8 one of version 3
+//! the f32 network of format versions 1, 2 and 4, or the int8 one of versions 3 and 5
 //! (`isa export --quantize int8`, [`isa_core::policy::quant`]).
 
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
 use isa_core::env::ActionMask;
-use isa_core::policy::quant::{
-    quantize_value, QAgentState, QRow, QuantFile, QuantRef, QUANT_VERSION,
+use isa_core::policy::quant::{quantize_value, QAgentState, QRow, QuantFile, QuantRef};
+use isa_core::policy::{
+    is_quant_version, AgentState, PolicyFile, PolicyHeader, PolicyKind, PolicyRef,
 };
-use isa_core::policy::{AgentState, PolicyFile, PolicyHeader, PolicyKind, PolicyRef};
 use isa_core::rng::Rng;
 
 use crate::{isa_err, matrix};
@@ -48,9 +48,10 @@ pub struct Policy {
     rng: Rng,
 }
 
-/// Whether `bytes` claim format version 3 (the parsers check everything else).
+/// Whether `bytes` claim an int8 format version (3, or 5 for a scenario file's policy; the
+/// parsers check everything else).
 fn is_quantised(bytes: &[u8]) -> bool {
-    bytes.len() >= 10 && u16::from_le_bytes([bytes[8], bytes[9]]) == QUANT_VERSION
+    bytes.len() >= 10 && is_quant_version(u16::from_le_bytes([bytes[8], bytes[9]]))
 }
 
 impl Policy {
@@ -348,8 +349,8 @@ impl Policy {
 
     /// The task the policy was trained on.
     #[getter]
-    fn task(&self) -> &'static str {
-        self.header.task.name()
+    fn task(&self) -> String {
+        self.header.task.name().to_string()
     }
     /// `"f32"` (format versions 1 and 2) or `"int8"` (version 3).
     #[getter]

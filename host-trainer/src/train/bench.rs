@@ -16,8 +16,7 @@ use crate::error::{bail, Result};
 use crate::input::Features;
 use crate::ppo::PpoParams;
 use crate::scope;
-use crate::task::make_task;
-use isa_core::task::TaskId;
+use crate::task::{make_task, TaskSpec};
 
 /// What `isa bench` measured, medians over `repeats` rounds.
 #[derive(Debug, Clone, Serialize)]
@@ -83,7 +82,7 @@ fn median(mut xs: Vec<f64>) -> f64 {
 /// With several `threads`, each round updates once on each count, in turn, on the same
 /// buffer: their times are measured side by side, under the same load.
 pub fn bench(
-    task: TaskId,
+    task: impl Into<TaskSpec>,
     seed: u64,
     cfg: &ValidConfig,
     repeats: usize,
@@ -101,9 +100,10 @@ pub fn bench(
     if threads.is_empty() || threads.contains(&0) {
         bail!("bench: give one or more thread counts, each at least 1 (--threads 1,2)");
     }
-    let mut env = make_task(task, Some(cfg.agents))?;
+    let task = task.into();
+    let mut env = make_task(&task, Some(cfg.agents))?;
     let (n, n_actions) = (env.n_agents(), env.n_actions());
-    let scope_cfg = cfg.scope_config(task, n, seed);
+    let scope_cfg = cfg.scope_config(&task, n, seed);
     let report = scope::analyse(&scope::collect(&mut env, &scope_cfg)?, &scope_cfg)?;
     let scopes = &*report.scopes;
     let features = Features::new(&env, scopes.goal_len());
@@ -111,7 +111,7 @@ pub fn bench(
     let mut rng = Rng::with_stream(seed, 1_000);
     let mut trainee = Trainee::new(&features, cfg, false, &mut rng)?;
     let mut isa = Isa::new(cfg, scopes, env.state_dim(), n)?;
-    let mut collector = Collector::new(task, n, n_actions, cfg.num_envs, &trainee, &mut rng)?;
+    let mut collector = Collector::new(&task, n, n_actions, cfg.num_envs, &trainee, &mut rng)?;
     let mut time = TimeShares::default();
     let mut success = Rolling::default();
     let mut step = |trainee: &mut Trainee, isa: &mut Isa<'_>, rng: &mut Rng| {

@@ -42,7 +42,8 @@
 //! `<p>.actions` (U32) and `<p>.terminal` (U8), each the sequences' values end to end.
 //!
 //! The header's `__metadata__` holds `format` (`isa-train-checkpoint`), `version` (`1`),
-//! `state` (JSON: task, seed, configuration, counters of the loop, generator states, Adam
+//! `state` (JSON: task, for a scenario file its record (name, path, fnv1a64 hash, text:
+//! [`crate::task::ScenarioRecord`]), seed, configuration, counters of the loop, generator states, Adam
 //! step counts, bookkeeping; every float that reaches an output is stored as its bit
 //! pattern) and `crc32`: the CRC-32 (IEEE) of `state` followed by every tensor's name and
 //! bytes in name order.
@@ -63,7 +64,9 @@
 //! # Resume
 //!
 //! `isa train --resume DIR` takes the run's task, seed and configuration from the checkpoint
-//! ([`RunOf`]); given another task, seed or configuration by a flag, it refuses the
+//! ([`RunOf`]; a scenario file's run plays the recorded text, the file is not read again);
+//! given another task (or a `--scenario` file whose name or bytes differ from the recorded
+//! one), seed or configuration by a flag, it refuses the
 //! checkpoint (naming the keys that differ), one whose networks have other shapes, and a damaged or truncated file; it cuts
 //! `metrics.csv` and `metrics.jsonl` back to the rows the checkpoint counts and continues.
 //! The rows then written are the uninterrupted run's, bit for bit, except `sps` (wall
@@ -84,8 +87,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::TrainConfig;
 use crate::ppo::Sequence;
+use crate::task::{ScenarioRecord, TaskSpec};
 use crate::weights::crc_of;
-use isa_core::task::TaskId;
 
 /// The checkpoint's file name in the run directory.
 pub const CHECKPOINT: &str = "checkpoint.safetensors";
@@ -414,6 +417,9 @@ pub(super) fn write(dir: &Path, state: &impl Serialize, t: &Tensors) -> Result<(
 #[derive(Debug, Deserialize)]
 struct Header {
     task: String,
+    /// A scenario file's record (its text and hash); none for a built-in task.
+    #[serde(default)]
+    scenario: Option<ScenarioRecord>,
     seed: u64,
     config: TrainConfig,
 }
@@ -422,8 +428,8 @@ struct Header {
 /// --resume DIR` starts from these, so that a run resumes with no flag repeated.
 #[derive(Debug, Clone)]
 pub struct RunOf {
-    /// The task.
-    pub task: TaskId,
+    /// The task (a scenario file's from the checkpoint's record of it).
+    pub task: TaskSpec,
     /// The seed.
     pub seed: u64,
     /// The configuration.
@@ -435,13 +441,9 @@ impl RunOf {
     /// or of a task this build does not know).
     pub fn read(dir: &Path) -> Result<Self> {
         let saved = Saved::load(dir)?;
-        let task = TaskId::from_name(&saved.header.task).with_context(|| {
-            format!(
-                "refusing {}: it is a checkpoint of task `{}`, which this build does not know",
-                saved.path.display(),
-                saved.header.task
-            )
-        })?;
+        let h = &saved.header;
+        let whose = format!("refusing {}", saved.path.display());
+        let task = TaskSpec::recorded(&h.task, h.scenario.as_ref(), &whose)?;
         Ok(RunOf {
             task,
             seed: saved.header.seed,
@@ -491,9 +493,14 @@ impl Saved {
 
     /// Reads the checkpoint in `dir` and refuses it unless it is whole and of the run of
     /// `task`, `seed` and `config`.
-    pub fn read(dir: &Path, task: TaskId, seed: u64, config: &TrainConfig) -> Result<Self> {
+    pub fn read(dir: &Path, task: &TaskSpec, seed: u64, config: &TrainConfig) -> Result<Self> {
         let saved = Saved::load(dir)?;
         let (h, path) = (&saved.header, &saved.path);
+        // A scenario file's run is refused for another file of the same name too.
+        if h.scenario.is_some() || task.file().is_some() {
+            let whose = format!("refusing {}: the checkpoint", path.display());
+            TaskSpec::recorded(&h.task, h.scenario.as_ref(), &whose)?.check_same(task, &whose)?;
+        }
         let theirs = format!("task {} (seed {})", h.task, h.seed);
         if h.task != task.name() || h.seed != seed {
             bail!(

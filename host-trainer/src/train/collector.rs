@@ -6,7 +6,7 @@ use std::time::Instant;
 use candle_core::Tensor;
 use isa_core::env::MultiAgentEnv;
 use isa_core::rng::Rng;
-use isa_core::task::{Task, TaskId};
+use isa_core::task::Task;
 use serde::{Deserialize, Serialize};
 
 use super::checkpoint::{Reader, Tensors};
@@ -20,7 +20,7 @@ use crate::input::Features;
 use crate::kernel::MASKED_LOGIT;
 use crate::net::RecurrentNet;
 use crate::ppo::{Learner, Sequence};
-use crate::task::make_task;
+use crate::task::{make_task, TaskSpec};
 
 /// One environment with its in-flight episode.
 struct Slot {
@@ -52,7 +52,7 @@ pub(super) struct Collector {
 impl Collector {
     /// `num_envs` fresh environments of `task` with `n` agents, in phase B (no goals).
     pub(super) fn new(
-        task: TaskId,
+        task: &TaskSpec,
         n: usize,
         n_actions: usize,
         num_envs: usize,
@@ -422,7 +422,7 @@ pub(super) fn evaluate(
     trainee: &Trainee,
     isa: &Isa<'_>,
     features: &Features,
-    task: TaskId,
+    task: &TaskSpec,
     cfg: &TrainConfig,
     rng: &mut Rng,
 ) -> Result<(f32, f32, f32)> {
@@ -437,7 +437,7 @@ pub(super) fn evaluate_actor(
     actor: &RecurrentNet,
     mut goal: Option<impl FnMut() -> Result<EpisodeGoal>>,
     features: &Features,
-    task: TaskId,
+    task: &TaskSpec,
     cfg: &TrainConfig,
 ) -> Result<(f32, f32, f32)> {
     let n = features.n_agents;
@@ -541,7 +541,7 @@ impl Collector {
         &mut self,
         r: &Reader<'_>,
         records: &[SlotRecord],
-        task: TaskId,
+        task: &TaskSpec,
         features: &Features,
         learner: &Learner,
     ) -> Result<()> {

@@ -12,7 +12,7 @@ use super::phase::Phase;
 use crate::config::TrainConfig;
 use crate::error::{bail, err, excerpt, Context, Result};
 use crate::scope::ScopeReport;
-use isa_core::task::TaskId;
+use crate::task::TaskSpec;
 
 /// The exploration policy's networks (actor and critic), written when phase C starts.
 pub const EXPLORE_POLICY: &str = "explore.safetensors";
@@ -53,7 +53,7 @@ const RUN_OUTPUTS: [&str; 7] = [
 
 /// The default run directory, `runs/{task}__{method}__{seed}__{unix_time}` (CleanRL's
 /// naming; `method` as [`TrainConfig::method`], `seed` a seed or a list's name).
-pub fn default_run_dir(task: TaskId, method: &str, seed: &str) -> PathBuf {
+pub fn default_run_dir(task: &TaskSpec, method: &str, seed: &str) -> PathBuf {
     let secs = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .unwrap_or(Duration::ZERO)

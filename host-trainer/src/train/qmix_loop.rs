@@ -34,7 +34,7 @@ use crate::ppo::named_tensors;
 use crate::qmix::buffer::{Episode, EpisodeBuffer};
 use crate::qmix::learner::{LearnerParams, QLearner};
 use crate::qmix::maths::{epsilon_greedy, EpsilonSchedule};
-use crate::task::make_task;
+use crate::task::{make_task, ScenarioRecord};
 
 /// A QMIX run: everything its loop changes, and what it reads.
 struct QmixRun<'a> {
@@ -90,7 +90,7 @@ impl<'a> QmixRun<'a> {
     ) -> Result<Self> {
         let cfg = &opts.config;
         let envs: Vec<Task> = (0..cfg.num_envs)
-            .map(|_| make_task(opts.task, Some(cfg.agents)))
+            .map(|_| make_task(&opts.task, Some(cfg.agents)))
             .collect::<Result<_>>()?;
         let features = Features::new(&envs[0], 0);
         let state_dim = envs[0].state_dim();
@@ -203,7 +203,7 @@ impl<'a> QmixRun<'a> {
             &self.learner.agent,
             no_goal,
             &self.features,
-            self.opts.task,
+            &self.opts.task,
             self.cfg,
         )?;
         self.summary.time.evaluation += t.elapsed().as_secs_f64();
@@ -346,6 +346,9 @@ fn record(episode: &mut Episode, env: &Task, features: &Features) -> Result<()> 
 #[derive(Debug, Serialize, Deserialize)]
 struct QmixRecord {
     task: String,
+    /// A scenario file's record (none for a built-in task).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    scenario: Option<ScenarioRecord>,
     seed: u64,
     config: TrainConfig,
     steps: usize,
@@ -385,6 +388,7 @@ impl QmixRun<'_> {
         save_replay(&mut t, slots, self.features.n_actions);
         let record = QmixRecord {
             task: self.opts.task.name().to_string(),
+            scenario: self.opts.task.record(),
             seed: self.opts.seed,
             config: self.cfg.clone(),
             steps: self.steps,

@@ -22,7 +22,7 @@ pub fn run_dir_hidden(task: TaskId, n: usize, hidden: usize, tag: &str) -> (Path
     let dir = std::env::temp_dir().join(format!("isa-export-{tag}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let cfg = ScopeConfig {
-        task,
+        task: task.into(),
         agents: n,
         seed: 0,
         delta: 0.3,
@@ -135,7 +135,7 @@ pub fn train_into(task: TaskId, cfg: host_trainer::config::TrainConfig, tag: &st
     use host_trainer::train::{train, TrainOptions};
     let dir = std::env::temp_dir().join(format!("isa-trained-{tag}-{}", std::process::id()));
     let opts = TrainOptions {
-        task,
+        task: task.into(),
         seed: 0,
         config: cfg.try_into().unwrap(),
         out: dir.clone(),

@@ -76,12 +76,15 @@
 use super::kernel;
 use super::{
     check_frame, check_header, check_len, crc32, read_header, read_version, write_input_of,
-    PolicyError, PolicyFile, PolicyHeader, HEADER_LEN,
+    PolicyError, PolicyFile, PolicyHeader,
 };
 use crate::env::ActionMask;
 
 /// The format version of an int8 quantised file.
 pub const QUANT_VERSION: u16 = 3;
+/// The format version of an int8 file of a scenario file's policy (version 3 with the
+/// scenario record of version 4, see the [parent module](super)).
+pub const QUANT_SCENARIO_VERSION: u16 = 5;
 /// Bytes of one row record in the file.
 pub const ROW_LEN: usize = 8;
 /// The largest shift a row may have.
@@ -353,7 +356,7 @@ pub fn file_len_u64(h: &PolicyHeader) -> u64 {
     );
     let rows = 7 * hd + a;
     let weights = hd * i + 6 * hd * hd + a * hd;
-    HEADER_LEN as u64 + 2 * n * g + 4 * k * s + 4 * i + ROW_LEN as u64 * rows + weights + 4
+    h.indices_at() as u64 + 2 * n * g + 4 * k * s + 4 * i + ROW_LEN as u64 * rows + weights + 4
 }
 
 /// Total length of a version-3 file with this header (one that fits in memory).
@@ -382,10 +385,10 @@ impl<'a> QuantFile<'a> {
     /// and every row's shift, in that order, each failure its own error.
     pub fn parse(bytes: &'a [u8]) -> Result<Self, PolicyError> {
         let version = read_version(bytes)?;
-        if (super::MIN_VERSION..=super::VERSION).contains(&version) {
+        if super::is_f32_version(version) {
             return Err(PolicyError::NotQuantized(version));
         }
-        if version != QUANT_VERSION {
+        if !super::is_quant_version(version) {
             return Err(PolicyError::UnsupportedVersion(version));
         }
         let header = read_header(bytes, version)?;
@@ -868,7 +871,11 @@ pub fn quantize(
     let hd_w = ln_b + nh;
     let hd_b = hd_w + na * nh;
     out[..wat].copy_from_slice(&bytes[..wat]);
-    out[8..10].copy_from_slice(&QUANT_VERSION.to_le_bytes());
+    let version = match h.task {
+        super::PolicyTask::Builtin(_) => QUANT_VERSION,
+        super::PolicyTask::Scenario(_) => QUANT_SCENARIO_VERSION,
+    };
+    out[8..10].copy_from_slice(&version.to_le_bytes());
     let one_hot = h.obs_dim..h.obs_dim + h.n_actions + h.n_agents;
     let scale_of = |c: usize| -> f64 {
         if one_hot.contains(&c) {

@@ -167,7 +167,7 @@ use crate::error::check_len;
 use crate::rng::Rng;
 use crate::LenMismatch;
 
-pub use scenario::{Scenario, ScenarioError, ScenarioErrorKind, Side, Spawn, Token};
+pub use scenario::{Scenario, ScenarioError, ScenarioErrorKind, ScenarioTag, Side, Spawn, Token};
 pub use unit::{Attributes, Order, Unit, UnitKind, UnitStats};
 
 /// The side of the square map, in map units.

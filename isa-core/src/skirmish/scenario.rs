@@ -75,6 +75,104 @@ pub const BUILTIN: [(&str, &str); 5] = [
     ("2s_vs_1sc", include_str!("../../scenarios/2s_vs_1sc.scn")),
 ];
 
+/// FNV-1a, 64 bits (offset basis `0xcbf29ce484222325`, prime `0x100000001b3`), of `bytes`:
+/// the hash a run and a policy file record of a scenario file's bytes, exactly as read (a
+/// copy saved with other line endings is another file). Not cryptographic: it tells two
+/// different scenario files apart, it does not defend against a forged one.
+///
+/// ```
+/// use isa_core::skirmish::scenario::fnv1a64;
+///
+/// // The FNV reference's test vectors.
+/// assert_eq!(fnv1a64(b""), 0xcbf2_9ce4_8422_2325);
+/// assert_eq!(fnv1a64(b"a"), 0xaf63_dc4c_8601_ec8c);
+/// assert_eq!(fnv1a64(b"foobar"), 0x8594_4171_f739_67e8);
+/// ```
+pub const fn fnv1a64(bytes: &[u8]) -> u64 {
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    let mut k = 0;
+    while k < bytes.len() {
+        h ^= bytes[k] as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        k += 1;
+    }
+    h
+}
+
+/// A scenario file's identity as a policy file records it: the scenario's `name` and the
+/// [`fnv1a64`] hash of the file's bytes. `Copy`, 41 bytes of content.
+#[derive(Clone, Copy, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct ScenarioTag {
+    name: [u8; MAX_NAME_LEN],
+    name_len: u8,
+    hash: u64,
+}
+
+impl ScenarioTag {
+    /// The tag of the scenario file whose bytes are `text` (parsed as `scenario`).
+    pub fn of(scenario: &Scenario, text: &[u8]) -> ScenarioTag {
+        ScenarioTag {
+            name: scenario.name,
+            name_len: scenario.name_len,
+            hash: fnv1a64(text),
+        }
+    }
+
+    /// The tag of `name` and `hash` as stored; `None` for a name the format refuses (empty,
+    /// longer than [`MAX_NAME_LEN`] or outside `A-Z a-z 0-9 _ - .`).
+    pub fn new(name: &[u8], hash: u64) -> Option<ScenarioTag> {
+        if !valid_name(name) {
+            return None;
+        }
+        let mut n = [0; MAX_NAME_LEN];
+        n[..name.len()].copy_from_slice(name);
+        Some(ScenarioTag {
+            name: n,
+            name_len: name.len() as u8,
+            hash,
+        })
+    }
+
+    /// The scenario's name.
+    pub fn name(&self) -> &str {
+        core::str::from_utf8(&self.name[..self.name_len as usize]).unwrap_or("")
+    }
+
+    /// The name's bytes, NUL-padded to [`MAX_NAME_LEN`] (as a policy file stores them).
+    pub const fn name_bytes(&self) -> &[u8; MAX_NAME_LEN] {
+        &self.name
+    }
+
+    /// The [`fnv1a64`] hash of the file's bytes.
+    pub const fn hash(&self) -> u64 {
+        self.hash
+    }
+}
+
+impl fmt::Debug for ScenarioTag {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "ScenarioTag({self})")
+    }
+}
+
+impl fmt::Display for ScenarioTag {
+    /// `5m_vs_6m (fnv1a64 0123456789abcdef)`.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{} (fnv1a64 {:016x})", self.name(), self.hash)
+    }
+}
+
+/// Whether `name` is a scenario name the format takes (1 to [`MAX_NAME_LEN`] bytes of
+/// `A-Z a-z 0-9 _ - .`).
+fn valid_name(name: &[u8]) -> bool {
+    !name.is_empty()
+        && name.len() <= MAX_NAME_LEN
+        && name
+            .iter()
+            .all(|b| b.is_ascii_alphanumeric() || b"_-.".contains(b))
+}
+
 /// Which side of the battle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
@@ -196,12 +294,7 @@ impl Scenario {
             match key {
                 "name" => {
                     once(&mut has_name, "name").map_err(err)?;
-                    let ok = !value.is_empty()
-                        && value.len() <= MAX_NAME_LEN
-                        && value
-                            .bytes()
-                            .all(|b| b.is_ascii_alphanumeric() || b"_-.".contains(&b));
-                    if !ok {
+                    if !valid_name(value.as_bytes()) {
                         return Err(err(ScenarioErrorKind::BadName(Token::new(value))));
                     }
                     s.name[..value.len()].copy_from_slice(value.as_bytes());

@@ -14,7 +14,7 @@ pub fn accept(bytes: &[u8], task: TaskId, max_hidden: usize) -> Result<QuantFile
     let h = *file.header();
     if h.task != task {
         return Err(PolicyError::WrongTask {
-            expected: task,
+            expected: task.into(),
             found: h.task,
         });
     }
