@@ -17,12 +17,16 @@ use isa_core::task::{TaskDef, TaskId};
 /// default.
 #[derive(clap::Args, Debug, Clone, Default, PartialEq)]
 pub struct TaskArgs {
-    /// The task: a grid task or a built-in skirmish scenario.
+    /// The task: a grid task or a built-in skirmish scenario; with a policy file or a run, it
+    /// must be theirs [default when neither --task nor --scenario is given: navigation
+    /// (`isa scope`, `train`, `bench`, firmware-sim), the run's or 3m (`isa render`), the
+    /// checkpoint's (`isa train --resume`); `isa replay` and `scripted` need one].
     #[arg(long, value_parser = task_parser(), conflicts_with = "scenario")]
     pub task: Option<TaskId>,
     /// A skirmish scenario file (isa-core's text format, as `isa-core/scenarios/*.scn` and
     /// `isa-core/scenarios/examples/5m_vs_6m.scn`) instead of a built-in task; its errors
-    /// name the line.
+    /// name the line. A run records it (name, hash, text); a policy of it runs only on a file
+    /// of the same name and bytes.
     #[arg(long, value_name = "FILE")]
     pub scenario: Option<PathBuf>,
 }

@@ -66,7 +66,7 @@
 //! The forward pass has a fixed-size path for hidden size 12 (the trainer's), whose dot
 //! products are a few lines of Arm assembly on Cortex-M cores with an FPU and plain loops
 //! elsewhere: the same numbers bit for bit on every target. On an emulated Cortex-M4 one
-//! decision of the navigation policy takes about 2,990 instructions (`tests/firmware`).
+//! decision of the navigation policy takes about 2,940 instructions (`tests/firmware`).
 //! Other sizes, such as the skirmish presets' 64, take a general path over arrays of the
 //! hidden capacity `H`, whose matrix-vector products and input layer are blocks of 16 rows of
 //! Arm assembly on the same cores (plain loops elsewhere, the same numbers): a 3m decision at

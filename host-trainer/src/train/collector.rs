@@ -658,17 +658,17 @@ mod tests {
     /// critic inputs from a zero hidden state, denormalised (to 1e-5).
     #[test]
     fn a_central_critic_steps_on_the_state_the_observation_and_the_agent_id() {
-        let task = TaskId::M3;
+        let task = TaskSpec::from(isa_core::task::TaskId::M3);
         let cfg = TrainConfig {
             algo: Algo::Mappo,
             hidden: 8,
             num_envs: 4,
-            ..TrainConfig::preset(task)
+            ..TrainConfig::preset(&task)
         };
-        let env = make_task(task, None).unwrap();
+        let env = make_task(&task, None).unwrap();
         let (n, n_actions, state_dim) = (env.n_agents(), env.n_actions(), env.state_dim());
         let obs_dim = env.obs_dim();
-        let scope_cfg = cfg.scope_config(task, n, 0);
+        let scope_cfg = cfg.scope_config(&task, n, 0);
         let report = scope::unscoped(&scope_cfg, state_dim, n_actions).unwrap();
         let features = Features::new(&env, report.scopes.goal_len());
         let mut rng = Rng::new(7);
@@ -677,7 +677,7 @@ mod tests {
         let cw = state_dim + obs_dim + n;
         assert_eq!(trainee.learner.critic_input(), Some(cw));
         let mut isa = Isa::new(&cfg, &report.scopes, state_dim, n).unwrap();
-        let mut c = Collector::new(task, n, n_actions, cfg.num_envs, &trainee, &mut rng).unwrap();
+        let mut c = Collector::new(&task, n, n_actions, cfg.num_envs, &trainee, &mut rng).unwrap();
         let (mut time, mut success) = (TimeShares::default(), Rolling::default());
         for _ in 0..45 {
             let (phase, time, success) = (Phase::Team, &mut time, &mut success);
@@ -695,7 +695,7 @@ mod tests {
         let (width, vn) = (features.width(false), trainee.learner.value_norm);
         let (mut alive, mut dead) = (0, 0);
         for slot in &c.slots {
-            let mut replay = make_task(task, None).unwrap();
+            let mut replay = make_task(&task, None).unwrap();
             replay.reset(slot.seed);
             let mut prev = vec![None; n];
             let mut h = trainee.learner.critic.zero_hidden(n).unwrap();

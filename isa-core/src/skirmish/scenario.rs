@@ -36,6 +36,26 @@
 //! Limits: at most [`MAX_ALLIES`] allies and [`MAX_ENEMIES`] enemies, and a state of at most
 //! [`MAX_STATE_DIM`] dimensions (the trainer's scope bitmask).
 //!
+//! # A scenario a user writes
+//!
+//! The built-in maps are [`BUILTIN`]'s texts; any other is a file the command lines take as
+//! `--scenario FILE` (`isa scope`, `train`, `bench`, `render`, `replay`, `scripted`,
+//! `firmware-sim`'s). `scenarios/examples/5m_vs_6m.scn` is the worked example, SMAC's
+//! 5m_vs_6m (5 marines against 6, its episode limit of 70), laid out as the built-in marine
+//! maps (our own choice, not SMAC's coordinates):
+//!
+//! ```text
+//! name = 5m_vs_6m
+//! limit = 70
+//! attack = 9 16          # the enemies attack-move to the allies' spawn
+//! ally = 5 marine at 9 16
+//! enemy = 6 marine at 23 16
+//! ```
+//!
+//! Its state has 5 x 4 + 5 x 12 + 6 x 3 = 98 dimensions, each agent 12 actions. A run and a
+//! policy file record a scenario file by its name and the [`fnv1a64`] hash of its bytes
+//! ([`ScenarioTag`]; the `.isa` format's versions 4 and 5, [`crate::policy`]).
+//!
 //! ```
 //! use isa_core::skirmish::{Scenario, ScenarioErrorKind};
 //!
@@ -702,6 +722,23 @@ mod tests {
             assert_eq!(Scenario::builtin(name), Some(s));
         }
         assert_eq!(Scenario::builtin("27m_vs_30m"), None);
+    }
+
+    #[test]
+    fn the_shipped_example_parses() {
+        let text = include_str!("../../scenarios/examples/5m_vs_6m.scn");
+        let s = Scenario::parse(text).unwrap();
+        assert_eq!(
+            (s.name(), s.episode_limit(), s.n_agents(), s.n_enemies()),
+            ("5m_vs_6m", 70, 5, 6)
+        );
+        assert_eq!((s.state_dim(), s.n_actions(), s.obs_dim()), (98, 12, 55));
+        assert!(s
+            .allies()
+            .iter()
+            .chain(s.enemies())
+            .all(|u| u.kind == UnitKind::Marine));
+        assert_eq!(s.attack_point(), (9.0, 16.0));
     }
 
     #[test]
