@@ -53,7 +53,16 @@ fn every_task_command_takes_a_scenario_file_and_names_its_bad_line() {
     .unwrap();
     let typo = dir.join("typo.scn");
     std::fs::write(&typo, "name = t\nlimit = 5\n\nenemy = 2 zergling at 3 3\n").unwrap();
+    // 12 against 12: a state of 12 x 4 + 12 x 18 + 12 x 3 = 300 dimensions, over the core's
+    // 256, on the enemies' line.
+    let wide = dir.join("wide.scn");
+    std::fs::write(
+        &wide,
+        "name = wide\nlimit = 5\nattack = 9 16\nally = 12 marine at 9 16\nenemy = 12 marine at 23 16\n",
+    )
+    .unwrap();
     let (bad_s, typo_s) = (bad.to_str().unwrap(), typo.to_str().unwrap());
+    let wide_s = wide.to_str().unwrap();
     let out_gif = dir.join("e.gif");
     let run = dir.join("run");
     let commands: [&[&str]; 6] = [
@@ -71,6 +80,10 @@ fn every_task_command_takes_a_scenario_file_and_names_its_bad_line() {
                 "line 4: more than 16 units on the ally side".to_string(),
             ),
             (typo_s, "line 4: unknown unit kind `zergling`".to_string()),
+            (
+                wide_s,
+                "line 5: the state would have 300 dimensions, more than 256".to_string(),
+            ),
         ] {
             let mut a = args.to_vec();
             a.extend(["--scenario", file]);

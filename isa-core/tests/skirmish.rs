@@ -1133,10 +1133,11 @@ fn missing_keys_and_oversized_states() {
         "{HEAD}ally = 16 marine at 8 16\nenemy = 16 marine at 24 16\n"
     ))
     .unwrap_err();
-    assert_eq!((e.line, e.kind), (None, StateTooLarge { dims: 464 }));
+    // Refused on the line that takes the state over (line 5, the enemies).
+    assert_eq!((e.line, e.kind), (Some(5), StateTooLarge { dims: 464 }));
     assert_eq!(
         e.to_string(),
-        "the state would have 464 dimensions, more than 256"
+        "line 5: the state would have 464 dimensions, more than 256"
     );
 }
 

@@ -34,7 +34,8 @@
 //! ally stands and never fires.
 //!
 //! Limits: at most [`MAX_ALLIES`] allies and [`MAX_ENEMIES`] enemies, and a state of at most
-//! [`MAX_STATE_DIM`] dimensions (the trainer's scope bitmask).
+//! [`MAX_STATE_DIM`] dimensions (the trainer's scope bitmask); a file beyond them is refused
+//! on the `ally` or `enemy` line that goes over.
 //!
 //! # A scenario a user writes
 //!
@@ -276,7 +277,8 @@ impl Scenario {
     /// Parses and validates a scenario text (format in the module docs).
     ///
     /// Fails on the first problem, with its 1-based line number (none for a problem of the
-    /// whole text: a missing key, a state too large). *O*(text length), no allocation.
+    /// whole text: a missing key; a state too large is the group line that makes it so).
+    /// *O*(text length), no allocation.
     pub fn parse(text: &str) -> Result<Scenario, ScenarioError> {
         let mut s = Scenario {
             name: [0; MAX_NAME_LEN],
@@ -354,8 +356,20 @@ impl Scenario {
                         }
                     };
                 }
-                "ally" => s.add_group(Side::Ally, value).map_err(err)?,
-                "enemy" => s.add_group(Side::Enemy, value).map_err(err)?,
+                "ally" | "enemy" => {
+                    let side = if key == "ally" {
+                        Side::Ally
+                    } else {
+                        Side::Enemy
+                    };
+                    s.add_group(side, value).map_err(err)?;
+                    // The state only grows with the units: the line that takes it over the
+                    // capacity is the one to blame.
+                    let dims = s.state_dim();
+                    if dims > MAX_STATE_DIM {
+                        return Err(err(ScenarioErrorKind::StateTooLarge { dims }));
+                    }
+                }
                 _ => return Err(err(ScenarioErrorKind::UnknownKey(Token::new(key)))),
             }
         }
@@ -378,13 +392,7 @@ impl Scenario {
         if s.n_enemies == 0 {
             return Err(missing("enemy"));
         }
-        let dims = s.state_dim();
-        if dims > MAX_STATE_DIM {
-            return Err(ScenarioError {
-                line: None,
-                kind: ScenarioErrorKind::StateTooLarge { dims },
-            });
-        }
+        // Every group line checked the state's length (it only grows), so the whole is within.
         Ok(s)
     }
 
@@ -646,7 +654,8 @@ pub enum ScenarioErrorKind {
         /// The point's y.
         y: f32,
     },
-    /// The state would have more dimensions than [`MAX_STATE_DIM`].
+    /// The state would have more dimensions than [`MAX_STATE_DIM`] (on the `ally` or `enemy`
+    /// line that takes it over).
     StateTooLarge {
         /// The scenario's state length.
         dims: usize,
@@ -692,8 +701,7 @@ impl fmt::Display for ScenarioErrorKind {
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct ScenarioError {
-    /// The line of the problem; `None` for the text as a whole (a missing key, a state too
-    /// large).
+    /// The line of the problem; `None` for the text as a whole (a missing key).
     pub line: Option<usize>,
     /// The problem.
     pub kind: ScenarioErrorKind,
