@@ -34,7 +34,7 @@ pub enum Algo {
     /// state (the environment's state, the agent's observation and its one-hot id); the
     /// actor is IPPO's, decentralised.
     Mappo,
-    /// The QMIX baseline as pymarl2 runs it ([`crate::qmix`]): on the team reward alone, no
+    /// The QMIX baseline as pymarl2 runs it (the module `qmix`): on the team reward alone, no
     /// scope phase, no goals; its own keys are the `[qmix]` table.
     Qmix,
 }
