@@ -257,6 +257,11 @@ struct TrainArgs {
     /// No progress bar (for logs and CI).
     #[arg(long)]
     no_progress: bool,
+    /// Also write RUN/updates.jsonl: one JSON line per PPO update with what it computed
+    /// before its epochs (the value normaliser, each buffered episode's rewards, values,
+    /// returns and advantages per agent, the update's losses). The results are the same.
+    #[arg(long)]
+    update_log: bool,
     /// Env steps between checkpoints (RUN/checkpoint.safetensors, also written when the budget
     /// is spent); 0: none.
     #[arg(long, value_name = "STEPS", default_value_t = train::DEFAULT_CHECKPOINT_EVERY)]
@@ -461,6 +466,7 @@ fn run_train(args: TrainArgs) -> Result<()> {
         out: out.clone(),
         progress: !args.no_progress,
         shared_bars: None,
+        update_log: args.update_log,
         threads: args.threads.unwrap_or_else(|| {
             let jobs = seeds.as_ref().map_or(1, |s| args.jobs.clamp(1, s.len()));
             train::default_threads(jobs)

@@ -273,6 +273,38 @@ pub struct UpdateStats {
     pub clipfrac: f32,
 }
 
+/// What one update computed for one of its sequences before its epochs: the figures behind
+/// its advantages (`isa train --update-log` writes them).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct SequenceReport {
+    /// Steps (0: an empty sequence, which the update leaves out).
+    pub len: usize,
+    /// Whether it ended on a true terminal state.
+    pub terminal: bool,
+    /// The sum of its rewards.
+    pub reward_sum: f32,
+    /// The largest reward (0 for an empty sequence).
+    pub reward_max: f32,
+    /// The critic's value at its first step when acting, in return units.
+    pub value_first: f32,
+    /// The GAE lambda-return at its first step, in return units.
+    pub return_first: f32,
+    /// The normalised advantage at its first step.
+    pub advantage_first: f32,
+    /// The mean normalised advantage over its steps.
+    pub advantage_mean: f32,
+}
+
+/// What the last update computed before its epochs: the value normaliser's mean and standard
+/// deviation it started from, and each sequence's figures, in the order the update got them.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct UpdateReport {
+    /// The value normaliser's (mean, standard deviation) before the update's returns.
+    pub value_norm: (f64, f64),
+    /// One per sequence given to the update.
+    pub sequences: Vec<SequenceReport>,
+}
+
 /// An actor, a critic (separate networks, each shared by all agents), their Adam optimisers
 /// ([`crate::adam::Adam`], candle-nn's `AdamW` update with its state exposed) and the value
 /// normaliser.
@@ -298,6 +330,8 @@ pub struct Learner {
     central: bool,
     /// The last update's batch, whose buffers the next update refills.
     update_data: Option<Arc<UpdateBatch>>,
+    /// What the last update computed before its epochs.
+    last_report: UpdateReport,
     n_actions: usize,
     device: Device,
 }
@@ -386,6 +420,7 @@ impl Learner {
             critic_work: Arc::default(),
             central: critic_input.is_some(),
             update_data: None,
+            last_report: UpdateReport::default(),
             n_actions,
             device,
         })
@@ -460,16 +495,28 @@ impl Learner {
         self.check(sequences)?;
         let a_n = self.n_actions;
         // Longest first, empty sequences left out: the kernel's layout.
-        let mut order: Vec<&Sequence> = sequences
+        let mut indexed: Vec<(usize, &Sequence)> = sequences
             .iter()
             .map(Borrow::borrow)
-            .filter(|s| !s.is_empty())
+            .enumerate()
+            .filter(|(_, s)| !s.is_empty())
             .collect();
-        order.sort_by_key(|s| std::cmp::Reverse(s.len()));
-        if order.is_empty() {
+        indexed.sort_by_key(|(_, s)| std::cmp::Reverse(s.len()));
+        if indexed.is_empty() {
             bail!("update: no steps to train on");
         }
-        let data = Arc::new(self.batch_of(&order, p)?);
+        let order: Vec<&Sequence> = indexed.iter().map(|&(_, s)| s).collect();
+        let value_norm = self.value_norm.mean_var();
+        let (batch, reports) = self.batch_of(&order, p)?;
+        let data = Arc::new(batch);
+        let mut sequences_report = vec![SequenceReport::default(); sequences.len()];
+        for (&(k, _), r) in indexed.iter().zip(reports) {
+            sequences_report[k] = r;
+        }
+        self.last_report = UpdateReport {
+            value_norm: (value_norm.0, value_norm.1.sqrt()),
+            sequences: sequences_report,
+        };
         let actor_loss = Loss::Actor {
             n_actions: a_n,
             clip: p.clip_coef as f32,
@@ -558,8 +605,12 @@ impl Learner {
     /// The update's batch of `order` (non-empty sequences, longest first) in the previous
     /// update's buffers: GAE per sequence, advantages normalised over every real step, the
     /// value normaliser updated with the returns, and every cell's targets in the current
-    /// normalised units.
-    fn batch_of(&mut self, order: &[&Sequence], p: &PpoParams) -> Result<UpdateBatch> {
+    /// normalised units; with each sequence's report, in `order`.
+    fn batch_of(
+        &mut self,
+        order: &[&Sequence],
+        p: &PpoParams,
+    ) -> Result<(UpdateBatch, Vec<SequenceReport>)> {
         let input = self.actor.shape().input;
         let a_n = self.n_actions;
         let inputs: Vec<&[f32]> = order.iter().map(|s| s.inputs.as_slice()).collect();
@@ -615,7 +666,29 @@ impl Learner {
                 at += 1;
             }
         }
-        Ok(data)
+        let mut reports = Vec::with_capacity(order.len());
+        let mut at = 0;
+        for (s, ret) in order.iter().zip(&returns) {
+            let len = s.len();
+            let adv = &flat_adv[at..at + len];
+            reports.push(SequenceReport {
+                len,
+                terminal: s.terminal,
+                reward_sum: s.rewards.iter().sum(),
+                reward_max: s.rewards.iter().copied().fold(f32::NEG_INFINITY, f32::max),
+                value_first: s.values[0],
+                return_first: ret[0],
+                advantage_first: adv[0],
+                advantage_mean: adv.iter().sum::<f32>() / len as f32,
+            });
+            at += len;
+        }
+        Ok((data, reports))
+    }
+
+    /// What the last update computed before its epochs (empty before the first).
+    pub fn last_report(&self) -> &UpdateReport {
+        &self.last_report
     }
 
     /// Of the last update: the wall time of the chunks' passes (the part its threads share),

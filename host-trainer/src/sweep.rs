@@ -427,6 +427,7 @@ fn job(run: &SweepRun, dir: &Path, checkpoint_every: usize, progress: bool, thre
             out,
             progress,
             shared_bars: None,
+            update_log: false,
             threads,
         },
         ck,

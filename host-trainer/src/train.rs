@@ -46,6 +46,7 @@ mod phase;
 mod qmix_loop;
 mod summary;
 mod trainee;
+pub mod update_log;
 
 pub use crate::config::{GOAL_CAPACITY, GOAL_DIMS};
 pub use crate::input::agent_input;
@@ -84,6 +85,9 @@ pub struct TrainOptions {
     /// Threads of each PPO update ([`crate::ppo::PpoParams::threads`]): the run's results are
     /// the same, bit for bit, for any number.
     pub threads: usize,
+    /// Whether to write `RUN/updates.jsonl`, one line per PPO update with what it computed
+    /// before its epochs ([`update_log`]); the run's results are the same either way.
+    pub update_log: bool,
 }
 
 /// The threads each of `jobs` runs at a time gets by default: this machine's cores shared
@@ -104,6 +108,9 @@ pub fn train(opts: &TrainOptions) -> Result<Summary> {
 /// checkpoint (see [`checkpoint`]).
 pub fn train_with(opts: &TrainOptions, ck: &Checkpoints) -> Result<Summary> {
     if opts.config.algo == Algo::Qmix {
+        if opts.update_log {
+            bail!("--update-log writes PPO updates; a QMIX run has none");
+        }
         return qmix_loop::train(opts, ck);
     }
     let Opened {
@@ -121,6 +128,10 @@ pub fn train_with(opts: &TrainOptions, ck: &Checkpoints) -> Result<Summary> {
     if let Some((saved, record)) = &resumed {
         run.restore(saved, record)
             .with_context(|| format!("resuming from {}", saved.path().display()))?;
+    }
+    if opts.update_log {
+        let resumed_at = resumed.is_some().then_some(run.steps);
+        run.update_log = Some(update_log::UpdateLog::open(&opts.out, resumed_at)?);
     }
     bar.set_prefix(run.phase.name());
     bar.set_position(run.steps as u64);
@@ -279,6 +290,8 @@ struct Run<'a> {
     last_test: Option<usize>,
     summary: Summary,
     files: RunFiles,
+    /// `RUN/updates.jsonl` with `--update-log`.
+    update_log: Option<update_log::UpdateLog>,
 }
 
 impl<'a> Run<'a> {
@@ -329,6 +342,7 @@ impl<'a> Run<'a> {
                 ..TimeShares::default()
             }),
             files,
+            update_log: None,
         })
     }
 
@@ -414,10 +428,14 @@ impl<'a> Run<'a> {
             &mut self.train_success,
         )?;
         let t = Instant::now();
-        self.trainee
+        let updated = self
+            .trainee
             .maybe_update(&self.ppo, self.cfg)
             .with_context(|| format!("PPO update at env step {}", self.steps))?;
         self.summary.time.training += t.elapsed().as_secs_f64();
+        if let (true, Some(log)) = (updated, &mut self.update_log) {
+            log.write(self.steps, self.phase.name(), &self.trainee)?;
+        }
         Ok(())
     }
 

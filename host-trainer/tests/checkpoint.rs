@@ -44,6 +44,7 @@ fn navigation(out: &Path, steps: usize) -> TrainOptions {
         out: out.to_path_buf(),
         progress: false,
         shared_bars: None,
+        update_log: false,
         threads: 1,
     }
 }
@@ -58,6 +59,7 @@ fn shooting(out: &Path, steps: usize) -> TrainOptions {
         out: out.to_path_buf(),
         progress: false,
         shared_bars: None,
+        update_log: false,
         threads: 1,
     }
 }
@@ -875,6 +877,76 @@ fn a_finished_run_resumed_with_a_larger_budget_is_the_run_of_that_budget() {
         "{err:#}"
     );
     for d in [full, grown] {
+        std::fs::remove_dir_all(d).ok();
+    }
+}
+
+/// `--update-log` changes nothing of the run; a stopped and resumed run's `updates.jsonl` is
+/// the uninterrupted run's; its lines say what each update computed (navigation: both
+/// phases; shooting: 3 agents per episode).
+#[test]
+fn the_update_log_changes_nothing_and_resumes_to_the_uninterrupted_one() {
+    let logged = |o: TrainOptions| TrainOptions {
+        update_log: true,
+        ..o
+    };
+    let steps = 4_000;
+    let (full, plain, cut) = (dir("log-full"), dir("log-plain"), dir("log-cut"));
+    train_with(&logged(navigation(&full, steps)), &every(700)).unwrap();
+    train_with(&navigation(&plain, steps), &every(700)).unwrap();
+    assert_same_run(&full, &plain);
+    assert!(!plain.join("updates.jsonl").exists());
+    let stop = Checkpoints {
+        stop_at: Some(3_300),
+        ..every(700)
+    };
+    train_with(&logged(navigation(&cut, steps)), &stop).unwrap_err();
+    let resume = Checkpoints {
+        resume: true,
+        ..every(700)
+    };
+    train_with(&logged(navigation(&cut, steps)), &resume).unwrap();
+    let log = |d: &Path| std::fs::read_to_string(d.join("updates.jsonl")).unwrap();
+    assert_eq!(log(&full), log(&cut), "the resumed run's update log");
+    let phases: Vec<String> = log(&full)
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["phase"].to_string())
+        .collect();
+    assert!(phases.contains(&"\"explore\"".into()) && phases.contains(&"\"goal\"".into()));
+
+    let shoot = dir("log-shooting");
+    train_with(&logged(shooting(&shoot, 3_000)), &every(0)).unwrap();
+    let mut last_step = 0;
+    let text = log(&shoot);
+    for line in text.lines() {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        let step = v["env_step"].as_u64().unwrap();
+        assert!(step > last_step, "env steps grow: {line}");
+        last_step = step;
+        assert_eq!(v["phase"], "explore");
+        assert!(v["new_episodes"].as_u64().unwrap() >= 4, "{line}");
+        let episodes = v["episodes"].as_array().unwrap();
+        assert!(!episodes.is_empty() && episodes.len() <= 8, "{line}");
+        // The advantages are normalised over every step of the update: their mean is 0.
+        let (mut sum, mut cells) = (0.0f64, 0.0f64);
+        for agents in episodes {
+            let agents = agents.as_array().unwrap();
+            assert_eq!(agents.len(), 3, "one report per agent");
+            for a in agents {
+                let len = a["len"].as_f64().unwrap();
+                assert!(len >= 1.0 && a["value_first"].as_f64().unwrap().is_finite());
+                sum += len * a["advantage_mean"].as_f64().unwrap();
+                cells += len;
+            }
+        }
+        assert!((sum / cells).abs() < 1e-4, "mean advantage {}", sum / cells);
+        assert!(v["value_norm"][1].as_f64().unwrap() > 0.0);
+    }
+    assert!(text.lines().count() >= 3, "{text}");
+    let q = dir("log-qmix");
+    let err = train_with(&logged(qmix(&q, 1_000)), &every(0)).unwrap_err();
+    assert!(format!("{err:#}").contains("--update-log"), "{err:#}");
+    for d in [full, plain, cut, shoot, q] {
         std::fs::remove_dir_all(d).ok();
     }
 }

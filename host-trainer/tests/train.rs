@@ -19,6 +19,7 @@ fn a_short_run_writes_its_directory() {
         out: dir.clone(),
         progress: false,
         shared_bars: None,
+        update_log: false,
         threads: 1,
     };
     let summary = train(&opts).unwrap();
@@ -63,6 +64,7 @@ fn a_budget_below_the_scope_phase_is_refused() {
         out: dir.clone(),
         progress: false,
         shared_bars: None,
+        update_log: false,
         threads: 1,
     };
     let err = train(&opts).unwrap_err().to_string();
@@ -87,6 +89,7 @@ fn a_failing_run_leaves_its_metrics_goals_and_a_summary_naming_the_error() {
         out: dir.clone(),
         progress: false,
         shared_bars: None,
+        update_log: false,
         threads: 1,
     };
     let ck = host_trainer::train::Checkpoints {
@@ -160,6 +163,7 @@ fn the_baselines_and_the_unscoped_ablation_skip_the_scope_phase() {
             out: dir.clone(),
             progress: false,
             shared_bars: None,
+            update_log: false,
             threads: 1,
         };
         let summary = train(&opts).unwrap();
@@ -251,6 +255,7 @@ fn several_seeds_go_into_one_folder() {
         out: dir.clone(),
         progress: false,
         shared_bars: None,
+        update_log: false,
         threads: 1,
     };
     let outcomes = host_trainer::seeds::run(
@@ -313,6 +318,7 @@ fn every_builtin_task_trains() {
             out: dir.clone(),
             progress: false,
             shared_bars: None,
+            update_log: false,
             threads: 1,
         };
         let s = train(&opts).unwrap_or_else(|e| panic!("{}: {e:#}", task.name()));
@@ -358,6 +364,7 @@ fn same_on_any_number_of_update_threads(algo: host_trainer::config::Algo) {
             out: dir.clone(),
             progress: false,
             shared_bars: None,
+            update_log: false,
             threads,
         };
         train(&opts).unwrap();

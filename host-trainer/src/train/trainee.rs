@@ -20,6 +20,8 @@ pub(super) struct Trainee {
     pub(super) episodes: VecDeque<Vec<Sequence>>,
     pub(super) new_episodes: usize,
     pub(super) last: UpdateStats,
+    /// The new episodes the last update saw (the newest of `episodes`).
+    pub(super) last_new_episodes: usize,
 }
 
 impl Trainee {
@@ -41,6 +43,7 @@ impl Trainee {
             episodes: VecDeque::new(),
             new_episodes: 0,
             last: UpdateStats::default(),
+            last_new_episodes: 0,
         })
     }
 
@@ -64,6 +67,7 @@ impl Trainee {
     pub(super) fn update(&mut self, p: &PpoParams) -> Result<()> {
         let seqs: Vec<&Sequence> = self.episodes.iter().flatten().collect();
         self.last = self.learner.update(&seqs, p)?;
+        self.last_new_episodes = self.new_episodes;
         self.new_episodes = 0;
         Ok(())
     }

@@ -141,6 +141,7 @@ pub fn train_into(task: TaskId, cfg: host_trainer::config::TrainConfig, tag: &st
         out: dir.clone(),
         progress: false,
         shared_bars: None,
+        update_log: false,
         threads: 1,
     };
     train(&opts).unwrap();
