@@ -432,7 +432,8 @@ pub(super) fn evaluate(
 }
 
 /// [`evaluate`] of the network `actor` (its greedy action: the highest output among the
-/// available actions), each episode's goal drawn by `goal` (none without).
+/// available actions), each episode's goal drawn by `goal` (none without); episode `k` of the
+/// test is reset with seed `k`, as `isa eval`'s.
 pub(super) fn evaluate_actor(
     actor: &RecurrentNet,
     mut goal: Option<impl FnMut() -> Result<EpisodeGoal>>,
@@ -449,8 +450,15 @@ pub(super) fn evaluate_actor(
     let mut done = 0;
     while done < cfg.test_episodes {
         let batch = (cfg.test_episodes - done).min(cfg.num_envs);
+        // Test episode k is reset with seed k, as `isa eval`'s episode k: a skirmish shuffles
+        // its units' order by it (the grid tasks ignore it), so the test's episodes are
+        // different episodes, the same ones at every test.
         let mut envs: Vec<Task> = (0..batch)
-            .map(|_| make_task(task, Some(n)))
+            .map(|e| {
+                let mut env = make_task(task, Some(n))?;
+                env.reset((done + e) as u64);
+                Ok(env)
+            })
             .collect::<Result<_>>()?;
         let goals: Vec<Option<EpisodeGoal>> = (0..batch)
             .map(|_| goal.as_mut().map(|draw| draw()).transpose())
@@ -648,6 +656,48 @@ mod tests {
     use crate::config::Algo;
     use crate::input::agent_input;
     use crate::scope;
+
+    /// The greedy test's episode `k` is reset with seed `k` (3m shuffles its units' order by
+    /// it): a team that attacks the first enemy in range, else walks east, plays different
+    /// episodes, not seed 0's 16 times; and which seeds play does not depend on how many
+    /// environments run at once.
+    #[test]
+    fn a_test_plays_episode_k_from_seed_k() {
+        let task = TaskSpec::from(isa_core::task::TaskId::M3);
+        let cfg = TrainConfig {
+            algo: Algo::Ippo,
+            hidden: 8,
+            ..TrainConfig::preset(&task)
+        };
+        let env = make_task(&task, None).unwrap();
+        let scope_cfg = cfg.scope_config(&task, env.n_agents(), 0);
+        let report = scope::unscoped(&scope_cfg, env.state_dim(), env.n_actions()).unwrap();
+        let features = Features::new(&env, report.scopes.goal_len());
+        let mut trainee = Trainee::new(&features, &cfg, false, &mut Rng::new(3)).unwrap();
+        // 0 no-op, 1 stop, 2..5 north, south, east, west, 6.. attack enemy j.
+        let bias = [0.0f32, 0.0, 0.0, 0.0, 5.0, 0.0, 10.0, 9.0, 8.0];
+        let bias = Tensor::new(&bias[..], &candle_core::Device::Cpu).unwrap();
+        trainee
+            .learner
+            .actor_vars
+            .set_one("actor.head.bias", bias)
+            .unwrap();
+        let test = |episodes: usize, num_envs: usize| {
+            let cfg = TrainConfig {
+                test_episodes: episodes,
+                num_envs,
+                ..cfg.clone()
+            };
+            let none = None::<fn() -> Result<EpisodeGoal>>;
+            evaluate_actor(&trainee.learner.actor, none, &features, &task, &cfg).unwrap()
+        };
+        let seed_0 = test(1, 8);
+        let sixteen = test(16, 8);
+        assert_eq!(sixteen.0, 5.0 / 16.0, "seeds 0-15: 5 wins");
+        assert_ne!(sixteen, seed_0, "16 episodes are not seed 0's 16 times");
+        assert_eq!(sixteen, test(16, 16));
+        assert_eq!(sixteen, test(16, 3));
+    }
 
     /// A MAPPO rollout on 3m: every in-flight step's critic input is `[s_t, obs_i,
     /// onehot(i, 3)]`, `s_t` and `obs_i` the global state and agent i's observation of the
