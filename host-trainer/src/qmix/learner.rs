@@ -7,10 +7,10 @@
 //! head's outputs, and the greedy action (the highest Q among the available actions) is the
 //! `.isa` policy's (the highest logit among them). Its input is pymarl2's: the observation,
 //! the previous action one-hot and the agent id one-hot (`obs_last_action`, `obs_agent_id`).
-//! Its weights start as PyTorch's defaults, as pymarl2's `n_rnn` agent with qmix.yaml's
-//! `use_orthogonal: False` (`nn.Linear`: uniform in +-1/sqrt(fan_in); `nn.GRUCell`: uniform in
+//! Its weights start as PyTorch's defaults, as pymarl2's `n_rnn` agent with its default
+//! `use_orthogonal = False` (`n_rnn_agent.py`'s getattr default; qmix.yaml does not set it) (`nn.Linear`: uniform in +-1/sqrt(fan_in); `nn.GRUCell`: uniform in
 //! +-1/sqrt(H)). It differs from that agent in one way, an option pymarl2 itself has
-//! (`use_layer_norm`, off in its qmix.yaml): the LayerNorm on the GRU output feeding the head,
+//! (`use_layer_norm`, default False in `n_rnn_agent.py`): the LayerNorm on the GRU output feeding the head,
 //! because the `.isa` format's network is Linear+ReLU, GRUCell, LayerNorm, Linear and the
 //! firmware runs it as it is (the carried hidden state is the raw GRU output, as pymarl2's).
 
