@@ -304,48 +304,97 @@ fn print_report(out: &mut String, r: &Report) {
     }
 }
 
+/// `firmware-sim scripted`: a scripted team over the links, and the same episodes decided
+/// directly.
+fn scripted(out: &mut String, a: ScriptedArgs) -> Result<(), CliError> {
+    let faults = a.faults.faults();
+    let cfg = RunConfig {
+        episodes: a.episodes,
+        seed: a.seed,
+        faults,
+    };
+    let task = a.task.def(TaskId::Navigation).map_err(CliError::Task)?;
+    let r = run_scripted(task, a.policy, &cfg)?;
+    say!(
+        out,
+        "scripted {} team on {}, {} nodes, faults: {}:",
+        a.policy,
+        task,
+        r.nodes.len(),
+        faults
+    );
+    print_report(out, &r);
+    // The same episodes with every decision made directly.
+    let mut env = task.build(r.nodes.len())?;
+    let layout = Layout::of_task(&env);
+    let mut team = (0..r.nodes.len())
+        .map(|i| ScriptedAgent::new(a.policy, layout, i))
+        .collect::<Result<Vec<_>, _>>()?;
+    let (mut wins, mut ret, mut len) = (0u64, 0.0f64, 0u64);
+    for k in 0..a.episodes {
+        let o = play_episode(&mut env, &mut team, a.seed.wrapping_add(k))?;
+        wins += o.won as u64;
+        ret += o.team_return as f64;
+        len += o.steps as u64;
+    }
+    let k = a.episodes as f64;
+    say!(
+        out,
+        "  centralised reference: success rate {:.3}, mean return {:.2}, mean length {:.1}",
+        wins as f64 / k,
+        ret / k,
+        len as f64 / k
+    );
+    Ok(())
+}
+
+/// `firmware-sim sweep`: the success rate against the message drop rate, as a table.
+fn sweep(out: &mut String, a: SweepArgs) -> Result<(), CliError> {
+    let task = a
+        .common
+        .task
+        .def(TaskId::Navigation)
+        .map_err(CliError::Task)?;
+    let bytes = read(&a.common.policy)?;
+    let file = parse(&a.common.policy, &bytes, AnyFile::parse)?;
+    // Every rate is checked before the table starts.
+    for &drop in &a.drops {
+        Faults {
+            drop,
+            ..Faults::NONE
+        }
+        .validate()?;
+    }
+    say!(
+        out,
+        "| drop rate | success rate | mean return | mean length | stays |"
+    );
+    say!(out, "| --- | --- | --- | --- | --- |");
+    for &drop in &a.drops {
+        let cfg = RunConfig {
+            episodes: a.common.episodes,
+            seed: a.common.seed,
+            faults: Faults {
+                drop,
+                ..Faults::NONE
+            },
+        };
+        let r = run(file, task, &cfg)?;
+        say!(
+            out,
+            "| {drop:.2} | {:.3} | {:.2} | {:.1} | {:.1}% |",
+            r.success_rate(),
+            r.mean_return,
+            r.mean_steps,
+            100.0 * r.stays as f64 / r.agent_steps.max(1) as f64
+        );
+    }
+    Ok(())
+}
+
 fn main_inner(out: &mut String, cli: Cli) -> Result<(), CliError> {
     match cli.command {
-        Command::Scripted(a) => {
-            let faults = a.faults.faults();
-            let cfg = RunConfig {
-                episodes: a.episodes,
-                seed: a.seed,
-                faults,
-            };
-            let task = a.task.def(TaskId::Navigation).map_err(CliError::Task)?;
-            let r = run_scripted(task, a.policy, &cfg)?;
-            say!(
-                out,
-                "scripted {} team on {}, {} nodes, faults: {}:",
-                a.policy,
-                task,
-                r.nodes.len(),
-                faults
-            );
-            print_report(out, &r);
-            // The same episodes with every decision made directly.
-            let mut env = task.build(r.nodes.len())?;
-            let layout = Layout::of_task(&env);
-            let mut team = (0..r.nodes.len())
-                .map(|i| ScriptedAgent::new(a.policy, layout, i))
-                .collect::<Result<Vec<_>, _>>()?;
-            let (mut wins, mut ret, mut len) = (0u64, 0.0f64, 0u64);
-            for k in 0..a.episodes {
-                let o = play_episode(&mut env, &mut team, a.seed.wrapping_add(k))?;
-                wins += o.won as u64;
-                ret += o.team_return as f64;
-                len += o.steps as u64;
-            }
-            let k = a.episodes as f64;
-            say!(
-                out,
-                "  centralised reference: success rate {:.3}, mean return {:.2}, mean length {:.1}",
-                wins as f64 / k,
-                ret / k,
-                len as f64 / k
-            );
-        }
+        Command::Scripted(a) => scripted(out, a)?,
         Command::Run(a) => {
             let task = a
                 .common
@@ -390,47 +439,7 @@ fn main_inner(out: &mut String, cli: Cli) -> Result<(), CliError> {
             write(&a.out, &trace)?;
             say!(out, "{}: {} bytes", a.out.display(), trace.len());
         }
-        Command::Sweep(a) => {
-            let task = a
-                .common
-                .task
-                .def(TaskId::Navigation)
-                .map_err(CliError::Task)?;
-            let bytes = read(&a.common.policy)?;
-            let file = parse(&a.common.policy, &bytes, AnyFile::parse)?;
-            // Every rate is checked before the table starts.
-            for &drop in &a.drops {
-                Faults {
-                    drop,
-                    ..Faults::NONE
-                }
-                .validate()?;
-            }
-            say!(
-                out,
-                "| drop rate | success rate | mean return | mean length | stays |"
-            );
-            say!(out, "| --- | --- | --- | --- | --- |");
-            for &drop in &a.drops {
-                let cfg = RunConfig {
-                    episodes: a.common.episodes,
-                    seed: a.common.seed,
-                    faults: Faults {
-                        drop,
-                        ..Faults::NONE
-                    },
-                };
-                let r = run(file, task, &cfg)?;
-                say!(
-                    out,
-                    "| {drop:.2} | {:.3} | {:.2} | {:.1} | {:.1}% |",
-                    r.success_rate(),
-                    r.mean_return,
-                    r.mean_steps,
-                    100.0 * r.stays as f64 / r.agent_steps.max(1) as f64
-                );
-            }
-        }
+        Command::Sweep(a) => sweep(out, a)?,
         Command::Quantize(a) => {
             let bytes = read(&a.policy)?;
             let file = parse(&a.policy, &bytes, PolicyFile::parse)?;

@@ -490,16 +490,26 @@ fn run_train(args: TrainArgs) -> Result<()> {
         out.display()
     );
     let outcomes = host_trainer::seeds::run(&opts, &checkpoints, &out, &seeds, args.jobs);
+    report_seeds(&outcomes, &out, opts.config.algo)
+}
+
+/// Each seed's summary of a `--seeds` run into `out`, the final rates' mean and range, and an
+/// error naming the seeds that failed.
+fn report_seeds(
+    outcomes: &[(u64, host_trainer::error::Result<train::Summary>)],
+    out: &std::path::Path,
+    algo: Algo,
+) -> Result<()> {
     let mut failed = Vec::new();
     let mut finals = Vec::new();
-    for (seed, outcome) in &outcomes {
+    for (seed, outcome) in outcomes {
         match outcome {
             Ok(s) => {
                 say!(
                     "seed {seed} ({}):",
-                    host_trainer::seeds::seed_dir(&out, *seed).display()
+                    host_trainer::seeds::seed_dir(out, *seed).display()
                 );
-                print_summary(s, opts.config.algo)?;
+                print_summary(s, algo)?;
                 finals.push(s.final_success_rate);
             }
             Err(e) => {
@@ -521,7 +531,7 @@ fn run_train(args: TrainArgs) -> Result<()> {
         anyhow::bail!(
             "{} of {} seeds failed: {failed:?}",
             failed.len(),
-            seeds.len()
+            outcomes.len()
         );
     }
     Ok(())
