@@ -273,6 +273,20 @@ pub struct UpdateStats {
     pub clipfrac: f32,
 }
 
+impl UpdateStats {
+    /// The five figures' bits, in field order (a checkpoint's form; exact comparisons).
+    pub fn to_bits(&self) -> [u32; 5] {
+        [
+            self.policy_loss,
+            self.value_loss,
+            self.entropy,
+            self.approx_kl,
+            self.clipfrac,
+        ]
+        .map(f32::to_bits)
+    }
+}
+
 /// What one update computed for one of its sequences before its epochs: the figures behind
 /// its advantages (`isa train --update-log` writes them).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]

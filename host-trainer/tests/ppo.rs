@@ -260,17 +260,6 @@ fn parameter_bits(learner: &host_trainer::ppo::Learner) -> Result<Vec<u32>> {
     Ok(bits)
 }
 
-fn stat_bits(s: &host_trainer::ppo::UpdateStats) -> [u32; 5] {
-    [
-        s.policy_loss,
-        s.value_loss,
-        s.entropy,
-        s.approx_kl,
-        s.clipfrac,
-    ]
-    .map(f32::to_bits)
-}
-
 /// Updates on 1, 2 and 3 threads leave the same weights, optimiser state and statistics, bit
 /// for bit, on a batch of several chunks; with a critic on inputs of `critic` features of its
 /// own (0: the actor's).
@@ -285,7 +274,7 @@ fn same_bits_on_any_number_of_threads(critic: usize) -> Result<()> {
         };
         let mut stats = Vec::new();
         for _ in 0..2 {
-            stats.push(stat_bits(&learner.update(&seqs, &p)?));
+            stats.push(learner.update(&seqs, &p)?.to_bits());
         }
         outcomes.push((threads, stats, parameter_bits(&learner)?));
     }

@@ -281,13 +281,6 @@ impl From<[u32; 5]> for UpdateStatsBits {
 
 impl From<UpdateStatsBits> for [u32; 5] {
     fn from(UpdateStatsBits(s): UpdateStatsBits) -> Self {
-        [
-            s.policy_loss,
-            s.value_loss,
-            s.entropy,
-            s.approx_kl,
-            s.clipfrac,
-        ]
-        .map(f32::to_bits)
+        s.to_bits()
     }
 }
