@@ -236,6 +236,11 @@ where
     }
 }
 
+/// The task `args` name, navigation when they name none.
+fn task_of(args: &TaskArgs) -> Result<isa_core::task::TaskDef, CliError> {
+    args.def(TaskId::Navigation).map_err(CliError::Task)
+}
+
 fn read(path: &Path) -> Result<Vec<u8>, CliError> {
     std::fs::read(path).map_err(|error| CliError::Io {
         action: "reading",
@@ -313,7 +318,7 @@ fn scripted(out: &mut String, a: ScriptedArgs) -> Result<(), CliError> {
         seed: a.seed,
         faults,
     };
-    let task = a.task.def(TaskId::Navigation).map_err(CliError::Task)?;
+    let task = task_of(&a.task)?;
     let r = run_scripted(task, a.policy, &cfg)?;
     say!(
         out,
@@ -350,11 +355,7 @@ fn scripted(out: &mut String, a: ScriptedArgs) -> Result<(), CliError> {
 
 /// `firmware-sim sweep`: the success rate against the message drop rate, as a table.
 fn sweep(out: &mut String, a: SweepArgs) -> Result<(), CliError> {
-    let task = a
-        .common
-        .task
-        .def(TaskId::Navigation)
-        .map_err(CliError::Task)?;
+    let task = task_of(&a.common.task)?;
     let bytes = read(&a.common.policy)?;
     let file = parse(&a.common.policy, &bytes, AnyFile::parse)?;
     // Every rate is checked before the table starts.
@@ -396,11 +397,7 @@ fn main_inner(out: &mut String, cli: Cli) -> Result<(), CliError> {
     match cli.command {
         Command::Scripted(a) => scripted(out, a)?,
         Command::Run(a) => {
-            let task = a
-                .common
-                .task
-                .def(TaskId::Navigation)
-                .map_err(CliError::Task)?;
+            let task = task_of(&a.common.task)?;
             let bytes = read(&a.common.policy)?;
             let file = parse(&a.common.policy, &bytes, AnyFile::parse)?;
             let faults = a.faults.faults();
@@ -427,11 +424,7 @@ fn main_inner(out: &mut String, cli: Cli) -> Result<(), CliError> {
             );
         }
         Command::Trace(a) => {
-            let task = a
-                .common
-                .task
-                .def(TaskId::Navigation)
-                .map_err(CliError::Task)?;
+            let task = task_of(&a.common.task)?;
             let bytes = read(&a.common.policy)?;
             let file = parse(&a.common.policy, &bytes, AnyFile::parse)?;
             let trace =
@@ -443,7 +436,7 @@ fn main_inner(out: &mut String, cli: Cli) -> Result<(), CliError> {
         Command::Quantize(a) => {
             let bytes = read(&a.policy)?;
             let file = parse(&a.policy, &bytes, PolicyFile::parse)?;
-            let task = a.task.def(TaskId::Navigation).map_err(CliError::Task)?;
+            let task = task_of(&a.task)?;
             let q = quantize(&file, task, a.calibration, a.seed)?;
             write(&a.out, &q)?;
             say!(
@@ -460,7 +453,7 @@ fn main_inner(out: &mut String, cli: Cli) -> Result<(), CliError> {
             let (pb, qb) = (read(&a.policy)?, read(&a.quantized)?);
             let p = parse(&a.policy, &pb, AnyFile::parse)?;
             let q = parse(&a.quantized, &qb, AnyFile::parse)?;
-            let task = a.task.def(TaskId::Navigation).map_err(CliError::Task)?;
+            let task = task_of(&a.task)?;
             let r = agreement(p, q, task, a.first, a.episodes, a.seed)?;
             say!(
                 out,
