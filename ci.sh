@@ -7,6 +7,21 @@ cd "$(dirname "$0")"
 
 step() { printf '\n==> %s\n' "$*"; }
 
+# /dev/null must be the null device. A program that renames a file over it (as root) leaves a
+# regular file that collects every '> /dev/null'; cargo gives its rustc probes /dev/null as
+# stdin, and they then fail to compile that text ("failed to run rustc to learn about
+# target-specific information"). Repaired here when run as root; checked again at the end.
+null_device() { [ -c /dev/null ]; }
+if ! null_device; then
+    if [ "$(id -u)" = 0 ]; then
+        echo "warning: /dev/null is not the null device (a regular file?); recreating it" >&2
+        rm -f /dev/null && mknod -m 666 /dev/null c 1 3
+    else
+        echo "error: /dev/null is not the null device; as root: rm /dev/null; mknod -m 666 /dev/null c 1 3" >&2
+        exit 1
+    fi
+fi
+
 step "toolchain"
 if ! command -v rustup >/dev/null; then
     echo "error: rustup is needed (the toolchain is pinned to 1.95.0 in rust-toolchain.toml)" >&2
@@ -161,5 +176,9 @@ cargo build --release -q -p host-trainer --bin isa
 step "isa report's TensorBoard event files, read back by the tensorboard package (pip, in a venv)"
 .ci/tensorboard-test.sh target/release/isa
 
+if ! null_device; then
+    echo "error: the suite replaced /dev/null (it is no longer the null device)" >&2
+    exit 1
+fi
 echo
 echo "ci.sh: all checks passed"

@@ -2,7 +2,10 @@
 //! beside it, is synced, and is renamed over `FILE` (then the folder is synced), so a crash
 //! or a full disk leaves the previous file or the new one, whole; on any failure the
 //! temporary file is removed (it would keep the space) and the error names the file and the
-//! operation that failed.
+//! operation that failed. A path that exists and is not a regular file (a device such as
+//! `/dev/null` or `/dev/stdout`, a named pipe) is written in place instead: renaming a file
+//! over it would put a file where the device was (run as root, over `/dev/null` itself,
+//! which every later `> /dev/null` then fills).
 
 use std::fs::{self, File};
 use std::io::Write;
@@ -50,8 +53,17 @@ pub fn write_picture<T>(path: &Path, draw: impl FnOnce(&Path) -> Result<T>) -> R
     value.with_context(|| format!("drawing {}", path.display()))
 }
 
+/// Whether `path` exists and is neither a regular file nor a folder: a device or a named
+/// pipe, which is written in place (see the module's documentation).
+fn is_special(path: &Path) -> bool {
+    fs::metadata(path).is_ok_and(|m| !m.is_file() && !m.is_dir())
+}
+
 /// [`write_with`] through the temporary file `tmp`.
 fn write_through(path: &Path, tmp: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    if is_special(path) {
+        return write(path);
+    }
     let tmp = tmp.to_path_buf();
     let done = write(&tmp)
         .and_then(|()| {
@@ -124,6 +136,34 @@ mod tests {
         // A folder that does not exist: the error names the file.
         let err = write(&dir.join("no/such/f.json"), b"x").unwrap_err();
         assert!(format!("{err:#}").contains("writing "), "{err:#}");
+        fs::remove_dir_all(&dir).ok();
+    }
+
+    /// A named pipe (as `/dev/null` or `/dev/stdout`, not a regular file) is written in
+    /// place: the reader at its other end gets the bytes and the pipe stays a pipe. Renamed
+    /// over, as before, `/dev/null` became a regular file when the tests ran as root.
+    #[cfg(unix)]
+    #[test]
+    fn a_device_or_pipe_is_written_in_place_not_replaced() {
+        use std::io::Read;
+        use std::os::unix::fs::FileTypeExt;
+        let dir = std::env::temp_dir().join(format!("isa-atomic-fifo-{}", std::process::id()));
+        fs::create_dir_all(&dir).unwrap();
+        let fifo = dir.join("pipe.json");
+        let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+        assert!(made.is_ok_and(|s| s.success()), "mkfifo {}", fifo.display());
+        let at = fifo.clone();
+        // Opening a pipe for reading waits for its writer; a rename would leave it waiting
+        // (the thread is then left behind, and the assertions below fail).
+        let reader = std::thread::spawn(move || {
+            let mut text = String::new();
+            File::open(&at).unwrap().read_to_string(&mut text).unwrap();
+            text
+        });
+        write_json(&fifo, &[1, 2]).unwrap();
+        assert!(fs::metadata(&fifo).unwrap().file_type().is_fifo());
+        assert!(!tmp_path(&fifo).exists());
+        assert_eq!(reader.join().unwrap(), "[\n  1,\n  2\n]");
         fs::remove_dir_all(&dir).ok();
     }
 }

@@ -124,6 +124,9 @@ fn replay_and_scope_play_the_file() {
     assert_eq!(lines.len(), 1, "{}", stdout(&out));
     assert_eq!(lines[0]["obs"].as_array().unwrap().len(), 5);
     assert_eq!(lines[0]["state"].as_array().unwrap().len(), 98);
+    // The scope's file in a scratch folder (never /dev/null: see atomic.rs).
+    let dir = scratch("scope");
+    let json = dir.join("scope.json");
     let out = isa(
         &[
             "scope",
@@ -132,7 +135,7 @@ fn replay_and_scope_play_the_file() {
             "--transitions",
             "100",
             "--json",
-            "/dev/null",
+            json.to_str().unwrap(),
         ],
         "",
     );
@@ -142,6 +145,10 @@ fn replay_and_scope_play_the_file() {
         "{}",
         stdout(&out)
     );
+    let scope: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(scope.is_object(), "{scope}");
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// The example trains through the CLI; its run records the file (name, hash, text) so that
