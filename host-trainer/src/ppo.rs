@@ -7,6 +7,9 @@
 //! authors built on:
 //! - padded steps (after an episode's end) carry a `valid` mask of 0 and count in no mean;
 //! - true terminal states (success, defeat) bootstrap from 0, time-outs from the critic;
+//! - GAE takes its values from the critic of the update, not from the one that acted: an
+//!   episode is trained on in several updates ([`Learner::values_now`]); the time-out's
+//!   bootstrap is the one stored when acting (the state after the last step is not kept);
 //! - advantages are normalised over the valid steps of the batch;
 //! - value targets are normalised by running statistics (MAPPO's `ValueNorm`).
 
@@ -236,7 +239,8 @@ pub struct Sequence {
     pub avail: Vec<f32>,
     /// `log pi(a)` when acting.
     pub log_probs: Vec<f32>,
-    /// Critic values when acting, denormalised (in return units).
+    /// Critic values when acting, denormalised (in return units); the update's GAE takes
+    /// the current critic's instead ([`Learner::values_now`]).
     pub values: Vec<f32>,
     /// Rewards the agent is trained on.
     pub rewards: Vec<f32>,
@@ -299,8 +303,12 @@ pub struct SequenceReport {
     pub reward_sum: f32,
     /// The largest reward (0 for an empty sequence).
     pub reward_max: f32,
-    /// The critic's value at its first step when acting, in return units.
+    /// The critic's value at its first step at this update (what its GAE used), in return
+    /// units.
     pub value_first: f32,
+    /// The critic's value at its first step when it was played (up to
+    /// `buffer_episodes / episodes_per_update - 1` updates before), in return units.
+    pub value_first_acting: f32,
     /// The GAE lambda-return at its first step, in return units.
     pub return_first: f32,
     /// The normalised advantage at its first step.
@@ -496,8 +504,9 @@ impl Learner {
         crate::weights::save(path, &tensors)
     }
 
-    /// One PPO update on `sequences` (each one agent's episode): GAE on the stored values,
-    /// advantage normalisation over real steps, value-target normalisation, then
+    /// One PPO update on `sequences` (each one agent's episode): GAE on the current critic's
+    /// values of every sequence ([`Learner::values_now`]), advantage normalisation over real
+    /// steps, value-target normalisation, then
     /// `update_epochs` full-batch epochs of the clipped losses with Adam and a gradient-norm
     /// clip per network. Each network's loss is one fused op ([`crate::fused::objective`]).
     /// A NaN in a loss stops with an error.
@@ -521,7 +530,8 @@ impl Learner {
         }
         let order: Vec<&Sequence> = indexed.iter().map(|&(_, s)| s).collect();
         let value_norm = self.value_norm.mean_var();
-        let (batch, reports) = self.batch_of(&order, p)?;
+        let values = self.values_now(&order)?;
+        let (batch, reports) = self.batch_of(&order, &values, p)?;
         let data = Arc::new(batch);
         let mut sequences_report = vec![SequenceReport::default(); sequences.len()];
         for (&(k, _), r) in indexed.iter().zip(reports) {
@@ -590,6 +600,49 @@ impl Learner {
         Ok(stats)
     }
 
+    /// The current critic's values (in return units) at every step of `order` (non-empty
+    /// sequences, longest first), each sequence unrolled from a zero hidden state, all in
+    /// one batch.
+    ///
+    /// The update trains on the most recent `buffer_episodes` episodes, so an episode is in
+    /// up to `buffer_episodes / episodes_per_update` updates (8 for the presets); GAE on the
+    /// values stored when it was played would take its advantages and targets from a critic
+    /// of up to 7 updates before. On 2s_vs_1sc that critic, grown optimistic while the team
+    /// won, gave the losses that followed advantages too low for the current one and, with
+    /// each loss's actions pushed down, the wins found were lost again (issue 14's
+    /// investigation, host-trainer/README.md). The stored values stay the values when acting
+    /// (the update log's `value_first_acting`); the clip of the value loss is taken around
+    /// these, the values before this update, as PPO's is.
+    pub fn values_now(&self, order: &[&Sequence]) -> Result<Vec<Vec<f32>>> {
+        let width = self.critic.shape().input;
+        let mut out: Vec<Vec<f32>> = order.iter().map(|s| Vec::with_capacity(s.len())).collect();
+        let Some(longest) = order.first().map(|s| s.len()) else {
+            return Ok(out);
+        };
+        let mut h = self.critic.zero_hidden(order.len())?;
+        let mut x = Vec::new();
+        for t in 0..longest {
+            // Longest first: the sequences still running at step t are a prefix.
+            let n = order.iter().take_while(|s| s.len() > t).count();
+            x.clear();
+            for s in &order[..n] {
+                let inputs = if self.central {
+                    &s.critic_inputs
+                } else {
+                    &s.inputs
+                };
+                x.extend_from_slice(&inputs[t * width..(t + 1) * width]);
+            }
+            let xt = candle_core::Tensor::from_slice(&x, (n, width), &self.device)?;
+            let (v, h_next) = self.critic.step(&xt, &h.narrow(0, 0, n)?)?;
+            for (k, v) in v.flatten_all()?.to_vec1::<f32>()?.into_iter().enumerate() {
+                out[k].push(self.value_norm.denormalize(v));
+            }
+            h = h_next;
+        }
+        Ok(out)
+    }
+
     /// Refuses sequences whose parts disagree in length (a centralised critic's inputs too;
     /// without one, `critic_inputs` is empty) or that hold an action the policy does not
     /// have.
@@ -623,6 +676,7 @@ impl Learner {
     fn batch_of(
         &mut self,
         order: &[&Sequence],
+        values: &[Vec<f32>],
         p: &PpoParams,
     ) -> Result<(UpdateBatch, Vec<SequenceReport>)> {
         let input = self.actor.shape().input;
@@ -641,13 +695,13 @@ impl Learner {
         // GAE per sequence, then advantages normalised over every real step.
         let mut advantages: Vec<Vec<f32>> = Vec::with_capacity(order.len());
         let mut returns: Vec<Vec<f32>> = Vec::with_capacity(order.len());
-        for s in order {
+        for (s, values) in order.iter().zip(values) {
             let len = s.len();
             let (mut adv, mut ret) = (vec![0.0f32; len], vec![0.0f32; len]);
             let bootstrap = if s.terminal { 0.0 } else { s.bootstrap };
             gae(
                 &s.rewards,
-                &s.values,
+                values,
                 bootstrap,
                 p.gamma,
                 p.gae_lambda,
@@ -666,14 +720,14 @@ impl Learner {
         // Into the chunks' `[t][b]` layout; targets and the clip's reference values in the
         // current normalised units.
         let mut at = 0;
-        for (k, s) in order.iter().enumerate() {
+        for (k, (s, values)) in order.iter().zip(values).enumerate() {
             for t in 0..s.len() {
                 let cell = CellTargets {
                     action: s.actions[t],
                     avail: &s.avail[t * a_n..(t + 1) * a_n],
                     old_log_prob: s.log_probs[t],
                     advantage: flat_adv[at],
-                    old_value: self.value_norm.normalize(s.values[t]),
+                    old_value: self.value_norm.normalize(values[t]),
                     ret: self.value_norm.normalize(flat_ret[at]),
                 };
                 data.set(k, t, cell).map_err(crate::Error::Message)?;
@@ -682,7 +736,7 @@ impl Learner {
         }
         let mut reports = Vec::with_capacity(order.len());
         let mut at = 0;
-        for (s, ret) in order.iter().zip(&returns) {
+        for ((s, ret), values) in order.iter().zip(&returns).zip(values) {
             let len = s.len();
             let adv = &flat_adv[at..at + len];
             reports.push(SequenceReport {
@@ -690,7 +744,8 @@ impl Learner {
                 terminal: s.terminal,
                 reward_sum: s.rewards.iter().sum(),
                 reward_max: s.rewards.iter().copied().fold(f32::NEG_INFINITY, f32::max),
-                value_first: s.values[0],
+                value_first: values[0],
+                value_first_acting: s.values[0],
                 return_first: ret[0],
                 advantage_first: adv[0],
                 advantage_mean: adv.iter().sum::<f32>() / len as f32,

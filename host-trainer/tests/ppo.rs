@@ -36,7 +36,7 @@
 
 use anyhow::Result;
 use candle_core::{Device, Tensor};
-use host_trainer::ppo::{gae, normalize_advantages, ValueNorm};
+use host_trainer::ppo::{gae, normalize_advantages, Sequence, ValueNorm};
 
 mod reference;
 use reference::{entropy, log_prob_of, masked_log_softmax, policy_loss, value_loss};
@@ -296,34 +296,86 @@ fn a_centralised_critics_update_gives_the_same_bits_on_any_number_of_threads() -
     same_bits_on_any_number_of_threads(6)
 }
 
-/// A centralised critic (MAPPO's) trains on each sequence's `critic_inputs` and the actor on
-/// its `inputs`: other critic inputs change the value loss and the critic's weights but
-/// leave the actor's losses and weights bit for bit (the advantages come from the stored
-/// values, not from the critic being trained); sequences whose critic inputs do not fit
-/// the critic are refused.
+/// The non-empty sequences of `s`, longest first (stable), as an update orders them.
+fn longest_first(s: &[Sequence]) -> Vec<Sequence> {
+    let mut v: Vec<Sequence> = s.iter().filter(|s| !s.is_empty()).cloned().collect();
+    v.sort_by_key(|s| std::cmp::Reverse(s.len()));
+    v
+}
+
+/// An update's GAE takes its values from the critic it starts from, not from the values
+/// stored when the sequences were played: after a first update has moved the critic, the
+/// second's report gives, per sequence, the first value of [`Learner::values_now`] (bit for
+/// bit) and the stored one beside it.
+#[test]
+fn gae_takes_the_values_of_the_critic_of_the_update() -> Result<()> {
+    let seqs = ragged_sequences(0, &mut isa_core::rng::Rng::new(3));
+    let mut l = learner(0)?;
+    l.update(&seqs, &params())?;
+    let order = longest_first(&seqs);
+    let now = l.values_now(&order.iter().collect::<Vec<_>>())?;
+    assert_eq!(
+        now.iter().map(Vec::len).collect::<Vec<_>>(),
+        order.iter().map(Sequence::len).collect::<Vec<_>>()
+    );
+    l.update(&seqs, &params())?;
+    let report = &l.last_report().sequences;
+    assert_eq!(report.len(), seqs.len());
+    let mut at = 0;
+    let mut differ = 0;
+    // The report is in the sequences' order, `now` longest first (a stable sort).
+    let mut by_len: Vec<usize> = (0..seqs.len()).filter(|&k| !seqs[k].is_empty()).collect();
+    by_len.sort_by_key(|&k| std::cmp::Reverse(seqs[k].len()));
+    for &k in &by_len {
+        let r = &report[k];
+        assert_eq!(
+            r.value_first.to_bits(),
+            now[at][0].to_bits(),
+            "sequence {k}"
+        );
+        assert_eq!(r.value_first_acting.to_bits(), seqs[k].values[0].to_bits());
+        differ += usize::from(r.value_first != r.value_first_acting);
+        at += 1;
+    }
+    assert!(differ > 0, "the stored values are the critic's");
+    Ok(())
+}
+
+/// A centralised critic (MAPPO's) reads each sequence's `critic_inputs` and the actor its
+/// `inputs`: the critic's values ([`Learner::values_now`], which the advantages come from)
+/// change with the critic inputs and not with the actor's; in a one-epoch update (its
+/// figures those of the weights before the step) other critic inputs change the value loss
+/// and, through the advantages, the policy loss, but not the policy's entropy; sequences
+/// whose critic inputs do not fit the critic are refused.
 #[test]
 fn a_centralised_critic_reads_its_own_inputs_and_the_actor_its_own() -> Result<()> {
     let seqs = ragged_sequences(6, &mut isa_core::rng::Rng::new(3));
-    let mut other = seqs.clone();
+    let (mut other, mut other_actor) = (seqs.clone(), seqs.clone());
     let mut rng = isa_core::rng::Rng::new(11);
     for s in &mut other {
         s.critic_inputs.iter_mut().for_each(|x| *x = rng.next_f32());
     }
+    for s in &mut other_actor {
+        s.inputs.iter_mut().for_each(|x| *x = rng.next_f32());
+    }
     let (mut a, mut b) = (learner(6)?, learner(6)?);
     assert_eq!(a.critic_input(), Some(6));
     assert_eq!(learner(0)?.critic_input(), None);
-    let (sa, sb) = (a.update(&seqs, &params())?, b.update(&other, &params())?);
-    assert_eq!(sa.policy_loss.to_bits(), sb.policy_loss.to_bits());
+    let values = |s: &[Sequence]| -> Result<Vec<Vec<f32>>> {
+        let order = longest_first(s);
+        Ok(a.values_now(&order.iter().collect::<Vec<_>>())?)
+    };
+    let here = values(&seqs)?;
+    assert!(here != values(&other)?, "the critic reads its own inputs");
+    assert!(here == values(&other_actor)?, "and not the actor's");
+    let one = host_trainer::ppo::PpoParams {
+        update_epochs: 1,
+        ..params()
+    };
+    let (sa, sb) = (a.update(&seqs, &one)?, b.update(&other, &one)?);
     assert_eq!(sa.entropy.to_bits(), sb.entropy.to_bits());
     assert_ne!(sa.value_loss, sb.value_loss);
-    let actor = |l: &host_trainer::ppo::Learner| -> Result<Vec<u32>> {
-        let n = l.actor_vars.all_vars().iter().map(|v| v.elem_count()).sum();
-        Ok(parameter_bits(l)?[..n].to_vec())
-    };
-    assert!(
-        actor(&a)? == actor(&b)?,
-        "the actor does not read the critic's inputs"
-    );
+    assert_ne!(sa.policy_loss, sb.policy_loss);
     assert!(parameter_bits(&a)? != parameter_bits(&b)?);
     // Critic inputs missing, or of the actor's width, are refused.
     let mut wrong = seqs.clone();

@@ -8,7 +8,8 @@
 //! before the update's returns), `stats` (the update's losses, entropy, approximate KL and
 //! clip fraction of its last epoch) and `episodes`: the buffered episodes, oldest first, each
 //! a list of its agents' [`SequenceReport`]s (`len`, `terminal`, `reward_sum`, `reward_max`,
-//! `value_first`, `return_first`, `advantage_first`, `advantage_mean`; values and returns in
+//! `value_first`, `value_first_acting`, `return_first`, `advantage_first`,
+//! `advantage_mean`; values and returns in
 //! return units, advantages normalised as the update used them).
 //!
 //! A resumed run keeps the lines up to its checkpoint's env step and appends from there, so
