@@ -721,13 +721,13 @@ impl Learner {
         // current normalised units.
         let mut at = 0;
         for (k, (s, values)) in order.iter().zip(values).enumerate() {
-            for t in 0..s.len() {
+            for (t, &value) in values.iter().enumerate().take(s.len()) {
                 let cell = CellTargets {
                     action: s.actions[t],
                     avail: &s.avail[t * a_n..(t + 1) * a_n],
                     old_log_prob: s.log_probs[t],
                     advantage: flat_adv[at],
-                    old_value: self.value_norm.normalize(values[t]),
+                    old_value: self.value_norm.normalize(value),
                     ret: self.value_norm.normalize(flat_ret[at]),
                 };
                 data.set(k, t, cell).map_err(crate::Error::Message)?;

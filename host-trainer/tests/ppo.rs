@@ -321,21 +321,15 @@ fn gae_takes_the_values_of_the_critic_of_the_update() -> Result<()> {
     l.update(&seqs, &params())?;
     let report = &l.last_report().sequences;
     assert_eq!(report.len(), seqs.len());
-    let mut at = 0;
     let mut differ = 0;
     // The report is in the sequences' order, `now` longest first (a stable sort).
     let mut by_len: Vec<usize> = (0..seqs.len()).filter(|&k| !seqs[k].is_empty()).collect();
     by_len.sort_by_key(|&k| std::cmp::Reverse(seqs[k].len()));
-    for &k in &by_len {
+    for (&k, now) in by_len.iter().zip(&now) {
         let r = &report[k];
-        assert_eq!(
-            r.value_first.to_bits(),
-            now[at][0].to_bits(),
-            "sequence {k}"
-        );
+        assert_eq!(r.value_first.to_bits(), now[0].to_bits(), "sequence {k}");
         assert_eq!(r.value_first_acting.to_bits(), seqs[k].values[0].to_bits());
         differ += usize::from(r.value_first != r.value_first_acting);
-        at += 1;
     }
     assert!(differ > 0, "the stored values are the critic's");
     Ok(())
