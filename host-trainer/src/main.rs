@@ -513,7 +513,7 @@ fn report_seeds(
                 finals.push(s.final_success_rate);
             }
             Err(e) => {
-                say!("seed {seed} failed: {e:#}");
+                say!("seed {seed} {}: {e:#}", stopped_or_failed());
                 failed.push(*seed);
             }
         }
@@ -529,12 +529,23 @@ fn report_seeds(
     }
     if !failed.is_empty() {
         anyhow::bail!(
-            "{} of {} seeds failed: {failed:?}",
+            "{} of {} seeds {}: {failed:?}",
             failed.len(),
-            outcomes.len()
+            outcomes.len(),
+            stopped_or_failed()
         );
     }
     Ok(())
+}
+
+/// How a run that did not finish is named: after Ctrl-C, `stopped` (each checkpointed at
+/// once or not started, as its message says), else `failed`.
+fn stopped_or_failed() -> &'static str {
+    if host_trainer::train::checkpoint::interrupted() {
+        "stopped (interrupted)"
+    } else {
+        "failed"
+    }
 }
 
 /// The end of one run, as `isa train` prints it.

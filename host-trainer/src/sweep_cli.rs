@@ -225,16 +225,22 @@ pub fn run_sweep(args: SweepArgs) -> Result<()> {
     for n in notes {
         say!("{n}");
     }
+    // After Ctrl-C the runs that did not finish stopped (checkpointed, or not started).
+    let how = if host_trainer::train::checkpoint::interrupted() {
+        "stopped (interrupted)"
+    } else {
+        "failed"
+    };
     let mut failed = Vec::new();
     for (name, outcome) in &outcomes {
         if let Err(e) = outcome {
-            say!("{name} failed: {e:#}");
+            say!("{name} {how}: {e:#}");
             failed.push(name.clone());
         }
     }
     let all_done = print_status(&out)?;
     if !failed.is_empty() {
-        anyhow::bail!("{} of {} runs failed", failed.len(), outcomes.len());
+        anyhow::bail!("{} of {} runs {how}", failed.len(), outcomes.len());
     }
     if !all_done {
         say!("(some runs are left to other processes)");

@@ -818,6 +818,66 @@ fn an_interrupted_binary_checkpoints_where_it_stops_and_resumes() {
     resumes_to_the_uninterrupted_run(&full, &run, &config, "1000000000");
 }
 
+/// Ctrl-C during `isa train --seeds 0,1 --jobs 1` (in seed 0): seed 0 checkpoints, seed 1 is
+/// not started, and both are named stopped, not failed.
+#[test]
+fn an_interrupted_seed_list_names_its_runs_stopped() {
+    let (_, full, run, config) = binary_case("int-seeds");
+    std::fs::remove_dir_all(&full).ok();
+    let child = Command::new(env!("CARGO_BIN_EXE_isa"))
+        .args([
+            "train",
+            "--task",
+            "shooting",
+            "--no-progress",
+            "--seeds",
+            "0,1",
+        ])
+        .args([
+            "--jobs",
+            "1",
+            "--checkpoint-every",
+            "1000000000",
+            "--config",
+        ])
+        .arg(&config)
+        .arg("--out")
+        .arg(&run)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t = Instant::now();
+    let metrics = run.join("seed-0").join("metrics.csv");
+    let rows = || std::fs::read_to_string(&metrics).map_or(0, |s| s.lines().count());
+    while rows() < 3 && t.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let sent = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    let out = child.wait_with_output().unwrap();
+    let text =
+        String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{text}");
+    assert!(text.contains("seed 0 stopped (interrupted): "), "{text}");
+    assert!(text.contains("interrupted at env step"), "{text}");
+    assert!(
+        text.contains("seed 1 stopped (interrupted): seed 1 not started"),
+        "{text}"
+    );
+    assert!(
+        text.contains("2 of 2 seeds stopped (interrupted)"),
+        "{text}"
+    );
+    assert!(!text.contains("failed"), "{text}");
+    assert!(run.join("seed-0").join(CHECKPOINT).exists(), "{text}");
+    std::fs::remove_dir_all(&run).ok();
+    std::fs::remove_file(config).ok();
+}
+
 #[test]
 fn a_warm_started_phase_c_changes_phase_c_only() {
     use host_trainer::config::GoalInit;
