@@ -779,6 +779,56 @@ impl TryFrom<TrainConfig> for ValidConfig {
     }
 }
 
+/// The top-level keys a QMIX run reads (with its `[qmix]` table); the others are the PPO
+/// methods' (and ISA's).
+const QMIX_READS: [&str; 10] = [
+    "algo",
+    "ablation",
+    "agents",
+    "num_envs",
+    "gamma",
+    "max_grad_norm",
+    "hidden",
+    "test_interval",
+    "test_episodes",
+    "total_steps",
+];
+
+/// What a run of `algo` would not read of the configuration file `path`, as a warning's
+/// sentence: the `[qmix]` table in a run of a PPO method, or the PPO methods' keys in a QMIX
+/// run (`None` when it reads every key given). The file's errors are [`resolve`]'s to report.
+pub fn unread_keys(path: &Path, algo: Algo) -> Option<String> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let user: toml::Table = toml::from_str(&text).ok()?;
+    let file = path.display();
+    if algo == Algo::Qmix {
+        let unread: Vec<String> = user
+            .keys()
+            .filter(|k| k.as_str() != "qmix" && !QMIX_READS.contains(&k.as_str()))
+            .map(|k| format!("`{}`", excerpt(k)))
+            .collect();
+        (!unread.is_empty()).then(|| {
+            format!(
+                "{file}: {} {} of the PPO methods, which a QMIX run does not read (its own \
+                 keys are the [qmix] table's)",
+                unread.join(", "),
+                if unread.len() == 1 {
+                    "is a key"
+                } else {
+                    "are keys"
+                }
+            )
+        })
+    } else {
+        user.contains_key("qmix").then(|| {
+            format!(
+                "{file}: the [qmix] table is read by QMIX runs only, not by this {} run",
+                algo.name()
+            )
+        })
+    }
+}
+
 /// What command-line flags set over a configuration file (the top layer).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Overrides {

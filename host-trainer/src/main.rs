@@ -447,6 +447,13 @@ fn run_train(args: TrainArgs) -> Result<()> {
     };
     let checkpoint = saved.as_ref().map(|s| (&s.task, &s.config));
     let config = config::resolve(&task, checkpoint, args.config.as_deref(), &flags)?;
+    if let Some(w) = args
+        .config
+        .as_deref()
+        .and_then(|p| config::unread_keys(p, config.algo))
+    {
+        eprintln!("warning: {w}");
+    }
     let at_once = seeds.as_ref().map_or(1, |s| args.jobs.clamp(1, s.len()));
     host_trainer::memory::check(&task, &config, at_once, args.max_memory)?;
     let method = config.method();

@@ -461,3 +461,58 @@ fn the_qmix_memory_estimate_counts_the_networks_and_the_replay_buffer() {
     let gib = est.total() as f64 / (1u64 << 30) as f64;
     assert!((0.4..0.9).contains(&gib), "{}", est.describe());
 }
+
+/// A configuration file's keys that the run's method does not read are named for a
+/// warning: the `[qmix]` table in a PPO run, the PPO methods' keys in a QMIX run; a file
+/// whose every key is read gives none. Every key QMIX's loop reads is a field of the config.
+#[test]
+fn keys_a_method_does_not_read_are_named() {
+    use host_trainer::config::{unread_keys, Algo};
+    let dir = std::env::temp_dir().join(format!("isa-unread-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = |name: &str, text: &str| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let qmix_table = file("q.toml", "hidden = 32\n[qmix]\ntd_lambda = 0.3\n");
+    let w = unread_keys(&qmix_table, Algo::Isa).unwrap();
+    assert!(
+        w.ends_with("q.toml: the [qmix] table is read by QMIX runs only, not by this isa run"),
+        "{w}"
+    );
+    assert!(unread_keys(&qmix_table, Algo::Ippo)
+        .unwrap()
+        .contains("this ippo run"));
+    assert_eq!(unread_keys(&qmix_table, Algo::Qmix), None);
+    let ppo = file(
+        "p.toml",
+        "algo = \"qmix\"\nlearning_rate = 1e-3\nclip_coef = 0.1\ngamma = 0.9\n",
+    );
+    let w = unread_keys(&ppo, Algo::Qmix).unwrap();
+    assert!(w.contains("`clip_coef`, `learning_rate` are keys of the PPO methods, which a QMIX run does not read"), "{w}");
+    assert_eq!(unread_keys(&ppo, Algo::Isa), None);
+    let one = file("o.toml", "ent_coef = 0.01\n");
+    assert!(unread_keys(&one, Algo::Qmix)
+        .unwrap()
+        .contains("`ent_coef` is a key of the PPO methods"));
+    // What the QMIX loop reads, all keys of the configuration.
+    let cfg = toml::Table::try_from(TrainConfig::preset(TaskId::M3)).unwrap();
+    for k in [
+        "algo",
+        "ablation",
+        "agents",
+        "num_envs",
+        "gamma",
+        "max_grad_norm",
+        "hidden",
+        "test_interval",
+        "test_episodes",
+        "total_steps",
+    ] {
+        assert!(cfg.contains_key(k), "{k}");
+        let f = file("k.toml", &format!("{k} = {}\n", cfg[k]));
+        assert_eq!(unread_keys(&f, Algo::Qmix), None, "{k}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
