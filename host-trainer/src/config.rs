@@ -781,7 +781,7 @@ impl TryFrom<TrainConfig> for ValidConfig {
 
 /// The top-level keys a QMIX run reads (with its `[qmix]` table); the others are the PPO
 /// methods' (and ISA's).
-const QMIX_READS: [&str; 10] = [
+pub const QMIX_READS: [&str; 10] = [
     "algo",
     "ablation",
     "agents",

@@ -780,6 +780,22 @@ fn a_stopped_sweep_resumes_from_its_seeds_checkpoints() {
     std::fs::remove_file(config).ok();
 }
 
+/// Sends Ctrl-C (SIGINT) to `child` once `metrics` holds 3 lines (a header and two rows; at
+/// most 120 s), and waits for it to end.
+fn interrupt_after_two_rows(child: std::process::Child, metrics: &Path) -> std::process::Output {
+    let t = Instant::now();
+    let rows = || std::fs::read_to_string(metrics).map_or(0, |s| s.lines().count());
+    while rows() < 3 && t.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let sent = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    child.wait_with_output().unwrap()
+}
+
 #[test]
 fn an_interrupted_binary_checkpoints_where_it_stops_and_resumes() {
     let (steps, full, run, config) = binary_case("int");
@@ -794,18 +810,7 @@ fn an_interrupted_binary_checkpoints_where_it_stops_and_resumes() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let t = Instant::now();
-    let rows =
-        |d: &Path| std::fs::read_to_string(d.join("metrics.csv")).map_or(0, |s| s.lines().count());
-    while rows(&run) < 3 && t.elapsed() < Duration::from_secs(120) {
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    let sent = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(sent.success());
-    let out = child.wait_with_output().unwrap();
+    let out = interrupt_after_two_rows(child, &run.join("metrics.csv"));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{err}");
     assert!(err.contains("interrupted at env step"), "{err}");
@@ -847,18 +852,7 @@ fn an_interrupted_seed_list_names_its_runs_stopped() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let t = Instant::now();
-    let metrics = run.join("seed-0").join("metrics.csv");
-    let rows = || std::fs::read_to_string(&metrics).map_or(0, |s| s.lines().count());
-    while rows() < 3 && t.elapsed() < Duration::from_secs(120) {
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    let sent = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(sent.success());
-    let out = child.wait_with_output().unwrap();
+    let out = interrupt_after_two_rows(child, &run.join("seed-0").join("metrics.csv"));
     let text =
         String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{text}");

@@ -498,18 +498,7 @@ fn keys_a_method_does_not_read_are_named() {
         .contains("`ent_coef` is a key of the PPO methods"));
     // What the QMIX loop reads, all keys of the configuration.
     let cfg = toml::Table::try_from(TrainConfig::preset(TaskId::M3)).unwrap();
-    for k in [
-        "algo",
-        "ablation",
-        "agents",
-        "num_envs",
-        "gamma",
-        "max_grad_norm",
-        "hidden",
-        "test_interval",
-        "test_episodes",
-        "total_steps",
-    ] {
+    for k in host_trainer::config::QMIX_READS {
         assert!(cfg.contains_key(k), "{k}");
         let f = file("k.toml", &format!("{k} = {}\n", cfg[k]));
         assert_eq!(unread_keys(&f, Algo::Qmix), None, "{k}");
