@@ -520,7 +520,10 @@ fn report_seeds(
                 finals.push(s.final_success_rate);
             }
             Err(e) => {
-                say!("seed {seed} {}: {e:#}", stopped_or_failed());
+                say!(
+                    "seed {seed} {}: {e:#}",
+                    host_trainer::train::checkpoint::unfinished_word()
+                );
                 failed.push(*seed);
             }
         }
@@ -539,20 +542,10 @@ fn report_seeds(
             "{} of {} seeds {}: {failed:?}",
             failed.len(),
             outcomes.len(),
-            stopped_or_failed()
+            host_trainer::train::checkpoint::unfinished_word()
         );
     }
     Ok(())
-}
-
-/// How a run that did not finish is named: after Ctrl-C, `stopped` (each checkpointed at
-/// once or not started, as its message says), else `failed`.
-fn stopped_or_failed() -> &'static str {
-    if host_trainer::train::checkpoint::interrupted() {
-        "stopped (interrupted)"
-    } else {
-        "failed"
-    }
 }
 
 /// The end of one run, as `isa train` prints it.

@@ -226,11 +226,7 @@ pub fn run_sweep(args: SweepArgs) -> Result<()> {
         say!("{n}");
     }
     // After Ctrl-C the runs that did not finish stopped (checkpointed, or not started).
-    let how = if host_trainer::train::checkpoint::interrupted() {
-        "stopped (interrupted)"
-    } else {
-        "failed"
-    };
+    let how = host_trainer::train::checkpoint::unfinished_word();
     let mut failed = Vec::new();
     for (name, outcome) in &outcomes {
         if let Err(e) = outcome {

@@ -135,6 +135,17 @@ pub fn interrupted() -> bool {
     INTERRUPTED.load(Ordering::SeqCst)
 }
 
+/// How a run that did not finish is named in messages: after Ctrl-C, `stopped
+/// (interrupted)` (each checkpointed at once or not started, as its message says), else
+/// `failed`.
+pub fn unfinished_word() -> &'static str {
+    if interrupted() {
+        "stopped (interrupted)"
+    } else {
+        "failed"
+    }
+}
+
 /// When the next checkpoint is due.
 pub(super) struct Checkpointer {
     every: usize,
